@@ -1,0 +1,1 @@
+"""`palpsim bench ...` commands: each prints a table, or JSON with --json."""

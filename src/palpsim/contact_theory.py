@@ -1,0 +1,66 @@
+"""Analytic contact mechanics used to verify the FE phantom and by the controllers.
+
+Sources:
+- Hertz (1882), rigid sphere of radius R on an elastic half-space (E, nu):
+  F = 4/3 * E/(1-nu^2) * sqrt(R) * d^1.5, contact radius a = sqrt(R d).
+- Dimitriadis et al. 2002, Biophys. J. 82:2798, eqs. 11-12: finite layer of thickness h,
+  chi = sqrt(R d)/h, nu ~ 0.5; bonded to a rigid base
+  F = F_Hertz (1 + 1.133 chi + 1.283 chi^2 + 0.769 chi^3 + 0.0975 chi^4),
+  not bonded F = F_Hertz (1 + 0.884 chi + 0.781 chi^2 + 0.386 chi^3 + 0.0048 chi^4).
+  (The published coefficients are for nu = 0.5; we apply them for nu near 0.5.)
+- Konstantinova et al. 2017 (seed 001) eq. 2: E = 3 f (1 + nu) / (8 d sqrt(r d)),
+  which for nu = 0.5 is the inversion of Hertz with E/(1-nu^2).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+__all__ = [
+    "hertz_force",
+    "hertz_contact_radius",
+    "dimitriadis_factor",
+    "dimitriadis_force",
+    "hertz_stiffness_konstantinova",
+]
+
+_BONDED = (1.133, 1.283, 0.769, 0.0975)
+_UNBONDED = (0.884, 0.781, 0.386, 0.0048)
+
+
+def hertz_force(E: float, nu: float, R: float, d: ArrayLike) -> np.ndarray:
+    """Hertz force [N] of a rigid sphere (radius R [m]) indenting d [m] into a half-space (E [Pa])."""
+    d = np.clip(np.asarray(d, dtype=float), 0.0, None)
+    return 4.0 / 3.0 * E / (1.0 - nu**2) * np.sqrt(R) * d**1.5
+
+
+def hertz_contact_radius(R: float, d: ArrayLike) -> np.ndarray:
+    """Hertz contact radius a = sqrt(R d) [m]."""
+    return np.sqrt(R * np.clip(np.asarray(d, dtype=float), 0.0, None))
+
+
+def dimitriadis_factor(R: float, d: ArrayLike, h: float, bonded: bool = True) -> np.ndarray:
+    """Finite-thickness correction factor F/F_Hertz [-] (Dimitriadis et al. 2002)."""
+    chi = hertz_contact_radius(R, d) / h
+    c = _BONDED if bonded else _UNBONDED
+    return 1.0 + c[0] * chi + c[1] * chi**2 + c[2] * chi**3 + c[3] * chi**4
+
+
+def dimitriadis_force(
+    E: float, nu: float, R: float, d: ArrayLike, h: float, bonded: bool = True
+) -> np.ndarray:
+    """Hertz force corrected for a layer of thickness h [m] on a rigid base [N]."""
+    return hertz_force(E, nu, R, d) * dimitriadis_factor(R, d, h, bonded)
+
+
+def hertz_stiffness_konstantinova(f: ArrayLike, d: ArrayLike, r: float, nu: float = 0.5) -> np.ndarray:
+    """Young's modulus [Pa] from force f [N] at indentation d [m], sphere radius r [m].
+
+    Seed 001 eq. 2: E = 3 f (1 + nu) / (8 d sqrt(r d)). Returns NaN where d <= 0.
+    """
+    f = np.asarray(f, dtype=float)
+    d = np.asarray(d, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = 3.0 * f * (1.0 + nu) / (8.0 * d * np.sqrt(r * np.abs(d)))
+    return np.where(d > 0, out, np.nan)
