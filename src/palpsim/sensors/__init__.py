@@ -1,0 +1,1 @@
+"""Sensor models: ATI force/torque (ft), SD-OCT emulator (oct)."""
