@@ -8,6 +8,16 @@ Sources:
   F = F_Hertz (1 + 1.133 chi + 1.283 chi^2 + 0.769 chi^3 + 0.0975 chi^4),
   not bonded F = F_Hertz (1 + 0.884 chi + 0.781 chi^2 + 0.386 chi^3 + 0.0048 chi^4).
   (The published coefficients are for nu = 0.5; we apply them for nu near 0.5.)
+  For general nu (bonded), Dimitriadis eq. 12 with
+  alpha0 = -(1.2876 - 1.4678 nu + 1.3442 nu^2)/(1 - nu),
+  beta0 = (0.6387 - 1.0277 nu + 1.5164 nu^2)/(1 - nu):
+  F/F_Hertz = 1 - 2 alpha0/pi chi + 4 alpha0^2/pi^2 chi^2
+              - 8/pi^3 (alpha0^3 + 4 pi^2 beta0/15) chi^3
+              + 16 alpha0/pi^4 (alpha0^3 + 3 pi^2 beta0/5) chi^4,
+  which reproduces 1.133, 1.283, 0.769, 0.0975 at nu = 0.5.
+- Sneddon (1965), Int. J. Eng. Sci. 3:47, rigid *sphere* (not paraboloid) on a half-space:
+  d = a/2 ln((R+a)/(R-a)), F = E*/2 [(a^2 + R^2) ln((R+a)/(R-a)) - 2 a R], E* = E/(1-nu^2).
+  It separates the sphere-vs-paraboloid geometry effect from the FE's discretisation error.
 - Konstantinova et al. 2017 (seed 001) eq. 2: E = 3 f (1 + nu) / (8 d sqrt(r d)),
   which for nu = 0.5 is the inversion of Hertz with E/(1-nu^2).
 """
@@ -22,6 +32,8 @@ __all__ = [
     "hertz_contact_radius",
     "dimitriadis_factor",
     "dimitriadis_force",
+    "dimitriadis_factor_nu",
+    "sneddon_sphere_force",
     "hertz_stiffness_konstantinova",
 ]
 
@@ -64,3 +76,35 @@ def hertz_stiffness_konstantinova(f: ArrayLike, d: ArrayLike, r: float, nu: floa
     with np.errstate(divide="ignore", invalid="ignore"):
         out = 3.0 * f * (1.0 + nu) / (8.0 * d * np.sqrt(r * np.abs(d)))
     return np.where(d > 0, out, np.nan)
+
+
+def dimitriadis_factor_nu(R: float, d: ArrayLike, h: float, nu: float) -> np.ndarray:
+    """Bonded-layer correction F/F_Hertz [-] for a general Poisson ratio (Dimitriadis eq. 12)."""
+    chi = hertz_contact_radius(R, d) / h
+    a0 = -(1.2876 - 1.4678 * nu + 1.3442 * nu**2) / (1.0 - nu)
+    b0 = (0.6387 - 1.0277 * nu + 1.5164 * nu**2) / (1.0 - nu)
+    pi = np.pi
+    return (
+        1.0
+        - 2.0 * a0 / pi * chi
+        + 4.0 * a0**2 / pi**2 * chi**2
+        - 8.0 / pi**3 * (a0**3 + 4.0 * pi**2 * b0 / 15.0) * chi**3
+        + 16.0 * a0 / pi**4 * (a0**3 + 3.0 * pi**2 * b0 / 5.0) * chi**4
+    )
+
+
+def sneddon_sphere_force(E: float, nu: float, R: float, d: ArrayLike) -> np.ndarray:
+    """Force [N] of a rigid sphere (exact spherical profile, Sneddon 1965) at depth d [m] < R."""
+    from scipy.optimize import brentq
+
+    d = np.atleast_1d(np.asarray(d, dtype=float))
+    Es = E / (1.0 - nu**2)
+    out = np.zeros_like(d)
+    for i, di in enumerate(d):
+        if di <= 0:
+            continue
+        depth = lambda a: 0.5 * a * np.log((R + a) / (R - a)) - di  # noqa: E731
+        a = brentq(depth, 1e-12 * R, R * (1 - 1e-12))
+        L = np.log((R + a) / (R - a))
+        out[i] = 0.5 * Es * ((a * a + R * R) * L - 2.0 * a * R)
+    return out

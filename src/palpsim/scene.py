@@ -101,7 +101,7 @@ def build_scene(name: str, **kwargs) -> Scene:
 def _load_builtin_scenes() -> None:
     import importlib
 
-    for mod in ("palpsim.scenes",):
+    for mod in ("palpsim.minimal_scene", "palpsim.scenes"):
         try:
             importlib.import_module(mod)
         except ModuleNotFoundError as exc:

@@ -1,0 +1,96 @@
+"""Minimal indentation scene: phantom on a base plate on an ATI Nano43 body, and a
+rigid sphere probe on a three-axis driven carriage above it.
+
+Used by ``palpsim bench hertz`` / ``bench contact`` and the coupling tests. Built with
+``mujoco.MjSpec`` (no XML). Dimensions of the sensor body: ATI Nano43 Ø 43 x 11.5 mm
+(ATI catalogue, 2H); sensing-frame offset Dz = 4.3434 mm above the mounting face
+(.cal BasicTransform, C, shared/specs/hardware.md).
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from .scene import FTMount, Scene, register_scene
+from .tissue.spec import PhantomSpec, otte2016_phantom
+from .tissue.types import SphereProbe
+
+__all__ = ["build_minimal_indentation"]
+
+NANO43_DIAMETER = 0.043  # [m] ATI Nano43 outer diameter (catalogue, 2H)
+NANO43_HEIGHT = 0.0115  # [m] ATI Nano43 height (catalogue, 2H)
+NANO43_DZ = 4.3434e-3  # [m] sensing origin above the mounting face (.cal, C)
+PLATE_THICKNESS = 0.005  # [m] aluminium base plate (assumed)
+PLATE_DENSITY = 2700.0  # [kg/m^3] aluminium
+PROBE_MASS = 0.5  # [kg] carriage + probe (assumed: keeps the 1 ms servo loop well damped)
+SERVO_KP = 2.0e4  # [N/m] carriage position servo (assumed, stiff vs tissue ~1e2 N/m)
+SERVO_KV = 400.0  # [N s/m] carriage damping (assumed, ~critical for PROBE_MASS)
+
+
+@register_scene("minimal_indentation")
+def build_minimal_indentation(phantom: PhantomSpec | None = None, probe_radius: float = 0.004) -> Scene:
+    """Compose the scene. ``ctrl`` = carriage x, y, z targets [m] of the sphere centre
+    relative to the sphere resting on the surface (z = -d indents by d)."""
+    ph = phantom or otte2016_phantom(38.0)
+    H = ph.thickness
+    spec = mujoco.MjSpec()
+    spec.modelname = "minimal_indentation"
+    spec.option.timestep = 1e-3
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    world = spec.worldbody
+    world.add_light(pos=[0, 0, 1.0], dir=[0, 0, -1])
+    world.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0.2, 0.2, 0.01], rgba=[0.8, 0.8, 0.8, 1])
+    # ATI Nano43 fixed to the table; its tool side carries plate + phantom.
+    sensor = world.add_body(name="nano43", pos=[0, 0, 0])
+    sensor.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[NANO43_DIAMETER / 2, NANO43_HEIGHT / 2, 0],
+        pos=[0, 0, NANO43_HEIGHT / 2], rgba=[0.6, 0.6, 0.65, 1], contype=0, conaffinity=0,
+    )
+    plate_r = 0.5 * (ph.diameter if ph.shape == "cylinder" else max(ph.size_x, ph.size_y)) + 0.005
+    plate = sensor.add_body(name="plate", pos=[0, 0, NANO43_HEIGHT])
+    plate.add_site(name="nano43_sensing", pos=[0, 0, NANO43_DZ - NANO43_HEIGHT])
+    plate.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[plate_r, PLATE_THICKNESS / 2, 0],
+        pos=[0, 0, PLATE_THICKNESS / 2], density=PLATE_DENSITY, rgba=[0.7, 0.7, 0.7, 1],
+        contype=0, conaffinity=0,
+    )
+    phantom_body = plate.add_body(name="phantom", pos=[0, 0, PLATE_THICKNESS + H])
+    rho = ph.matrix_material.density
+    if ph.shape == "cylinder":
+        phantom_body.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[ph.diameter / 2, H / 2, 0], pos=[0, 0, -H / 2],
+            density=rho, rgba=[0.95, 0.85, 0.6, 0.5], contype=0, conaffinity=0, group=1,
+        )
+    else:
+        phantom_body.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_BOX, size=[ph.size_x / 2, ph.size_y / 2, H / 2], pos=[0, 0, -H / 2],
+            density=rho, rgba=[0.95, 0.85, 0.6, 0.5], contype=0, conaffinity=0, group=1,
+        )
+    top_z = NANO43_HEIGHT + PLATE_THICKNESS + H
+    carriage = world.add_body(name="probe", pos=[0, 0, top_z + probe_radius], gravcomp=1.0)
+    for axis, name in ((0, "x"), (1, "y"), (2, "z")):
+        ax = [0, 0, 0]
+        ax[axis] = 1
+        carriage.add_joint(name=f"probe_{name}", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=ax, range=[-0.05, 0.05], damping=0.0)
+        spec.add_actuator(
+            name=f"probe_{name}", target=f"probe_{name}", trntype=mujoco.mjtTrn.mjTRN_JOINT,
+            gaintype=mujoco.mjtGain.mjGAIN_FIXED, biastype=mujoco.mjtBias.mjBIAS_AFFINE,
+            gainprm=[SERVO_KP] + [0] * 9, biasprm=[0, -SERVO_KP, -SERVO_KV] + [0] * 7,
+            ctrlrange=[-0.05, 0.05], ctrllimited=1,
+        )
+    carriage.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[probe_radius, 0, 0], mass=PROBE_MASS,
+        rgba=[0.2, 0.3, 0.9, 1], contype=0, conaffinity=0,
+    )
+    carriage.add_site(name="probe_centre", pos=[0, 0, 0])
+    spec.add_sensor(name="nano43_force", type=mujoco.mjtSensor.mjSENS_FORCE, objtype=mujoco.mjtObj.mjOBJ_SITE, objname="nano43_sensing")
+    spec.add_sensor(name="nano43_torque", type=mujoco.mjtSensor.mjSENS_TORQUE, objtype=mujoco.mjtObj.mjOBJ_SITE, objname="nano43_sensing")
+    model = spec.compile()
+    return Scene(
+        name="minimal_indentation", spec=spec, model=model, phantom=ph, phantom_body="phantom",
+        probe_body="probe", probe_site="probe_centre", probe=SphereProbe(probe_radius),
+        ft_sensors={"nano43": FTMount("nano43", "nano43_force", "nano43_torque", "nano43_sensing")},
+        sites_of_interest=[(0.0, 0.0)],
+        extras={"actuators": ["probe_x", "probe_y", "probe_z"], "top_z": top_z},
+    )

@@ -1,0 +1,100 @@
+"""Helpers shared by the scene builders: load parts, attach them, add world and phantom."""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from ..scene import FTMount
+from ..tissue.spec import PhantomSpec
+from ._paths import model_path
+
+__all__ = ["load_part", "attach_at_site", "add_world", "add_phantom", "add_ati", "set_gravcomp", "quat_from_matrix"]
+
+ALUMINIUM_DENSITY = 2700.0  # kg/m^3, handbook value for base plates and stands
+
+
+def load_part(name: str) -> mujoco.MjSpec:
+    """MjSpec of ``models/<name>/<name>.xml``."""
+    return mujoco.MjSpec.from_file(str(model_path(name)))
+
+
+def attach_at_site(parent: mujoco.MjSpec, site_name: str, child: mujoco.MjSpec, prefix: str) -> None:
+    """Attach ``child``'s world contents at ``site_name`` of ``parent`` with ``prefix``."""
+    parent.attach(child, site=parent.site(site_name), prefix=prefix)
+
+
+def add_world(spec: mujoco.MjSpec, name: str) -> None:
+    """Options (1 ms, implicitfast: the tissue coupling runs at 1 kHz), floor, lights."""
+    spec.modelname = name
+    spec.compiler.autolimits = True
+    spec.option.timestep = 0.001
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    w = spec.worldbody
+    w.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[2, 2, 0.05],
+               rgba=[0.82, 0.82, 0.8, 1], contype=0, conaffinity=1, group=0)
+    w.add_light(name="key", pos=[0.5, -1.0, 2.0], dir=[-0.2, 0.4, -1.0], diffuse=[0.7, 0.7, 0.7])
+    w.add_light(name="fill", pos=[-1.0, 1.0, 2.0], dir=[0.4, -0.4, -1.0], diffuse=[0.3, 0.3, 0.3])
+
+
+def add_ati(spec: mujoco.MjSpec, site_name: str, model: str, prefix: str) -> FTMount:
+    """Attach ``models/ati_<model>`` at ``site_name``; return its :class:`FTMount`."""
+    attach_at_site(spec, site_name, load_part(f"ati_{model}"), prefix)
+    return FTMount(model=model, force_sensor=f"{prefix}force", torque_sensor=f"{prefix}torque",
+                   site=f"{prefix}sensing")
+
+
+def add_phantom(spec: mujoco.MjSpec, mount_site: str, phantom: PhantomSpec,
+                plate_thickness: float, plate_margin: float) -> mujoco.MjsBody:
+    """Base plate on ``mount_site`` and the rigid ``phantom`` body on the plate.
+
+    The plate (aluminium, ``plate_thickness`` [m], ``plate_margin`` [m] wider than the
+    phantom on each side: assumed) is body ``phantom_plate``; body ``phantom`` has its
+    frame at the centre of the undeformed top surface (z up) and a visual-only geom of
+    the undeformed phantom (group 1, no contacts) whose mass is the tissue's
+    (density x volume), so the ATI sensor below reads its weight.
+    """
+    site = spec.site(mount_site)
+    parent = site.parent
+    plate = parent.add_body(name="phantom_plate", pos=list(site.pos), quat=list(site.quat))
+    h = phantom.thickness
+    rho = phantom.matrix_material.density
+    if phantom.shape == "cylinder":
+        r = 0.5 * phantom.diameter
+        plate.add_geom(name="phantom_plate", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                       size=[r + plate_margin, 0.5 * plate_thickness, 0], pos=[0, 0, 0.5 * plate_thickness],
+                       density=ALUMINIUM_DENSITY, rgba=[0.6, 0.6, 0.62, 1], contype=0, conaffinity=1, group=3)
+        body = plate.add_body(name="phantom", pos=[0, 0, plate_thickness + h])
+        body.add_geom(name="phantom_undeformed", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                      size=[r, 0.5 * h, 0], pos=[0, 0, -0.5 * h], mass=rho * math.pi * r * r * h,
+                      rgba=[0.95, 0.85, 0.7, 0.6], contype=0, conaffinity=0, group=1)
+    else:
+        sx, sy = 0.5 * phantom.size_x, 0.5 * phantom.size_y
+        plate.add_geom(name="phantom_plate", type=mujoco.mjtGeom.mjGEOM_BOX,
+                       size=[sx + plate_margin, sy + plate_margin, 0.5 * plate_thickness],
+                       pos=[0, 0, 0.5 * plate_thickness], density=ALUMINIUM_DENSITY,
+                       rgba=[0.6, 0.6, 0.62, 1], contype=0, conaffinity=1, group=3)
+        body = plate.add_body(name="phantom", pos=[0, 0, plate_thickness + h])
+        body.add_geom(name="phantom_undeformed", type=mujoco.mjtGeom.mjGEOM_BOX,
+                      size=[sx, sy, 0.5 * h], pos=[0, 0, -0.5 * h], mass=rho * 4 * sx * sy * h,
+                      rgba=[0.95, 0.8, 0.75, 0.6], contype=0, conaffinity=0, group=1)
+        for k, n in enumerate(phantom.nodules):
+            body.add_geom(name=f"nodule{k}", type=mujoco.mjtGeom.mjGEOM_SPHERE,
+                          size=[0.5 * n.diameter, 0, 0], pos=list(n.centre), mass=0.0,
+                          rgba=[0.8, 0.2, 0.2, 0.8], contype=0, conaffinity=0, group=1)
+    body.add_site(name="phantom_frame", size=[0.002, 0, 0])
+    return body
+
+
+def set_gravcomp(spec: mujoco.MjSpec, body_names: list[str]) -> None:
+    """Gravity compensation on the named bodies (servo-held payloads)."""
+    for n in body_names:
+        spec.body(n).gravcomp = 1.0
+
+
+def quat_from_matrix(r: np.ndarray) -> np.ndarray:
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, np.asarray(r, float).reshape(9))
+    return q

@@ -1,0 +1,175 @@
+"""Seed 000 rig (Otte et al. 2016): PI H-820 hexapod moving a 3D-printed instrument through
+a trocar pivot into a gelatin cylinder (50 x 20 mm) on an ATI Nano43, under an OCT scanner.
+
+World frame: z up, origin on the table top below the phantom centre. Robot coordinates
+(the hexapod base frame) are parallel to the world frame; "forward" (+y) points from the
+hexapod toward the phantom, along the instrument's horizontal projection.
+
+Layout constants are assumed (the paper shows only a photograph); see docs/rigs.md.
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from ..robots.hexapod import HexapodGeometry, HexapodPose, ik, pose_from_transform
+from ..robots.hexapod_mjcf import hexapod_spec
+from ..scene import Scene, register_scene
+from ..tissue.spec import otte2016_phantom
+from ..tissue.types import CapsuleProbe
+from ._common import add_ati, add_phantom, add_world, attach_at_site, load_part, quat_from_matrix, set_gravcomp
+
+__all__ = ["build_oct_indentation", "HexapodRig", "SURFACE_HEIGHT", "INSTRUMENT_TILT_DEG"]
+
+SURFACE_HEIGHT = 0.200  # m, phantom top above the table (assumed)
+PLATE_THICKNESS = 0.005  # m, aluminium base plate under the phantom (assumed)
+HEXAPOD_BASE = (0.0, -0.300, 0.0)  # m, hexapod base frame in the world (assumed)
+INSTRUMENT_TILT_DEG = 45.0  # deg, rod axis from vertical, tip toward +y (assumed)
+INSTRUMENT_LENGTH = 0.120  # m, must match models/instrument_oct
+INSTRUMENT_RADIUS = 0.0015  # m, idem
+TROCAR_DISTANCE = 0.060  # m, trocar pivot from the tip along the rod (assumed)
+OCT_WORKING_DISTANCE = 0.025  # m, scanner frame above the surface (LSM03 ~25 mm: 2H, assumed)
+NANO43_HEIGHT = 0.0115  # m, must match models/ati_nano43
+
+
+def _rod_axis() -> np.ndarray:
+    """Unit vector from the tip toward the proximal end (world)."""
+    t = math.radians(INSTRUMENT_TILT_DEG)
+    return np.array([0.0, -math.sin(t), math.cos(t)])
+
+
+@register_scene("oct_indentation")
+def build_oct_indentation(E_kpa: float = 38.0, geometry: HexapodGeometry | None = None) -> Scene:
+    """Build the seed 000 scene.
+
+    Args:
+        E_kpa: gelatin Young's modulus, one of 18.1, 38.0, 82.7 [kPa] (seed 000).
+        geometry: hexapod geometry (its pivot is replaced by the trocar point).
+    """
+    phantom = otte2016_phantom(E_kpa)
+    spec = mujoco.MjSpec()
+    add_world(spec, "oct_indentation")
+    w = spec.worldbody
+
+    # table and phantom stand (static), Nano43 on the stand, plate + phantom on the Nano43
+    w.add_geom(name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.30, 0.45, 0.01],
+               pos=[0, -0.15, -0.01], rgba=[0.45, 0.4, 0.35, 1], contype=0, conaffinity=1)
+    stand_top = SURFACE_HEIGHT - phantom.thickness - PLATE_THICKNESS - NANO43_HEIGHT
+    stand = w.add_body(name="phantom_stand")
+    stand.add_geom(name="stand", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.03, 0.5 * stand_top, 0],
+                   pos=[0, 0, 0.5 * stand_top], rgba=[0.3, 0.3, 0.32, 1], contype=0, conaffinity=1)
+    stand.add_site(name="nano43_mount", pos=[0, 0, stand_top], size=[0.002, 0, 0])
+    nano43 = add_ati(spec, "nano43_mount", "nano43", "nano43/")
+    add_phantom(spec, "nano43/tool_mount", phantom, PLATE_THICKNESS, plate_margin=0.005)
+
+    # hexapod, pivot at the trocar
+    tip_home = np.array([0.0, 0.0, SURFACE_HEIGHT])
+    axis = _rod_axis()
+    trocar = tip_home + TROCAR_DISTANCE * axis
+    base = np.array(HEXAPOD_BASE)
+    g0 = geometry or HexapodGeometry()
+    top_home = base + np.array([0.0, 0.0, g0.home_height])
+    g = g0.with_pivot(tuple(trocar - top_home))
+    frame = w.add_frame(name="hexapod_base", pos=list(base))
+    spec.attach(hexapod_spec(g), frame=frame, prefix="hexapod/")
+
+    # instrument holder (rigid bracket on the platform, assumed shape) and instrument
+    mount = tip_home + INSTRUMENT_LENGTH * axis - top_home  # platform coordinates
+    holder = spec.body("hexapod/platform").add_body(name="instrument_holder")
+    holder.add_geom(name="holder_bar", type=mujoco.mjtGeom.mjGEOM_BOX,
+                    size=[0.008, 0.5 * mount[1], 0.006], pos=[0, 0.5 * mount[1], 0.006],
+                    density=1240.0, rgba=[0.2, 0.45, 0.8, 1], contype=0, conaffinity=0, group=2)
+    holder.add_geom(name="holder_drop", type=mujoco.mjtGeom.mjGEOM_BOX,
+                    size=[0.008, 0.006, 0.5 * (0.012 - mount[2])],
+                    pos=[0, mount[1], 0.5 * (0.012 + mount[2])],
+                    density=1240.0, rgba=[0.2, 0.45, 0.8, 1], contype=0, conaffinity=0, group=2)
+    # instrument frame: +z along the rod axis toward the holder
+    z = axis
+    x = np.array([1.0, 0.0, 0.0])
+    r_inst = np.column_stack([x, np.cross(z, x), z])
+    holder.add_site(name="instrument_mount", pos=list(mount), quat=list(quat_from_matrix(r_inst)),
+                    size=[0.002, 0, 0])
+    attach_at_site(spec, "instrument_mount", load_part("instrument_oct"), "instrument/")
+    set_gravcomp(spec, ["instrument_holder", "instrument/instrument"])
+
+    # fixed world sites: trocar (pivot at home) and the OCT scanner frame (+z down)
+    w.add_site(name="trocar", pos=list(trocar), size=[0.003, 0, 0], rgba=[1, 0.5, 0, 1])
+    w.add_site(name="oct_frame", pos=[0, 0, SURFACE_HEIGHT + OCT_WORKING_DISTANCE],
+               quat=[0, 1, 0, 0], size=[0.002, 0, 0])
+    scanner = w.add_body(name="oct_scanner", pos=[0, 0, SURFACE_HEIGHT + OCT_WORKING_DISTANCE])
+    scanner.add_geom(name="oct_objective", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.012, 0.02, 0],
+                     pos=[0, 0, 0.02], rgba=[0.15, 0.15, 0.15, 1], contype=0, conaffinity=0, group=2)
+
+    model = spec.compile()
+    rod = model.geom("instrument/rod").size  # the tissue contact uses the geom's own shape
+    probe = CapsuleProbe(float(rod[0]), float(rod[1]))
+    return Scene(
+        name="oct_indentation", spec=spec, model=model, phantom=phantom,
+        phantom_body="phantom", probe_body="instrument/instrument", probe_site="instrument/probe",
+        probe=probe, ft_sensors={"nano43": nano43}, sites_of_interest=[(0.0, 0.0)],
+        extras={
+            "rig": "hexapod",
+            "actuators": [f"hexapod/leg{i}" for i in range(6)],
+            "hexapod_geometry": g,
+            "hexapod_base_body": "hexapod/base",
+            "platform_body": "hexapod/platform",
+            "pivot_site": "hexapod/pivot",
+            "trocar_site": "trocar",
+            "tip_site": "instrument/tip",
+            "oct_frame": "oct_frame",
+            "oct_frame_axes": "+z along the optical axis (down), +x = world +x, +y = world -y",
+        },
+    )
+
+
+class HexapodRig:
+    """Drives the hexapod of a built ``oct_indentation`` scene (stateless about MjData).
+
+    Args:
+        scene: the scene returned by :func:`build_oct_indentation`.
+    """
+
+    def __init__(self, scene: Scene) -> None:
+        m = scene.model
+        self.scene = scene
+        self.geometry: HexapodGeometry = scene.extras["hexapod_geometry"]
+        self.act_ids = np.array([m.actuator(n).id for n in scene.extras["actuators"]])
+        self.platform_id = m.body(scene.extras["platform_body"]).id
+        self.base_id = m.body(scene.extras["hexapod_base_body"]).id
+        self.tip_id = m.site(scene.extras["tip_site"]).id
+        self.l0 = self.geometry.home_leg_length
+
+    def ctrl_for(self, pose: HexapodPose) -> np.ndarray:
+        """Strut commands (6,) [m] for ``pose`` (raises WorkspaceError outside the workspace)."""
+        return ik(pose, self.geometry) - self.l0
+
+    def set_pose(self, data: mujoco.MjData, pose: HexapodPose) -> None:
+        """Write the strut commands of ``pose`` into ``data.ctrl``."""
+        data.ctrl[self.act_ids] = self.ctrl_for(pose)
+
+    def move(self, data: mujoco.MjData, pose: HexapodPose, duration: float = 0.2,
+             settle: float = 0.1) -> None:
+        """Ramp the commands linearly to ``pose`` over ``duration`` [s], then hold ``settle`` [s]."""
+        m = self.scene.model
+        c0 = data.ctrl[self.act_ids].copy()
+        c1 = self.ctrl_for(pose)
+        n = max(1, int(round(duration / m.opt.timestep)))
+        for k in range(1, n + 1):
+            data.ctrl[self.act_ids] = c0 + (c1 - c0) * (k / n)
+            mujoco.mj_step(m, data)
+        for _ in range(int(round(settle / m.opt.timestep))):
+            mujoco.mj_step(m, data)
+
+    def measured_pose(self, data: mujoco.MjData) -> HexapodPose:
+        """Platform pose measured in the simulation (PI convention)."""
+        rb = data.xmat[self.base_id].reshape(3, 3)
+        p = rb.T @ (data.xpos[self.platform_id] - data.xpos[self.base_id])
+        r = rb.T @ data.xmat[self.platform_id].reshape(3, 3)
+        return pose_from_transform(p, r, self.geometry)
+
+    def tip_position(self, data: mujoco.MjData) -> np.ndarray:
+        """True instrument tip position in the world [m]."""
+        return data.site_xpos[self.tip_id].copy()

@@ -1,0 +1,98 @@
+"""Seed 001 rig (Konstantinova et al. 2017): Fanuc M-6iB with an ATI Nano17 and an 8 mm
+spherical indenter over a silicone phantom with two nodules, on a table.
+
+World frame: z up, origin at the arm's base (floor level); the arm base frame is the world
+frame, so :class:`palpsim.robots.arm.ArmKinematics` poses are world poses here. Layout
+constants are assumed (the paper gives none); see docs/rigs.md.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from ..robots.arm import ArmKinematics
+from ..scene import Scene, register_scene
+from ..tissue.spec import PhantomSpec, konstantinova2017_phantom
+from ..tissue.types import SphereProbe
+from ._common import add_ati, add_phantom, add_world, attach_at_site, load_part
+
+__all__ = ["build_robotic_palpation", "TABLE_HEIGHT", "PHANTOM_XY", "TCP_IN_TOOL0", "PROBE_DOWN", "arm_kinematics"]
+
+TABLE_HEIGHT = 0.300  # m, table top above the floor (assumed)
+PHANTOM_XY = (0.700, 0.0)  # m, phantom centre in the arm base frame (assumed)
+PLATE_THICKNESS = 0.005  # m, aluminium base plate (assumed)
+MINI40_HEIGHT = 0.0122  # m, must match models/ati_mini40
+NANO17_HEIGHT = 0.0145  # m, must match models/ati_nano17
+PROBE_CENTRE = 0.0300  # m, sphere centre from the probe mounting face (models/probe_sphere8mm)
+TCP_IN_TOOL0 = np.array([0.0, 0.0, NANO17_HEIGHT + PROBE_CENTRE])  # m, sphere centre in tool0
+PROBE_DOWN = np.diag([1.0, -1.0, -1.0])  # tool0 orientation with the probe pointing down (-z)
+HOVER = 0.010  # m, sphere bottom above the surface at the home configuration
+ARM_JOINTS = [f"joint_{i}" for i in range(1, 7)]
+
+
+def arm_kinematics() -> ArmKinematics:
+    """Kinematics of the scene's arm with the TCP at the indenter centre."""
+    return ArmKinematics(tcp_position=TCP_IN_TOOL0)
+
+
+@register_scene("robotic_palpation")
+def build_robotic_palpation(phantom: PhantomSpec | None = None, mini40: bool = True) -> Scene:
+    """Build the seed 001 scene.
+
+    Args:
+        phantom: silicone phantom (default :func:`konstantinova2017_phantom`).
+        mini40: put an ATI Mini40 under the phantom's base plate (as in the human study).
+    """
+    phantom = phantom or konstantinova2017_phantom()
+    spec = mujoco.MjSpec()
+    add_world(spec, "robotic_palpation")
+    w = spec.worldbody
+
+    table = w.add_body(name="table", pos=[PHANTOM_XY[0], PHANTOM_XY[1], 0])
+    table.add_geom(name="table_top", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.25, 0.35, 0.015],
+                   pos=[0, 0, TABLE_HEIGHT - 0.015], rgba=[0.45, 0.4, 0.35, 1], contype=0, conaffinity=1)
+    for k, (sx, sy) in enumerate([(1, 1), (1, -1), (-1, 1), (-1, -1)]):
+        table.add_geom(name=f"table_leg{k}", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.02, 0.02, 0.5 * (TABLE_HEIGHT - 0.03)],
+                       pos=[0.22 * sx, 0.32 * sy, 0.5 * (TABLE_HEIGHT - 0.03)], rgba=[0.3, 0.3, 0.3, 1],
+                       contype=0, conaffinity=1)
+    table.add_site(name="phantom_mount", pos=[0, 0, TABLE_HEIGHT], size=[0.002, 0, 0])
+    ft = {}
+    if mini40:
+        ft["mini40"] = add_ati(spec, "phantom_mount", "mini40", "mini40/")
+        add_phantom(spec, "mini40/tool_mount", phantom, PLATE_THICKNESS, plate_margin=0.005)
+    else:
+        add_phantom(spec, "phantom_mount", phantom, PLATE_THICKNESS, plate_margin=0.005)
+
+    arm_frame = w.add_frame(name="arm_base", pos=[0, 0, 0])
+    spec.attach(load_part("arm_m6ib"), frame=arm_frame, prefix="arm/")
+    ft["nano17"] = add_ati(spec, "arm/tool0", "nano17", "nano17/")
+    attach_at_site(spec, "nano17/tool_mount", load_part("probe_sphere8mm"), "probe/")
+    for n in ("nano17/sensor", "probe/probe"):
+        spec.body(n).gravcomp = 1.0  # the arm's servo holds its payload
+
+    # home: indenter 10 mm above the phantom centre, pointing down
+    kin = arm_kinematics()
+    top = TABLE_HEIGHT + (MINI40_HEIGHT if mini40 else 0.0) + PLATE_THICKNESS + phantom.thickness
+    target = np.array([PHANTOM_XY[0], PHANTOM_XY[1], top + 0.004 + HOVER])
+    q_home = kin.ik(target, PROBE_DOWN, np.array([0.0, 0.3, -0.5, 0.0, -1.3, 0.0])).q
+    spec.add_key(name="home", qpos=list(q_home), ctrl=list(q_home))
+
+    model = spec.compile()
+    return Scene(
+        name="robotic_palpation", spec=spec, model=model, phantom=phantom,
+        phantom_body="phantom", probe_body="probe/probe", probe_site="probe/tip_centre",
+        probe=SphereProbe(float(model.geom("probe/sphere").size[0])), ft_sensors=ft,
+        sites_of_interest=[(n.x, n.y) for n in phantom.nodules] or [(0.0, 0.0)],
+        extras={
+            "rig": "arm",
+            "actuators": [f"arm/{j}" for j in ARM_JOINTS],
+            "joints": [f"arm/{j}" for j in ARM_JOINTS],
+            "tool0_site": "arm/tool0",
+            "tcp_in_tool0": TCP_IN_TOOL0.copy(),
+            "arm_base_pos": (0.0, 0.0, 0.0),
+            "home_key": "home",
+            "home_q": q_home.copy(),
+            "phantom_top": (PHANTOM_XY[0], PHANTOM_XY[1], top),
+        },
+    )

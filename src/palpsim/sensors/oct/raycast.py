@@ -1,0 +1,299 @@
+"""Ray casting for the OCT beam: the deformed tissue surface mesh and MuJoCo rigid geoms.
+
+Tissue surface: triangles are binned into a uniform 2D grid over the mesh's x-y
+extent (the phantom's top surface is close to a height field, but any mesh works);
+each ray visits the cells its x-y projection crosses inside the mesh's z slab and
+runs Möller–Trumbore on their triangles (numba, one pass per ray, no Python loop).
+
+Rigid geoms: ``mujoco.mj_multiRay`` casts rays from one point, while a telecentric
+scan has parallel rays; we cast from a virtual point ``VIRTUAL_DISTANCE`` behind the
+scan plane, so ray angles are below (field / distance) = 1e-4 rad, i.e. < 0.3 µm of
+lateral error over the 3.5 mm depth. Hits behind the objective (unphysical for the
+virtual origin) are re-cast one by one with ``mj_ray`` from the objective plane.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+__all__ = ["SurfaceMesh", "SurfaceHits", "RigidHits", "cast_surface", "cast_rigid", "vertex_normals", "plane_mesh"]
+
+# [m] distance of the virtual ray origin behind the scan plane (assumed: far enough for
+# parallel rays to within 1e-4 rad over a 10 mm field, small enough for double precision).
+VIRTUAL_DISTANCE = 100.0
+
+
+def vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Area-weighted unit vertex normals (counter-clockwise triangles -> outward) [-]."""
+    v = np.asarray(vertices, dtype=float)
+    t = np.asarray(triangles, dtype=np.int64)
+    fn = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
+    n = np.zeros_like(v)
+    for c in range(3):
+        np.add.at(n, t[:, c], fn)
+    ln = np.linalg.norm(n, axis=1, keepdims=True)
+    return n / np.where(ln > 0, ln, 1.0)
+
+
+def plane_mesh(half_size: float, n: int, height=0.0, normal=(0.0, 0.0, 1.0)) -> tuple[np.ndarray, np.ndarray]:
+    """Triangulated square plane through (0, 0, height) with the given normal.
+
+    Returns (vertices (N,3) [m], triangles (M,3)), counter-clockwise seen from the
+    normal side. The grid is (n+1)² vertices over [-half_size, half_size]² in x-y.
+    """
+    nz = np.asarray(normal, dtype=float)
+    nz = nz / np.linalg.norm(nz)
+    g = np.linspace(-half_size, half_size, n + 1)
+    x, y = np.meshgrid(g, g, indexing="xy")
+    z = height - (nz[0] * x + nz[1] * y) / nz[2]
+    v = np.stack([x.ravel(), y.ravel(), z.ravel()], axis=1)
+    idx = np.arange((n + 1) ** 2).reshape(n + 1, n + 1)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
+    tris = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+    return v, tris
+
+
+@njit(cache=True)
+def _bin_triangles(v, t, x0, y0, cell, ncx, ncy):
+    m = t.shape[0]
+    counts = np.zeros(ncx * ncy + 1, dtype=np.int64)
+    lo = np.empty((m, 4), dtype=np.int64)
+    for f in range(m):
+        xmin = min(v[t[f, 0], 0], v[t[f, 1], 0], v[t[f, 2], 0])
+        xmax = max(v[t[f, 0], 0], v[t[f, 1], 0], v[t[f, 2], 0])
+        ymin = min(v[t[f, 0], 1], v[t[f, 1], 1], v[t[f, 2], 1])
+        ymax = max(v[t[f, 0], 1], v[t[f, 1], 1], v[t[f, 2], 1])
+        i0 = max(0, min(ncx - 1, int((xmin - x0) / cell)))
+        i1 = max(0, min(ncx - 1, int((xmax - x0) / cell)))
+        j0 = max(0, min(ncy - 1, int((ymin - y0) / cell)))
+        j1 = max(0, min(ncy - 1, int((ymax - y0) / cell)))
+        lo[f, 0], lo[f, 1], lo[f, 2], lo[f, 3] = i0, i1, j0, j1
+        for j in range(j0, j1 + 1):
+            for i in range(i0, i1 + 1):
+                counts[j * ncx + i + 1] += 1
+    start = np.cumsum(counts)
+    fill = start[:-1].copy()
+    items = np.empty(start[-1], dtype=np.int64)
+    for f in range(m):
+        for j in range(lo[f, 2], lo[f, 3] + 1):
+            for i in range(lo[f, 0], lo[f, 1] + 1):
+                c = j * ncx + i
+                items[fill[c]] = f
+                fill[c] += 1
+    return start, items
+
+
+@dataclass
+class SurfaceMesh:
+    """A triangle mesh prepared for ray casting (all in one frame, e.g. the phantom frame).
+
+    Attributes:
+        vertices: (N,3) [m]. triangles: (M,3). normals: (N,3) unit vertex normals.
+        reference: (N,3) undeformed vertex positions [m] (material coordinates) or None.
+    """
+
+    vertices: np.ndarray
+    triangles: np.ndarray
+    normals: np.ndarray
+    reference: np.ndarray | None
+    x0: float
+    y0: float
+    cell: float
+    ncx: int
+    ncy: int
+    zmin: float
+    zmax: float
+    cell_start: np.ndarray
+    cell_items: np.ndarray
+
+    @classmethod
+    def build(cls, vertices, triangles, normals=None, reference=None, cell=None) -> "SurfaceMesh":
+        """Bin the triangles; ``cell`` [m] defaults to twice the mean x-y triangle size."""
+        v = np.ascontiguousarray(vertices, dtype=np.float64)
+        t = np.ascontiguousarray(triangles, dtype=np.int64)
+        n = vertex_normals(v, t) if normals is None else np.ascontiguousarray(normals, dtype=np.float64)
+        lo, hi = v.min(axis=0), v.max(axis=0)
+        if cell is None:
+            area = max((hi[0] - lo[0]) * (hi[1] - lo[1]), 1e-18)
+            cell = 2.0 * np.sqrt(2.0 * area / max(len(t), 1))
+        ncx = max(1, min(4096, int(np.ceil((hi[0] - lo[0]) / cell)) + 1))
+        ncy = max(1, min(4096, int(np.ceil((hi[1] - lo[1]) / cell)) + 1))
+        cell = max(cell, (hi[0] - lo[0]) / max(ncx - 1, 1), (hi[1] - lo[1]) / max(ncy - 1, 1), 1e-12)
+        start, items = _bin_triangles(v, t, lo[0], lo[1], cell, ncx, ncy)
+        ref = None if reference is None else np.ascontiguousarray(reference, dtype=np.float64)
+        return cls(v, t, n, ref, float(lo[0]), float(lo[1]), float(cell), ncx, ncy, float(lo[2]), float(hi[2]), start, items)
+
+
+@dataclass
+class SurfaceHits:
+    """First intersections of rays with a mesh.
+
+    Attributes:
+        t: (R,) ray parameter of the hit [m] (unit directions), inf where missed.
+        triangle: (R,) triangle index, -1 where missed.
+        bary: (R,2) barycentric (u, v) of the hit in its triangle.
+        normal: (R,3) interpolated unit vertex normal, oriented against the ray.
+        point: (R,3) hit position [m].
+    """
+
+    t: np.ndarray
+    triangle: np.ndarray
+    bary: np.ndarray
+    normal: np.ndarray
+    point: np.ndarray
+
+
+@njit(cache=True)
+def _cast(o, d, v, t, vn, x0, y0, cell, ncx, ncy, zmin, zmax, start, items, t_out, f_out, b_out):
+    eps = 1e-12
+    for r in range(o.shape[0]):
+        ox, oy, oz = o[r, 0], o[r, 1], o[r, 2]
+        dx, dy, dz = d[r, 0], d[r, 1], d[r, 2]
+        if abs(dz) > eps:
+            ta = (zmax + 1e-9 - oz) / dz
+            tb = (zmin - 1e-9 - oz) / dz
+            t0, t1 = min(ta, tb), max(ta, tb)
+        else:
+            if oz < zmin - 1e-9 or oz > zmax + 1e-9:
+                t_out[r] = np.inf
+                f_out[r] = -1
+                continue
+            t0, t1 = 0.0, 1e3
+        t0 = max(t0, 0.0)
+        if t1 < t0:
+            t_out[r] = np.inf
+            f_out[r] = -1
+            continue
+        xa, xb = ox + t0 * dx, ox + t1 * dx
+        ya, yb = oy + t0 * dy, oy + t1 * dy
+        i0 = int(np.floor((min(xa, xb) - x0) / cell))
+        i1 = int(np.floor((max(xa, xb) - x0) / cell))
+        j0 = int(np.floor((min(ya, yb) - y0) / cell))
+        j1 = int(np.floor((max(ya, yb) - y0) / cell))
+        i0, j0 = max(i0, 0), max(j0, 0)
+        i1, j1 = min(i1, ncx - 1), min(j1, ncy - 1)
+        best = np.inf
+        bf = -1
+        bu = 0.0
+        bv = 0.0
+        for j in range(j0, j1 + 1):
+            for i in range(i0, i1 + 1):
+                c = j * ncx + i
+                for q in range(start[c], start[c + 1]):
+                    f = items[q]
+                    a0, a1, a2 = t[f, 0], t[f, 1], t[f, 2]
+                    e1x = v[a1, 0] - v[a0, 0]
+                    e1y = v[a1, 1] - v[a0, 1]
+                    e1z = v[a1, 2] - v[a0, 2]
+                    e2x = v[a2, 0] - v[a0, 0]
+                    e2y = v[a2, 1] - v[a0, 1]
+                    e2z = v[a2, 2] - v[a0, 2]
+                    px = dy * e2z - dz * e2y
+                    py = dz * e2x - dx * e2z
+                    pz = dx * e2y - dy * e2x
+                    det = e1x * px + e1y * py + e1z * pz
+                    if abs(det) < 1e-30:
+                        continue
+                    inv = 1.0 / det
+                    sx, sy, sz = ox - v[a0, 0], oy - v[a0, 1], oz - v[a0, 2]
+                    u = (sx * px + sy * py + sz * pz) * inv
+                    if u < -1e-12 or u > 1.0 + 1e-12:
+                        continue
+                    qx = sy * e1z - sz * e1y
+                    qy = sz * e1x - sx * e1z
+                    qz = sx * e1y - sy * e1x
+                    w = (dx * qx + dy * qy + dz * qz) * inv
+                    if w < -1e-12 or u + w > 1.0 + 1e-12:
+                        continue
+                    tt = (e2x * qx + e2y * qy + e2z * qz) * inv
+                    if tt >= 0.0 and tt < best:
+                        best, bf, bu, bv = tt, f, u, w
+        t_out[r] = best
+        f_out[r] = bf
+        b_out[r, 0] = bu
+        b_out[r, 1] = bv
+
+
+def cast_surface(mesh: SurfaceMesh, origins: np.ndarray, directions: np.ndarray) -> SurfaceHits:
+    """First hit of each ray ``origins[r] + t·directions[r]`` (unit) with ``mesh``."""
+    o = np.ascontiguousarray(origins, dtype=np.float64)
+    d = np.ascontiguousarray(np.broadcast_to(directions, o.shape), dtype=np.float64)
+    R = o.shape[0]
+    t_out = np.empty(R)
+    f_out = np.empty(R, dtype=np.int64)
+    b_out = np.zeros((R, 2))
+    _cast(o, d, mesh.vertices, mesh.triangles, mesh.normals, mesh.x0, mesh.y0, mesh.cell, mesh.ncx, mesh.ncy,
+          mesh.zmin, mesh.zmax, mesh.cell_start, mesh.cell_items, t_out, f_out, b_out)
+    hit = f_out >= 0
+    normal = np.zeros((R, 3))
+    point = np.full((R, 3), np.nan)
+    if hit.any():
+        tri = mesh.triangles[f_out[hit]]
+        u, w = b_out[hit, 0:1], b_out[hit, 1:2]
+        n = (1 - u - w) * mesh.normals[tri[:, 0]] + u * mesh.normals[tri[:, 1]] + w * mesh.normals[tri[:, 2]]
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        flip = np.sum(n * d[hit], axis=1) > 0
+        n[flip] *= -1.0
+        normal[hit] = n
+        point[hit] = o[hit] + t_out[hit, None] * d[hit]
+    return SurfaceHits(t_out, f_out, b_out, normal, point)
+
+
+@dataclass
+class RigidHits:
+    """First hits of rays with MuJoCo geoms.
+
+    Attributes:
+        dist: (R,) distance from the ray origin (the objective plane) [m], inf where none.
+        geom: (R,) geom id, -1 where none.
+        normal: (R,3) surface normal at the hit (world frame).
+    """
+
+    dist: np.ndarray
+    geom: np.ndarray
+    normal: np.ndarray
+
+
+def cast_rigid(model, data, origins: np.ndarray, direction: np.ndarray, max_dist: float,
+               geom_groups=(0, 1, 2, 3, 4, 5), exclude_body: int = -1) -> RigidHits:
+    """Cast parallel rays (common unit ``direction``, world frame) against MuJoCo geoms.
+
+    Args:
+        origins: (R,3) ray starts on the objective plane [m], world frame.
+        max_dist: ignore hits farther than this from the origins [m].
+        geom_groups: geom groups the rays see.
+        exclude_body: body id whose geoms are ignored (-1: none).
+    """
+    import mujoco
+
+    o = np.ascontiguousarray(origins, dtype=np.float64)
+    d = np.asarray(direction, dtype=np.float64) / np.linalg.norm(direction)
+    R = o.shape[0]
+    group = np.zeros(6, dtype=np.uint8)
+    group[list(geom_groups)] = 1
+    virtual = o.mean(axis=0) - VIRTUAL_DISTANCE * d
+    vec = o - virtual
+    lead = np.linalg.norm(vec, axis=1)  # distance virtual point -> objective plane
+    vec = vec / lead[:, None]
+    geomid = np.full(R, -1, dtype=np.int32)
+    dist = np.full(R, -1.0)
+    normal = np.zeros((R, 3))
+    mujoco.mj_multiRay(model, data, virtual, vec.ravel(), group, 1, int(exclude_body), geomid, dist,
+                       normal.ravel(), R, float(VIRTUAL_DISTANCE * 2 + max_dist))
+    dist_obj = np.where(geomid >= 0, dist - lead, np.inf)
+    behind = (geomid >= 0) & (dist_obj < 0.0)
+    if behind.any():
+        gid = np.zeros(1, dtype=np.int32)
+        nrm = np.zeros(3)
+        for r in np.flatnonzero(behind):
+            x = mujoco.mj_ray(model, data, o[r], d, group, 1, int(exclude_body), gid, nrm)
+            geomid[r] = gid[0] if x >= 0 else -1
+            dist_obj[r] = x if x >= 0 else np.inf
+            normal[r] = nrm
+    far = dist_obj > max_dist
+    geomid[far] = -1
+    dist_obj[far] = np.inf
+    return RigidHits(dist_obj, geomid.astype(np.int64), normal)

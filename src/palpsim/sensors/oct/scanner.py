@@ -1,0 +1,404 @@
+"""OCT scanner: takes a volume of the current simulation state on demand.
+
+Inputs are plain (mesh arrays, a displacement callable, an optional MjModel/MjData),
+so the scanner works with any tissue model; :func:`tissue_from_surface_state` adapts
+the phantom's :class:`~palpsim.tissue.types.SurfaceState`.
+
+Per A-scan (telecentric, parallel rays along −z of the scan frame):
+1. rays from the objective plane hit the tissue surface mesh (phantom frame) and the
+   MuJoCo rigid geoms (world frame); the first hit decides what is seen;
+2. at the tissue surface: Fresnel reflection R(θ) coupled back by the Gaussian-mode
+   overlap (specular peak), two-way transmission (1 − R)², Snell refraction of the
+   ray, focal shift n·(s_f − s_surf);
+3. along the refracted ray, material coordinates X (X = x − u(X), fixed point on
+   ``displacement_samples`` points per A-scan, linear in between) select the region
+   (matrix or nodule) and the speckle value;
+4. the kernel (:mod:`.synth`) sums the complex field and writes intensity, then dB.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time as _time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ...errors import ConfigError
+from . import optics
+from .config import GELATIN_TIO2, OCTConfig, OpticalMaterial, SphereRegion
+from .raycast import SurfaceMesh, cast_rigid, cast_surface
+from .speckle import ScattererField, gaussian_table
+from .synth import synthesize, to_db, to_uint8
+
+__all__ = ["TissueInput", "GroundTruth", "OCTVolume", "OCTScanner", "tissue_from_surface_state", "pose_matrix"]
+
+Displacement = Callable[[np.ndarray], np.ndarray]
+
+
+def pose_matrix(position=(0.0, 0.0, 0.0), rotation=None) -> np.ndarray:
+    """4×4 homogeneous pose from a position [m] and a 3×3 rotation (identity if None)."""
+    T = np.eye(4)
+    T[:3, 3] = np.asarray(position, dtype=float)
+    if rotation is not None:
+        T[:3, :3] = np.asarray(rotation, dtype=float).reshape(3, 3)
+    return T
+
+
+@dataclass
+class TissueInput:
+    """The tissue as the scanner sees it.
+
+    Attributes:
+        vertices: (N,3) deformed surface vertices [m], phantom frame.
+        triangles: (M,3) vertex indices (counter-clockwise seen from outside).
+        pose: 4×4 phantom frame -> world.
+        displacement: u(X) (n,3) -> (n,3) [m], reference (material) point -> displacement,
+            phantom frame; None: undeformed below the surface.
+        normals: (N,3) outward vertex normals or None (computed).
+        reference: (N,3) undeformed vertex positions [m] or None (= vertices).
+        matrix: optical material of the bulk.
+        regions: spherical regions (nodules) in the reference phantom frame.
+    """
+
+    vertices: np.ndarray
+    triangles: np.ndarray
+    pose: np.ndarray = field(default_factory=lambda: np.eye(4))
+    displacement: Displacement | None = None
+    normals: np.ndarray | None = None
+    reference: np.ndarray | None = None
+    matrix: OpticalMaterial = GELATIN_TIO2
+    regions: tuple[SphereRegion, ...] = ()
+
+    def mesh(self) -> SurfaceMesh:
+        return SurfaceMesh.build(self.vertices, self.triangles, self.normals, self.reference)
+
+
+def tissue_from_surface_state(state, pose=None, displacement: Displacement | None = None,
+                              matrix: OpticalMaterial = GELATIN_TIO2, regions=()) -> TissueInput:
+    """Adapt a :class:`palpsim.tissue.types.SurfaceState` (phantom frame)."""
+    return TissueInput(state.vertices, state.triangles, np.eye(4) if pose is None else np.asarray(pose, float),
+                       displacement, state.normals, state.reference, matrix, tuple(regions))
+
+
+@dataclass
+class GroundTruth:
+    """What the volume shows, from the geometry (arrays ``[y, x]`` like the volume).
+
+    Attributes:
+        surface_depth_px: (ny,nx) tissue surface along each beam, in depth pixels
+            (optical path / ``axial_opl_per_px``; = geometric depth, the beam is in air
+            above the surface); NaN where the beam misses the tissue.
+        surface_depth_m: (ny,nx) geometric distance of the surface below the top plane [m].
+        surface_point: (ny,nx,3) surface point, scan frame [m].
+        surface_normal: (ny,nx,3) unit surface normal, scan frame, towards the objective.
+        instrument_mask: (ny,nx) True where a rigid geom is the first thing the beam hits
+            (above the tissue): the instrument and its shadow.
+        rigid_depth_px: (ny,nx) optical depth of the first rigid hit [px], NaN where none.
+        rigid_geom: (ny,nx) MuJoCo geom id of that hit, -1 where none.
+    """
+
+    surface_depth_px: np.ndarray
+    surface_depth_m: np.ndarray
+    surface_point: np.ndarray
+    surface_normal: np.ndarray
+    instrument_mask: np.ndarray
+    rigid_depth_px: np.ndarray
+    rigid_geom: np.ndarray
+
+
+@dataclass
+class OCTVolume:
+    """One volume: data ``[y, x, depth]``, metadata (JSON-able) and ground truth."""
+
+    data: np.ndarray
+    metadata: dict
+    truth: GroundTruth
+
+    @property
+    def voxel_size(self) -> tuple[float, float, float]:
+        """(y, x, depth) voxel size [m] (depth as displayed)."""
+        return tuple(self.metadata["voxel_size_m"])
+
+    def intensity(self) -> np.ndarray:
+        """Linear intensity re a perfect reflector (float64) from dB or 8-bit data."""
+        if self.data.dtype == np.uint8:
+            lo, rng = self.metadata["uint8_floor_db"], self.metadata["dynamic_range_db"]
+            return 10.0 ** ((lo + self.data.astype(float) * rng / 255.0) / 10.0)
+        return 10.0 ** (self.data.astype(np.float64) / 10.0)
+
+
+def _available_bytes() -> int | None:
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+class OCTScanner:
+    """A Telesto-class SD-OCT scanner.
+
+    Args:
+        config: scanner configuration.
+        rng: ``numpy.random.Generator`` or an int seed. The scatterer fields (speckle) are
+            drawn once here; each volume draws its noise from the same generator, so the
+            same seed and the same sequence of states give identical volumes.
+    """
+
+    def __init__(self, config: OCTConfig | None = None, rng: np.random.Generator | int = 0):
+        self.config = config or OCTConfig()
+        avail = _available_bytes()
+        need = self.config.working_bytes()
+        if avail is not None and need > avail:
+            raise ConfigError("oct.n_x*n_y*n_z", (self.config.n_x, self.config.n_y, self.config.n_z),
+                              f"a pattern whose {need / 2**20:.0f} MiB fit the {avail / 2**20:.0f} MiB of free memory")
+        self.rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+        c = self.config
+        lat = c.lateral_resolution
+        self._tissue_field = ScattererField(self.rng, (lat, lat, c.axial_resolution_air))
+        self._rigid_field = ScattererField(self.rng, (lat, lat, c.axial_resolution_air / c.rigid_group_index),
+                                           table=self._tissue_field.table)
+        self._noise_table = gaussian_table(self.rng)
+        self.n_scans = 0
+
+    # ---- geometry --------------------------------------------------------------
+    def scan_pose(self, model=None, data=None, scan_pose=None, tool_pose=None) -> np.ndarray:
+        """4×4 world pose of the scan frame for the configured placement."""
+        c = self.config
+        if scan_pose is not None:
+            return np.asarray(scan_pose, dtype=float)
+        off = c.frame_offset_matrix()
+        if c.placement == "world":
+            return off
+        if tool_pose is None:
+            if model is None or data is None:
+                raise ConfigError("oct.placement", c.placement, "'world', or pass tool_pose or (model, data) with the tool site")
+            import mujoco
+
+            sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, c.tool_site)
+            if sid < 0:
+                names = [model.site(i).name for i in range(model.nsite)]
+                raise ConfigError("oct.tool_site", c.tool_site, f"one of {names}")
+            tool_pose = pose_matrix(data.site_xpos[sid], data.site_xmat[sid])
+        tool_pose = np.asarray(tool_pose, dtype=float)
+        if c.placement == "tool":
+            return tool_pose @ off
+        return pose_matrix(tool_pose[:3, 3]) @ off
+
+    def ray_grid(self) -> np.ndarray:
+        """(ny*nx, 3) A-scan origins on the top plane, scan frame [m] (row-major [y, x])."""
+        c = self.config
+        px, py = c.pitch
+        x = (np.arange(c.n_x) - 0.5 * (c.n_x - 1)) * px
+        y = (np.arange(c.n_y) - 0.5 * (c.n_y - 1)) * py
+        X, Y = np.meshgrid(x, y, indexing="xy")
+        return np.stack([X.ravel(), Y.ravel(), np.zeros(X.size)], axis=1)
+
+    # ---- acquisition -----------------------------------------------------------
+    def scan(self, tissue: TissueInput | None = None, model=None, data=None, *, scan_pose=None,
+             tool_pose=None, time: float = 0.0, rng: np.random.Generator | None = None) -> OCTVolume:
+        """Acquire one volume of the current state.
+
+        Args:
+            tissue: the tissue surface and optics (None: no tissue).
+            model, data: MuJoCo model/data for rigid geoms (and the tool site).
+            scan_pose: 4×4 world pose of the scan frame, overriding the placement.
+            tool_pose: 4×4 world pose of the instrument tip for the "tool" placements.
+            time: simulation time stamp [s].
+            rng: noise generator for this volume (default: the scanner's).
+        """
+        c = self.config
+        t_wall = _time.perf_counter()
+        T_scan = self.scan_pose(model, data, scan_pose, tool_pose)
+        Rs, ts = T_scan[:3, :3], T_scan[:3, 3]
+        na, nz = c.n_ascans, c.n_z
+        dz = c.axial_opl_per_px
+        lead = max(c.working_distance_mm * 1e-3 - c.focus_opl, 1e-3)
+        o_top = self.ray_grid() @ Rs.T + ts
+        d_w = -Rs[:, 2]
+        o_obj = o_top - lead * d_w
+        zr_air = c.rayleigh_range_air
+        s_f = c.focus_opl
+        rolloff_per_m = c.rolloff_db_per_mm * 1e3
+
+        # tissue surface
+        s_surf = np.full(na, np.inf)
+        spec_amp = np.zeros(na)
+        spec_phase = np.zeros(na)
+        trans2 = np.ones(na)
+        dfocus = np.zeros(na)
+        J = c.displacement_samples
+        Xc = np.zeros((na, J, 3))
+        surf_pt = np.full((na, 3), np.nan)
+        surf_n = np.full((na, 3), np.nan)
+        materials = [GELATIN_TIO2 if tissue is None else tissue.matrix]
+        nod_c = np.zeros((0, 3))
+        nod_r2 = np.zeros(0)
+        nod_m = np.zeros(0, dtype=np.int64)
+        if tissue is not None:
+            mat = tissue.matrix
+            n_ph = mat.phase_index if c.refraction else 1.0
+            for reg in tissue.regions:
+                if reg.material not in materials:
+                    materials.append(reg.material)
+            nod_c = np.array([r.centre for r in tissue.regions], dtype=float).reshape(-1, 3)
+            nod_r2 = np.array([r.radius**2 for r in tissue.regions], dtype=float)
+            nod_m = np.array([materials.index(r.material) for r in tissue.regions], dtype=np.int64)
+            P = np.linalg.inv(np.asarray(tissue.pose, dtype=float))
+            Rp, tp = P[:3, :3], P[:3, 3]
+            mesh = tissue.mesh()
+            o_p = o_obj @ Rp.T + tp
+            d_p = Rp @ d_w
+            hits = cast_surface(mesh, o_p, d_p)
+            hit = np.isfinite(hits.t)
+            s_m = hits.t - lead
+            s_surf[hit] = s_m[hit] / dz
+            n_hit = hits.normal[hit]
+            cos_i = np.clip(-(n_hit @ d_p), 0.0, 1.0)
+            R_F = optics.fresnel_reflectance(cos_i, 1.0, mat.phase_index)
+            trans2[hit] = (1.0 - R_F) ** 2
+            eta = optics.specular_coupling(np.arccos(cos_i), c.numerical_aperture)
+            h = optics.confocal_function(s_m[hit], s_f, zr_air)
+            roll = optics.rolloff_factor(np.maximum(s_m[hit], 0.0), rolloff_per_m)
+            spec_amp[hit] = np.sqrt(R_F * eta * h * roll)
+            spec_phase[hit] = np.mod(4.0 * np.pi / c.wavelength * s_m[hit], 2.0 * np.pi)
+            dfocus[hit] = n_ph * (s_f - s_m[hit])
+            d_t = optics.refract(np.broadcast_to(d_p, n_hit.shape), n_hit, 1.0, mat.phase_index) if c.refraction \
+                else np.broadcast_to(d_p, n_hit.shape)
+            p_max = c.imaging_depth_opl / min(m.group_index for m in materials) + dz
+            dpc = p_max / (J - 1)
+            x_hit = hits.point[hit]
+            pj = np.arange(J) * dpc
+            xs = x_hit[:, None, :] + pj[None, :, None] * d_t[:, None, :]
+            Xc[hit] = self._material_coords(xs, x_hit, hits, hit, mesh, tissue.displacement)
+            surf_pt[hit] = (hits.point[hit] - tp) @ Rp  # back to world
+            surf_n[hit] = n_hit @ Rp
+        else:
+            dpc = 1.0
+        inv_dpc = 1.0 / dpc
+
+        # rigid geoms
+        s_rig = np.full(na, np.inf)
+        rig_amp = np.zeros(na)
+        rig_X0 = np.zeros((na, 3))
+        rig_d = np.zeros((na, 3))
+        rig_in_tissue = np.zeros(na, dtype=np.bool_)
+        rig_geom = np.full(na, -1, dtype=np.int64)
+        if model is not None and data is not None:
+            import mujoco
+
+            excl = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, c.exclude_body) if c.exclude_body else -1
+            rh = cast_rigid(model, data, o_obj, d_w, lead + c.imaging_depth_opl, c.geom_groups, excl)
+            rhit = rh.geom >= 0
+            rig_geom[rhit] = rh.geom[rhit]
+            g_m = rh.dist[rhit] - lead  # geometric depth below the top plane [m]
+            ss_m = s_surf[rhit] * dz
+            inside = np.isfinite(ss_m) & (g_m > ss_m)
+            n_g = materials[0].group_index
+            opl = np.where(inside, ss_m + n_g * (g_m - np.where(inside, ss_m, 0.0)), g_m)
+            s_px = opl / dz
+            s_px[g_m < 0.0] = -1e6  # the beam is blocked above the image: whole A-scan shadowed
+            s_rig[rhit] = s_px
+            rig_in_tissue[rhit] = inside
+            h = optics.confocal_function(opl, s_f, zr_air)
+            roll = optics.rolloff_factor(np.maximum(opl, 0.0), rolloff_per_m)
+            rig_amp[rhit] = np.sqrt(c.rigid_reflectance * h * roll)
+            gid = rh.geom[rhit]
+            pw = o_obj[rhit] + rh.dist[rhit, None] * d_w
+            gx = data.geom_xpos[gid]
+            gR = data.geom_xmat[gid].reshape(-1, 3, 3)
+            rig_X0[rhit] = np.einsum("nji,nj->ni", gR, pw - gx)
+            rig_d[rhit] = np.einsum("nji,j->ni", gR, d_w)
+
+        # synthesis
+        lc_air = c.axial_resolution_air
+        mat_mu_t = np.array([m.mu_t for m in materials])
+        mat_ref = np.array([m.mu_b * lc_air / m.group_index for m in materials])
+        mat_ng = np.array([m.group_index for m in materials])
+        rolloff = optics.rolloff_factor(np.arange(nz) * dz, rolloff_per_m)
+        zr_t = zr_air * (materials[0].phase_index if c.refraction else 1.0)
+        w_px = lc_air / dz
+        psf_a = 2.0 * math.log(2.0) / (w_px * w_px)
+        noise_rng = rng if rng is not None else self.rng
+        seed_n = int(noise_rng.integers(0, 2**63 - 1))
+        tf, rf = self._tissue_field, self._rigid_field
+        inv_cell_t = np.array([1.0 / tf.cell[0], 1.0 / tf.cell[1], materials[0].group_index / tf.cell[2]])
+        out = np.empty((na, nz), dtype=np.float32)
+        synthesize(
+            out, nz, s_surf, spec_amp, spec_phase, trans2, dfocus, Xc, inv_dpc,
+            s_rig, rig_amp, rig_X0, rig_d, rig_in_tissue,
+            mat_mu_t, mat_ref, mat_ng, nod_c, nod_r2, nod_m,
+            rolloff, dz, zr_t, zr_air, s_f, c.rigid_mu_t_per_mm * 1e3,
+            c.rigid_mu_b_per_mm * 1e3 * lc_air / c.rigid_group_index, c.rigid_group_index,
+            math.sqrt(c.noise_floor) if c.noise else 0.0, tf.table, self._noise_table, np.uint64(tf.seed), np.uint64(rf.seed),
+            np.uint64(seed_n), inv_cell_t, rf.inv_cell, psf_a, c.speckle, c.noise,
+        )
+        floor_db = -c.sensitivity_db
+        top_db = floor_db + c.dynamic_range_db
+        to_db(out, top_db)
+        vol = out.reshape(c.n_y, c.n_x, nz)
+        if c.output == "uint8":
+            vol = to_uint8(vol, floor_db, c.dynamic_range_db)
+
+        # ground truth in the scan frame
+        shape = (c.n_y, c.n_x)
+        sd = np.where(np.isfinite(s_surf), s_surf, np.nan)
+        pt_scan = (surf_pt - ts) @ Rs
+        n_scan = surf_n @ Rs
+        blocked = np.isfinite(s_rig) & (s_rig < np.where(np.isfinite(s_surf), s_surf, np.inf))
+        truth = GroundTruth(
+            surface_depth_px=sd.reshape(shape),
+            surface_depth_m=(sd * dz).reshape(shape),
+            surface_point=pt_scan.reshape(*shape, 3),
+            surface_normal=n_scan.reshape(*shape, 3),
+            instrument_mask=blocked.reshape(shape),
+            rigid_depth_px=np.where(np.isfinite(s_rig), np.maximum(s_rig, -1.0), np.nan).reshape(shape),
+            rigid_geom=rig_geom.reshape(shape),
+        )
+        self.n_scans += 1
+        meta = {
+            "timestamp_s": float(time),
+            "acquisition_time_s": c.acquisition_time,
+            "scan_index": self.n_scans - 1,
+            "shape": [c.n_y, c.n_x, nz],
+            "axes": ["y", "x", "depth"],
+            "voxel_size_m": [c.pitch[1], c.pitch[0], c.axial_pixel],
+            "axial_opl_per_px_m": dz,
+            "scan_pose_world": T_scan.tolist(),
+            "phantom_pose_world": None if tissue is None else np.asarray(tissue.pose, float).tolist(),
+            "units": "dB re perfect reflector" if c.output == "db" else "uint8",
+            "noise_floor_db": floor_db,
+            "uint8_floor_db": floor_db,
+            "dynamic_range_db": c.dynamic_range_db,
+            "noise_seed": seed_n,
+            "config": c.to_dict(),
+            "materials": [m.__dict__ for m in materials],
+            "compute_time_s": _time.perf_counter() - t_wall,
+        }
+        return OCTVolume(vol, meta, truth)
+
+    def _material_coords(self, xs, x_hit, hits, hit, mesh: SurfaceMesh, displacement) -> np.ndarray:
+        """Reference coordinates of the points ``xs`` (n, J, 3) along the refracted rays.
+
+        The surface point's reference position comes from the mesh's reference vertices
+        (exact, barycentric); below it X solves x = X + u(X) by fixed-point iteration
+        X ← x − u(X) started from the surface displacement (exact for a rigid shift,
+        first order in the displacement gradient otherwise).
+        """
+        if mesh.reference is not None:
+            tri = mesh.triangles[hits.triangle[hit]]
+            u, w = hits.bary[hit, 0:1], hits.bary[hit, 1:2]
+            X_hit = (1 - u - w) * mesh.reference[tri[:, 0]] + u * mesh.reference[tri[:, 1]] + w * mesh.reference[tri[:, 2]]
+            u_surf = x_hit - X_hit
+        else:
+            u_surf = np.zeros_like(x_hit)
+        X = xs - u_surf[:, None, :]
+        if displacement is not None:
+            flat_x = xs.reshape(-1, 3)
+            Xf = X.reshape(-1, 3)
+            for _ in range(self.config.displacement_iterations):
+                Xf = flat_x - np.asarray(displacement(Xf), dtype=float).reshape(-1, 3)
+            X = Xf.reshape(xs.shape)
+        return X

@@ -1,0 +1,203 @@
+"""Quadratic-tetrahedron (P2) linear-elastic FE model condensed to the contact nodes.
+
+Assembly with scikit-fem (``ElementVector(ElementTetP2())``), one material per region
+(matrix, nodules), base z = -H bonded (all displacement components zero). The contact
+problem only ever loads top-surface nodes near the sites of interest ("candidate"
+nodes), so the FE model is condensed once to dense operators on them:
+
+- ``C``  (3nc x 3nc): compliance of the candidate DOFs, u_c = C f_c [m/N];
+- ``G``  (3nt x 3nc): displacement of every top-surface node per candidate load [m/N];
+- ``R``  (6 x 3nc): total reaction wrench on the base plate (force [N], torque about the
+  phantom origin [N m]) computed from the FE reaction forces at the fixed DOFs.
+
+P2 tetrahedra at nu = 0.49 do not lock (measured 5-17 % stiff for P1 at 0.45, within
+2 % for P2: shared/ARCHITECTURE.md). The sparse factorisation (PARDISO via pypardiso,
+else SuperLU) is done once per phantom; operators are cached on disk.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..materials import get_material
+from .cache import load_npz, save_npz
+from .mesh import MESH_VERSION, TetMesh, build_mesh
+from .spec import MeshSpec, PhantomSpec
+
+__all__ = ["CondensedFE", "build_condensed_fe", "assemble_stiffness"]
+
+FE_VERSION = 1
+_TOL = 1e-9  # [m] coordinate tolerance for plane membership
+
+
+@dataclass
+class CondensedFE:
+    """Dense operators of the FE phantom on its top surface (see module docstring).
+
+    Attributes:
+        top_nodes: (nt, 3) reference positions of all top-surface P2 nodes [m].
+        top_tris: (mt, 3) triangles over top_nodes (each P2 facet split in 4), ccw from +z.
+        top_area: (nt,) tributary area per top node [m^2].
+        cand: (nc,) indices into top_nodes of the candidate (contact) nodes.
+        C, G, R: condensed operators.
+        n_dofs: FE system size; build_s: wall time of the condensation [s].
+    """
+
+    top_nodes: np.ndarray
+    top_tris: np.ndarray
+    top_area: np.ndarray
+    cand: np.ndarray
+    C: np.ndarray
+    G: np.ndarray
+    R: np.ndarray
+    n_dofs: int
+    n_tets: int
+    build_s: float
+
+
+def _p2_nodes(mesh):
+    """Node positions of a P2 skfem MeshTet: vertices, then edge midpoints."""
+    p = mesh.p.T
+    e = mesh.edges.T
+    return np.vstack([p, 0.5 * (p[e[:, 0]] + p[e[:, 1]])])
+
+
+def assemble_stiffness(tm: TetMesh, phantom: PhantomSpec):
+    """Assemble the P2 stiffness matrix [N/m]; returns (K csr, skfem mesh, basis)."""
+    from skfem import Basis, ElementTetP2, ElementVector, MeshTet, asm
+    from skfem.models.elasticity import lame_parameters, linear_elasticity
+
+    mesh = MeshTet(tm.points.T.copy(), tm.tets.T.copy())
+    elem = ElementVector(ElementTetP2())
+    basis = Basis(mesh, elem)
+    mats = [get_material(phantom.material)] + [get_material(n.material) for n in phantom.nodules]
+    K = None
+    for reg, mat in enumerate(mats):
+        idx = np.nonzero(tm.region == reg)[0]
+        if len(idx) == 0:
+            continue
+        lam, mu = lame_parameters(mat.E, mat.nu)
+        b = Basis(mesh, elem, elements=idx)
+        Kr = asm(linear_elasticity(lam, mu), b)
+        K = Kr if K is None else K + Kr
+    return K.tocsr(), mesh, basis
+
+
+def _factor_solve(A, B):
+    try:
+        import pypardiso
+
+        X = pypardiso.spsolve(A, B)
+        pypardiso.ps.free_memory()  # release the factor held by the module-level solver
+        return X
+    except ImportError:  # pragma: no cover - fallback path
+        from scipy.sparse.linalg import splu
+
+        return splu(A.tocsc()).solve(B)
+
+
+def build_condensed_fe(phantom: PhantomSpec, mesh_spec: MeshSpec, use_cache: bool = True) -> CondensedFE:
+    """Mesh, assemble and condense (cached by the hash of everything it depends on)."""
+    key = f"fe_v{FE_VERSION}_m{MESH_VERSION}_{phantom.key()}_{mesh_spec.key()}"
+    if use_cache and (hit := load_npz(key)) is not None:
+        return CondensedFE(
+            hit["top_nodes"], hit["top_tris"], hit["top_area"], hit["cand"], hit["C"], hit["G"],
+            hit["R"], int(hit["n_dofs"]), int(hit["n_tets"]), float(hit["build_s"]),
+        )
+    t0 = time.perf_counter()
+    tm = build_mesh(phantom, mesh_spec, use_cache=use_cache)
+    K, mesh, basis = assemble_stiffness(tm, phantom)
+    nodes = _p2_nodes(mesh)
+    H = phantom.thickness
+    top = np.nonzero(np.abs(nodes[:, 2]) < _TOL)[0]
+    bottom = np.nonzero(np.abs(nodes[:, 2] + H) < _TOL)[0]
+    top_nodes = nodes[top]
+    # candidate nodes: top nodes within contact_radius of a site
+    sites = np.asarray(mesh_spec.sites, dtype=float)
+    dxy = np.linalg.norm(top_nodes[:, None, :2] - sites[None, :, :], axis=2)
+    cand = np.nonzero((dxy <= mesh_spec.contact_radius).any(axis=1))[0]
+    n_dofs = K.shape[0]
+    fixed = np.zeros(n_dofs, dtype=bool)
+    fixed[(3 * bottom[:, None] + np.arange(3)).ravel()] = True
+    free = np.nonzero(~fixed)[0]
+    pos_in_free = -np.ones(n_dofs, dtype=np.int64)
+    pos_in_free[free] = np.arange(len(free))
+    cand_dofs = (3 * top[cand][:, None] + np.arange(3)).ravel()
+    top_dofs = (3 * top[:, None] + np.arange(3)).ravel()
+    Kff = K[free][:, free].tocsr()
+    B = np.zeros((len(free), len(cand_dofs)))
+    B[pos_in_free[cand_dofs], np.arange(len(cand_dofs))] = 1.0
+    X = _factor_solve(Kff, B)  # (nfree, 3nc): displacement fields per unit candidate load
+    C = X[pos_in_free[cand_dofs]]
+    C = 0.5 * (C + C.T)  # symmetric up to round-off
+    G = X[pos_in_free[top_dofs]].astype(np.float32)
+    # reaction at the fixed DOFs: r = K_df u_f (force the tissue needs from the base)
+    fixed_idx = np.nonzero(fixed)[0]
+    Kdf = K[fixed_idx][:, free]
+    Rd = Kdf @ X  # (nfixed, 3nc) = force ON the tissue from the base per unit load
+    Rd = -Rd  # force ON the base plate FROM the tissue
+    comp = fixed_idx % 3
+    node_of = fixed_idx // 3
+    R = np.zeros((6, len(cand_dofs)))
+    for c in range(3):
+        R[c] = Rd[comp == c].sum(axis=0)
+    # torque about the phantom origin: sum X_node x r_node
+    rx = np.zeros((len(bottom), len(cand_dofs)))
+    ry = np.zeros_like(rx)
+    rz = np.zeros_like(rx)
+    bpos = {int(n): i for i, n in enumerate(bottom)}
+    rows = np.array([bpos[int(n)] for n in node_of])
+    for arr, c in ((rx, 0), (ry, 1), (rz, 2)):
+        sel = comp == c
+        np.add.at(arr, rows[sel], Rd[sel])
+    P = nodes[bottom]
+    R[3] = P[:, 1:2].T @ rz - P[:, 2:3].T @ ry
+    R[4] = P[:, 2:3].T @ rx - P[:, 0:1].T @ rz
+    R[5] = P[:, 0:1].T @ ry - P[:, 1:2].T @ rx
+    del X
+    tris, area = _top_surface(mesh, nodes, top)
+    build_s = time.perf_counter() - t0
+    out = CondensedFE(top_nodes, tris, area, cand, C, G, R, n_dofs, len(tm.tets), build_s)
+    if use_cache:
+        save_npz(
+            key, top_nodes=top_nodes, top_tris=tris, top_area=area, cand=cand, C=C, G=G, R=R,
+            n_dofs=np.array(n_dofs), n_tets=np.array(len(tm.tets)), build_s=np.array(build_s),
+        )
+    return out
+
+
+def _top_surface(mesh, nodes, top):
+    """Triangulate the top surface: each 6-node facet -> 4 triangles over top nodes."""
+    f = mesh.facets.T  # (nf, 3) vertex indices
+    p = mesh.p.T
+    on_top = np.all(np.abs(p[f][:, :, 2]) < _TOL, axis=1)
+    f = f[on_top]
+    nv = mesh.p.shape[1]
+    edges = mesh.edges.T
+    ekey = {(int(a), int(b)): i for i, (a, b) in enumerate(np.sort(edges, axis=1))}
+
+    def edge_node(a, b):
+        return np.array([nv + ekey[(min(x, y), max(x, y))] for x, y in zip(a, b)])
+
+    a, b, c = f[:, 0], f[:, 1], f[:, 2]
+    ab, bc, ca = edge_node(a, b), edge_node(b, c), edge_node(c, a)
+    tris = np.concatenate([
+        np.stack([a, ab, ca], 1), np.stack([ab, b, bc], 1),
+        np.stack([ca, bc, c], 1), np.stack([ab, bc, ca], 1),
+    ])
+    glob_to_top = -np.ones(len(nodes), dtype=np.int64)
+    glob_to_top[top] = np.arange(len(top))
+    tris = glob_to_top[tris]
+    pts = nodes[top]
+    n = np.cross(pts[tris[:, 1]] - pts[tris[:, 0]], pts[tris[:, 2]] - pts[tris[:, 0]])
+    flip = n[:, 2] < 0
+    tris[flip] = tris[flip][:, [0, 2, 1]]
+    area_t = 0.5 * np.abs(n[:, 2])
+    area = np.zeros(len(top))
+    for k in range(3):
+        np.add.at(area, tris[:, k], area_t / 3.0)
+    return tris.astype(np.int64), area

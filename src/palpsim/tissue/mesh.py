@@ -1,0 +1,145 @@
+"""Tetrahedral meshing of a phantom with gmsh.
+
+Conforming nodule subdomains (OpenCASCADE boolean fragment), element size
+``size_local`` within ``local_radius`` of each site of interest on the top
+surface, growing linearly to ``size_far`` over ``grade_distance``.
+Linear (4-node) tets are generated; the P2 element adds edge nodes (straight
+edges, so the top surface stays exactly flat).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .cache import load_npz, save_npz
+from .spec import MeshSpec, PhantomSpec
+
+__all__ = ["TetMesh", "build_mesh"]
+
+MESH_VERSION = 1  # bump when the meshing recipe changes (invalidates caches)
+
+
+@dataclass(frozen=True)
+class TetMesh:
+    """Attributes: points (N, 3) [m]; tets (M, 4) vertex indices; region (M,) 0 = matrix,
+    k + 1 = nodule k."""
+
+    points: np.ndarray
+    tets: np.ndarray
+    region: np.ndarray
+
+
+def build_mesh(phantom: PhantomSpec, mesh: MeshSpec, use_cache: bool = True) -> TetMesh:
+    """Mesh the phantom (cached on disk by the hash of phantom and mesh specs)."""
+    import gmsh
+
+    key = f"mesh_v{MESH_VERSION}_{phantom.key()}_{mesh.key()}_gmsh{gmsh.__version__}"
+    if use_cache and (hit := load_npz(key)) is not None:
+        return TetMesh(hit["points"], hit["tets"], hit["region"])
+    out = _mesh_with_gmsh(phantom, mesh)
+    if use_cache:
+        save_npz(key, points=out.points, tets=out.tets, region=out.region)
+    return out
+
+
+def _mesh_with_gmsh(ph: PhantomSpec, ms: MeshSpec) -> TetMesh:
+    import gmsh
+
+    H = ph.thickness
+    initialized_here = not gmsh.isInitialized()
+    if initialized_here:
+        gmsh.initialize(interruptible=False)
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.option.setNumber("General.NumThreads", 1)
+        gmsh.model.add("phantom")
+        occ = gmsh.model.occ
+        if ph.shape == "cylinder":
+            block = occ.addCylinder(0, 0, -H, 0, 0, H, 0.5 * ph.diameter)
+        else:
+            block = occ.addBox(-0.5 * ph.size_x, -0.5 * ph.size_y, -H, ph.size_x, ph.size_y, H)
+        spheres = [occ.addSphere(*n.centre, 0.5 * n.diameter) for n in ph.nodules]
+        if spheres:
+            occ.fragment([(3, block)], [(3, s) for s in spheres])
+        occ.synchronize()
+        # identify volumes: a volume whose centre of mass lies in nodule k is nodule k
+        vols = [t for _, t in gmsh.model.getEntities(3)]
+        region_of_vol = {}
+        for v in vols:
+            c = np.array(occ.getCenterOfMass(3, v))
+            reg = 0
+            for k, n in enumerate(ph.nodules):
+                if np.linalg.norm(c - np.array(n.centre)) < 0.25 * n.diameter:
+                    reg = k + 1
+            region_of_vol[v] = reg
+
+        # size field: distance to the sites on the top surface
+        pts = [occ.addPoint(x, y, 0.0) for (x, y) in ms.sites]
+        occ.synchronize()
+        f_dist = gmsh.model.mesh.field.add("Distance")
+        gmsh.model.mesh.field.setNumbers(f_dist, "PointsList", pts)
+        f_thr = gmsh.model.mesh.field.add("Threshold")
+        gmsh.model.mesh.field.setNumber(f_thr, "InField", f_dist)
+        gmsh.model.mesh.field.setNumber(f_thr, "SizeMin", ms.size_local)
+        gmsh.model.mesh.field.setNumber(f_thr, "SizeMax", ms.size_far)
+        gmsh.model.mesh.field.setNumber(f_thr, "DistMin", ms.local_radius)
+        gmsh.model.mesh.field.setNumber(f_thr, "DistMax", ms.local_radius + ms.grade_distance)
+        fields = [f_thr]
+        # nodules get at least a size resolving their curvature (10 elements per circumference)
+        for n in ph.nodules:
+            fb = gmsh.model.mesh.field.add("Ball")
+            gmsh.model.mesh.field.setNumber(fb, "Radius", 0.5 * n.diameter * 1.05)
+            gmsh.model.mesh.field.setNumber(fb, "Thickness", 0.5 * n.diameter)
+            gmsh.model.mesh.field.setNumber(fb, "VIn", min(ms.size_far, max(ms.size_local, np.pi * n.diameter / 10)))
+            gmsh.model.mesh.field.setNumber(fb, "VOut", ms.size_far)
+            gmsh.model.mesh.field.setNumber(fb, "XCenter", n.centre[0])
+            gmsh.model.mesh.field.setNumber(fb, "YCenter", n.centre[1])
+            gmsh.model.mesh.field.setNumber(fb, "ZCenter", n.centre[2])
+            fields.append(fb)
+        f_min = gmsh.model.mesh.field.add("Min")
+        gmsh.model.mesh.field.setNumbers(f_min, "FieldsList", fields)
+        gmsh.model.mesh.field.setAsBackgroundMesh(f_min)
+        gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 0)
+        gmsh.option.setNumber("Mesh.MeshSizeFromPoints", 0)
+        gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
+        gmsh.option.setNumber("Mesh.Algorithm", 6)
+        gmsh.option.setNumber("Mesh.Algorithm3D", 1)  # Delaunay: respects the size field, deterministic
+        gmsh.option.setNumber("Mesh.RandomSeed", 1)
+        gmsh.model.mesh.generate(3)
+        gmsh.model.mesh.optimize("Netgen")
+
+        node_tags, coords, _ = gmsh.model.mesh.getNodes()
+        index = {int(t): i for i, t in enumerate(node_tags)}
+        points = coords.reshape(-1, 3)
+        tets, region = [], []
+        for v in vols:
+            types, _, enodes = gmsh.model.mesh.getElements(3, v)
+            for ty, en in zip(types, enodes):
+                if ty != 4:  # 4-node tetrahedron
+                    continue
+                t = np.array([index[int(n)] for n in en], dtype=np.int64).reshape(-1, 4)
+                tets.append(t)
+                region.append(np.full(len(t), region_of_vol[v], dtype=np.int32))
+        tets = np.concatenate(tets)
+        region = np.concatenate(region)
+        # drop unused nodes (geometry helper points) and renumber
+        used = np.unique(tets)
+        remap = -np.ones(len(points), dtype=np.int64)
+        remap[used] = np.arange(len(used))
+        points = points[used]
+        tets = remap[tets]
+        # snap the top and bottom planes exactly (gmsh coordinates carry ~1e-17 noise)
+        points[np.abs(points[:, 2]) < 1e-9, 2] = 0.0
+        points[np.abs(points[:, 2] + H) < 1e-9, 2] = -H
+        # positive orientation
+        a, b, c, d = (points[tets[:, i]] for i in range(4))
+        vol = np.einsum("ij,ij->i", np.cross(b - a, c - a), d - a)
+        flip = vol < 0
+        tets[flip] = tets[flip][:, [0, 2, 1, 3]]
+        return TetMesh(points, tets, region)
+    finally:
+        gmsh.model.remove() if gmsh.isInitialized() else None
+        if initialized_here:
+            gmsh.finalize()

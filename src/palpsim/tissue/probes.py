@@ -1,0 +1,90 @@
+"""Signed distance to rigid probe shapes (vectorised), in the phantom frame."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .types import CapsuleProbe, ProbeShape, SphereProbe
+
+__all__ = ["probe_sdf", "probe_lowest_z"]
+
+
+def _axis_points(probe: ProbeShape, x_local: np.ndarray) -> np.ndarray:
+    """Closest point of the probe's core (centre point or axis segment), probe frame."""
+    if isinstance(probe, SphereProbe):
+        return np.zeros_like(x_local)
+    q = np.zeros_like(x_local)
+    q[:, 2] = np.clip(x_local[:, 2], -probe.half_length, probe.half_length)
+    return q
+
+
+def probe_sdf(probe: ProbeShape, position: np.ndarray, rotation: np.ndarray, x: np.ndarray):
+    """Signed distance [m] from points ``x`` (n, 3) to the probe surface (>0 outside).
+
+    Returns (phi (n,), normal (n, 3) outward unit normal at the closest surface point,
+    closest (n, 3) closest surface point), all in the phantom frame.
+    """
+    xl = (x - position) @ rotation  # phantom -> probe frame
+    q = _axis_points(probe, xl)
+    d = xl - q
+    r = np.linalg.norm(d, axis=1)
+    safe = r > 1e-15
+    n_local = np.where(safe[:, None], d / np.where(safe, r, 1.0)[:, None], np.array([0.0, 0.0, -1.0]))
+    phi = r - probe.radius
+    normal = n_local @ rotation.T
+    closest = position + (q + probe.radius * n_local) @ rotation.T
+    return phi, normal, closest
+
+
+def probe_lowest_z(probe: ProbeShape, position: np.ndarray, rotation: np.ndarray) -> float:
+    """Lowest z [m] of the probe surface in the phantom frame."""
+    if isinstance(probe, SphereProbe):
+        return float(position[2] - probe.radius)
+    assert isinstance(probe, CapsuleProbe)
+    ends_z = position[2] + np.array([-1.0, 1.0]) * probe.half_length * rotation[2, 2]
+    return float(ends_z.min() - probe.radius)
+
+
+def probe_vertical_gap(probe: ProbeShape, position: np.ndarray, rotation: np.ndarray, x: np.ndarray):
+    """Vertical (Signorini) gap of points ``x`` (n, 3) below the probe, phantom frame.
+
+    The probe's lower surface height h(x, y) is found by casting a vertical ray up
+    through (x, y); ``phi = h - z`` (>= 0: the point is below the probe, no
+    penetration; +inf where the ray misses the probe). The contact normal is -z (the
+    probe pushes tissue down) and tangential (friction) directions are horizontal:
+    the small-deformation contact of a flat elastic body consistent with linear
+    elasticity and with Hertz theory.
+
+    Returns (phi (n,), normal (n, 3) = (0, 0, -1), contact point (n, 3) = (x, y, h)).
+    """
+    n = len(x)
+    o_world = np.column_stack([x[:, 0], x[:, 1], np.full(n, position[2] - 1.0)])
+    o = (o_world - position) @ rotation  # probe frame
+    d = rotation[2, :]  # world +z in the probe frame
+    r = probe.radius
+    h = probe.half_length if isinstance(probe, CapsuleProbe) else 0.0
+    t_best = np.full(n, np.inf)
+    for cz in ((-h, h) if h > 0 else (0.0,)):
+        oc = o - np.array([0.0, 0.0, cz])
+        b = oc @ d
+        c = np.einsum("ij,ij->i", oc, oc) - r * r
+        disc = b * b - c
+        ok = disc >= 0
+        t = np.where(ok, -b - np.sqrt(np.where(ok, disc, 0.0)), np.inf)
+        t_best = np.minimum(t_best, t)
+    if h > 0:
+        a = d[0] ** 2 + d[1] ** 2
+        if a > 1e-14:
+            b = o[:, 0] * d[0] + o[:, 1] * d[1]
+            c = o[:, 0] ** 2 + o[:, 1] ** 2 - r * r
+            disc = b * b - a * c
+            ok = disc >= 0
+            t = np.where(ok, (-b - np.sqrt(np.where(ok, disc, 0.0))) / a, np.inf)
+            zloc = o[:, 2] + t * d[2]
+            t = np.where(ok & (np.abs(zloc) <= h), t, np.inf)
+            t_best = np.minimum(t_best, t)
+    hz = o_world[:, 2] + t_best
+    phi = hz - x[:, 2]
+    normal = np.tile(np.array([0.0, 0.0, -1.0]), (n, 1))
+    cp = np.column_stack([x[:, 0], x[:, 1], np.where(np.isfinite(hz), hz, x[:, 2])])
+    return phi, normal, cp
