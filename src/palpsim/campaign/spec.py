@@ -27,7 +27,10 @@ Every problem is reported at once, one line each, as ``path = value: allowed ...
 from __future__ import annotations
 
 import itertools
-import tomllib
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
 import typing
 from collections.abc import Iterable
 from dataclasses import dataclass, field

@@ -57,7 +57,7 @@ RECORD_GROUPS = {
     "features": "features",
 }
 ENTRY_POINT_GROUP = "palpsim.trial_kinds"
-_BUILTIN_MODULES = ("palpsim.campaign.kinds",)
+_BUILTIN_MODULES = ("palpsim.campaign.kinds", "palpsim.trials")
 
 
 class TrialParams(BaseModel):

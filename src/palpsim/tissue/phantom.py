@@ -57,6 +57,9 @@ class ContactOptions:
         gap_tol: geometric tolerance on the gap [m].
         max_iterations: active-set passes per step before the step is declared failed.
         max_penetration: a converged state penetrating more than this is divergence [m].
+        friction_passes: passes in which stick/slip states may change; later passes only
+            settle the normal contact (bounds the work per step; the few nodes still at
+            the stick/slip boundary then carry a friction force within ~1e-6 of the cone).
     """
 
     friction: float = 0.0
@@ -64,11 +67,13 @@ class ContactOptions:
     gap_tol: float = 1e-7
     max_iterations: int = 60
     max_penetration: float = 1e-5
+    friction_passes: int = 12
 
     def __post_init__(self) -> None:
         check_range("contact.friction", self.friction, 0.0, 5.0)
         check_range("contact.gap_tol", self.gap_tol, 1e-12, 1e-4, unit="m")
         check_range("contact.max_iterations", self.max_iterations, 1, 10_000)
+        check_range("contact.friction_passes", self.friction_passes, 0, 10_000)
         check_range("contact.max_penetration", self.max_penetration, 0.0, 1e-3, lo_inclusive=False, unit="m")
 
 
@@ -187,6 +192,8 @@ class Phantom:
         xi_prev = self.xi.copy()
         # anti-cycling: a node released in this step needs a clear penetration to come back
         released = np.zeros(self.nc, dtype=bool)
+        toggles = np.zeros(self.nc, dtype=np.int64)
+        slip_tol = 1e-3 * tol
         for it in range(1, self.options.max_iterations + 1):
             changed = False
             # activate penetrating nodes (stick at the touched point when friction is on)
@@ -217,7 +224,7 @@ class Phantom:
                 active[gone] = False
                 stick[gone] = False
                 f[gone] = 0.0
-            if mu > 0:
+            if mu > 0 and it <= self.options.friction_passes:
                 keep = ~release
                 ii = idx[keep]
                 fa = fA[keep]
@@ -225,28 +232,31 @@ class Phantom:
                 ftn = np.linalg.norm(ft, axis=1)
                 st = stick[ii]
                 # stick -> slip where the cone is exceeded
-                over = st & (ftn > mu * lam[keep] * (1 + 1e-9) + 1e-15)
+                over = st & (ftn > mu * lam[keep] * (1 + 1e-6) + 1e-15)
                 if over.any():
                     changed = True
                     jj = ii[over]
                     stick[jj] = False
+                    toggles[jj] += 1
                     tau[jj] = ft[over] / ftn[over, None]
                 # slip nodes: friction must oppose the slip relative to the probe
-                sl = ~st
+                sl = ~st & ~over
                 if sl.any():
                     jj = ii[sl]
                     xi_now = (cp[jj] - p) @ Rm
                     slip = (xi_now - xi_prev[jj]) @ Rm.T  # world-frame slip since last step
                     slip -= np.einsum("ij,ij->i", slip, nrm[jj])[:, None] * nrm[jj]
                     sn = np.linalg.norm(slip, axis=1)
-                    tau_new = np.where(sn[:, None] > 1e-15, -slip / np.maximum(sn, 1e-300)[:, None], tau[jj])
-                    back = np.einsum("ij,ij->i", tau_new, tau[jj]) < 0.0
+                    big = sn > slip_tol
+                    tau_new = np.where(big[:, None], -slip / np.maximum(sn, 1e-300)[:, None], tau[jj])
+                    back = big & (np.einsum("ij,ij->i", tau_new, tau[jj]) < -0.5) & (toggles[jj] < 4)
                     if back.any():
                         changed = True
                         kk = jj[back]
                         stick[kk] = True
+                        toggles[kk] += 1
                         xi[kk] = xi_prev[kk]
-                    moved = ~back & (np.linalg.norm(tau_new - tau[jj], axis=1) > 1e-6)
+                    moved = big & ~back & (np.linalg.norm(tau_new - tau[jj], axis=1) > 1e-3)
                     if moved.any():
                         changed = True
                         tau[jj[moved]] = tau_new[moved]

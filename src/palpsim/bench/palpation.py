@@ -1,0 +1,67 @@
+"""`palpsim bench palpation`: wall time of one seed 001 AR palpation trial.
+
+Builds the ``konstantinova2017_palpation`` trial (combined strategy) for a location,
+excludes the FE phantom build (cached on disk after the first), and times
+:func:`palpsim.control.base.run_controller`: the approach, the first indentation, the
+AR initialisation and ``--duration-s`` of palpation at 1 kHz, with the Nano17 model.
+``realtime_factor`` = simulated seconds / wall seconds (>= 1: faster than real time).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from ..errors import check_range
+from ._table import emit, print_table
+
+
+def add_arguments(parser: argparse.ArgumentParser, command: str = "palpation") -> None:
+    parser.add_argument("--json", action="store_true", help='print JSON {"trial_wall_s", "realtime_factor", ...}')
+    parser.add_argument("--duration-s", type=float, default=55.0, help="palpation time [s] (paper: 55 s)")
+    parser.add_argument("--location", default="d9", help="none, d3, d6, d9, d12, d15 (default d9)")
+    parser.add_argument("--strategy", default="combined", help="combined, lateral_only, normal_only")
+    parser.add_argument("--mesh-size-mm", type=float, default=1.5, help="FE element size at the site [mm]")
+    parser.add_argument("--seed", type=int, default=0, help="generator seed")
+
+
+def run(args) -> int:
+    from ..control.base import RunnerConfig, run_controller
+    from ..scenes.robotic_palpation import arm_kinematics
+    from ..sensors.ft import FTSensor
+    from ..trials.konstantinova2017 import KonstantinovaParams, build_location, make_controller
+
+    check_range("--duration-s", args.duration_s, 0.0, 600.0, lo_inclusive=False, unit="s")
+    p = KonstantinovaParams(location=args.location, strategy=args.strategy, duration_s=float(args.duration_s),
+                            mesh_size_mm=float(args.mesh_size_mm))
+    t0 = time.perf_counter()
+    sim, site = build_location(p)
+    build_s = time.perf_counter() - t0
+    rng = np.random.default_rng(args.seed)
+    ft = {"nano17": FTSensor("nano17", 1000.0, p.noise_scale, rng=rng, filter_span=p.filter_span)}
+    ctrl = make_controller(p)
+    cfg = RunnerConfig(max_indentation=p.max_indentation_mm * 1e-3, force_limit=p.force_limit_N)
+    t0 = time.perf_counter()
+    log = run_controller(sim, ctrl, p.duration_s, ft, arm_kinematics(), site_xy=site, rng=rng, config=cfg)
+    wall = time.perf_counter() - t0
+    sim_s = float(log.poses["time"][-1]) if len(log.poses["time"]) else 0.0
+    data = {
+        "trial_wall_s": wall,
+        "realtime_factor": sim_s / wall if wall > 0 else float("nan"),
+        "simulated_s": sim_s,
+        "step_ms": 1e3 * wall / max(1, len(log.poses["time"])),
+        "build_s": build_s,
+        "stop_reason": log.reason,
+        "iterations": len(getattr(ctrl, "iterations", [])),
+        "location": p.location,
+        "strategy": p.strategy,
+        "fe_candidates": int(sim.phantom.nc),
+    }
+
+    def table(d):
+        print_table(list(d), [list(d.values())])
+
+    emit(data, args.json, table)
+    return 0

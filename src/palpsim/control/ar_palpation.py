@@ -1,0 +1,274 @@
+"""Seed 001 autonomous palpation (Konstantinova et al. 2017, "Control Algorithm").
+
+Sequence, each step from the paper unless marked assumed:
+
+1. *first indentation* to ``first_indentation`` (assumed 4 mm: the paper gives no depth;
+   4 mm puts the AR loop's start at 4.5 mm, near the 5 mm of the static baseline, with
+   the 6 mm limit 1.5 mm away); its stiffness by eq. 2 is the *stiffness threshold*;
+2. the second-order AR model is initialised by the forces of *two 0.25 mm indentations*;
+3. the *palpation loop*, one iteration every 120 ms: read the force, predict the desired
+   force with the reactive AR(2) model ``F_des[k] = -a1 F[k-1] - a2 F[k-2]``
+   (a1 = -1.706, a2 = 0.721), then move along the normal in +-0.25 mm increments until
+   ``|F - F_des| <= 0.01 N`` or the 120 ms pass; the force at the end of the iteration
+   (the last measured one when F_des was not reached) is the AR model's next input and,
+   with the kinematic indentation, gives the iteration's Young's modulus by eq. 2
+   (nu = 0.5, r = 4 mm);
+4. throughout the loop a lateral sinusoid of 2 mm range at 22.3 Hz.
+
+Modes: ``"combined"`` (as above), ``"lateral_only"`` (sinusoid at a fixed 5 mm
+indentation, the paper's ablation), ``"normal_only"`` (AR normal motion, no sinusoid).
+
+The commanded depth never leaves ``[increment, max_depth]``: the paper's probe cannot go
+past 6 mm, so the AR demand saturates at ``max_depth`` (assumed 5.75 mm, one increment
+inside the runner's 6 mm safety limit) instead of tripping the safety stop.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..analysis import PAPER_REACTIVE_AR2
+from ..contact_theory import hertz_stiffness_konstantinova
+from ..errors import ConfigError, check_range
+from .base import Command, Observation
+
+__all__ = ["ARPalpationConfig", "ARPalpationController", "MODES", "Iteration", "min_jerk"]
+
+MODES = ("combined", "lateral_only", "normal_only")
+
+
+def min_jerk(s: float) -> float:
+    """Minimum-jerk time scaling on s in [0, 1] (zero speed and acceleration at both ends)."""
+    s = min(max(s, 0.0), 1.0)
+    return s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
+
+
+@dataclass(frozen=True)
+class ARPalpationConfig:
+    """Parameters (SI); defaults are the paper's unless marked assumed.
+
+    Attributes:
+        mode: one of :data:`MODES`.
+        loop_period_s: palpation loop interval [s] (paper: 120 ms).
+        a1, a2: reactive AR(2) coefficients (paper: -1.706, 0.721; a0 = 1).
+        increment: normal motion step [m] (paper: 0.25 mm).
+        force_tolerance: |F - F_des| that ends an iteration's motion [N] (paper: 0.01 N).
+        lateral_range: peak-to-peak lateral motion [m] (paper: 2 mm).
+        lateral_frequency_hz: lateral sinusoid frequency [Hz] (paper: 22.3 Hz).
+        lateral_direction: (x, y) unit direction of the sinusoid (assumed: x, along the
+            phantom's long side; the paper does not say).
+        first_indentation: depth of the first indentation [m] (assumed 4 mm, see module).
+        fixed_depth: depth of the ``lateral_only`` ablation [m] (paper: 5 mm).
+        max_depth: deepest commanded indentation [m] (assumed 5.75 mm, see module).
+        first_indentation_s: duration of the first indentation move [s] (assumed 1 s).
+        increment_s: duration of one 0.25 mm move [s] (assumed 10 ms, 25 mm/s mean).
+        check_delay_s: wait after a move before the force is compared [s] (assumed 10 ms,
+            the group delay of the 21-sample moving average at 1 kHz).
+        hold_s: hold before the threshold force is read [s] (assumed 120 ms, one loop).
+        nu: Poisson's ratio in eq. 2 (paper: 0.5).
+        radius: indenter radius in eq. 2 [m] (paper: 4 mm).
+        rate_hz: controller tick rate [Hz] (assumed 1 kHz, the sensor rate).
+    """
+
+    mode: str = "combined"
+    loop_period_s: float = 0.120
+    a1: float = PAPER_REACTIVE_AR2[1]
+    a2: float = PAPER_REACTIVE_AR2[2]
+    increment: float = 0.25e-3
+    force_tolerance: float = 0.01
+    lateral_range: float = 2.0e-3
+    lateral_frequency_hz: float = 22.3
+    lateral_direction: tuple[float, float] = (1.0, 0.0)
+    first_indentation: float = 4.0e-3
+    fixed_depth: float = 5.0e-3
+    max_depth: float = 5.75e-3
+    first_indentation_s: float = 1.0
+    increment_s: float = 0.010
+    check_delay_s: float = 0.010
+    hold_s: float = 0.120
+    nu: float = 0.5
+    radius: float = 4.0e-3
+    rate_hz: float = 1000.0
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ConfigError("controller.mode", self.mode, f"one of {list(MODES)}")
+        check_range("controller.loop_period_s", self.loop_period_s, 0.0, 10.0, lo_inclusive=False, unit="s")
+        check_range("controller.increment", self.increment, 0.0, 2e-3, lo_inclusive=False, unit="m")
+        check_range("controller.force_tolerance", self.force_tolerance, 0.0, 1.0, lo_inclusive=False, unit="N")
+        check_range("controller.lateral_range", self.lateral_range, 0.0, 10e-3, unit="m")
+        check_range("controller.lateral_frequency_hz", self.lateral_frequency_hz, 0.0, 100.0, unit="Hz")
+        if not math.isclose(math.hypot(*self.lateral_direction), 1.0, rel_tol=1e-6):
+            raise ConfigError("controller.lateral_direction", self.lateral_direction, "a unit (x, y) vector")
+        check_range("controller.max_depth", self.max_depth, self.increment, 30e-3, unit="m")
+        check_range("controller.first_indentation", self.first_indentation, self.increment,
+                    self.max_depth - 2 * self.increment, unit="m (room for the two AR-initialising increments)")
+        check_range("controller.fixed_depth", self.fixed_depth, 0.0, self.max_depth, lo_inclusive=False, unit="m")
+        check_range("controller.first_indentation_s", self.first_indentation_s, 0.0, 60.0, lo_inclusive=False, unit="s")
+        check_range("controller.increment_s", self.increment_s, 0.0, self.loop_period_s, lo_inclusive=False, unit="s")
+        check_range("controller.check_delay_s", self.check_delay_s, 0.0, self.loop_period_s, unit="s")
+        check_range("controller.hold_s", self.hold_s, 0.0, 10.0, unit="s")
+        check_range("controller.nu", self.nu, 0.0, 0.5, unit="-")
+        check_range("controller.radius", self.radius, 0.0, 0.05, lo_inclusive=False, unit="m")
+        check_range("controller.rate_hz", self.rate_hz, 1.0, 1000.0, unit="Hz")
+        if self.rate_hz * self.increment_s < 2:
+            raise ConfigError("controller.increment_s", self.increment_s, f">= 2 ticks (2 / rate_hz = {2 / self.rate_hz:g} s)")
+
+
+@dataclass(frozen=True)
+class Iteration:
+    """One palpation-loop iteration: start time [s], desired force [N], force at its end
+    [N], kinematic indentation at its end [m], Young's modulus by eq. 2 [Pa], increments."""
+
+    t: float
+    f_desired: float
+    force: float
+    indentation: float
+    E: float
+    increments: int
+
+
+class ARPalpationController:
+    """The paper's autonomous palpation on the :class:`~palpsim.control.base.Controller` interface.
+
+    After a run: ``threshold_E`` [Pa] (the first indentation's stiffness), ``iterations``
+    (list of :class:`Iteration`), ``depth_steps`` (every commanded depth change [m]).
+    """
+
+    def __init__(self, config: ARPalpationConfig | None = None) -> None:
+        self.cfg = config or ARPalpationConfig()
+        self.rate_hz = self.cfg.rate_hz
+        self.reset(np.random.default_rng(0))
+
+    # ---------------------------------------------------------------- interface
+    def reset(self, rng: np.random.Generator) -> None:
+        self.rng = rng  # the algorithm is deterministic given the observations
+        self._phase = "start"
+        self._done = False
+        self._reason = ""
+        self.threshold_E = math.nan
+        self.iterations: list[Iteration] = []
+        self.depth_steps: list[float] = []
+        self._forces: list[float] = []
+        self._move: tuple[float, float, float, float] | None = None  # t0, T, d0, d1
+        self._depth = 0.0
+        self._t_loop0 = math.nan
+
+    @property
+    def done(self) -> bool:
+        return self._done
+
+    @property
+    def reason(self) -> str:
+        return self._reason
+
+    def tick(self, obs: Observation) -> Command:
+        c = self.cfg
+        t = obs.t
+        if self._phase == "start":
+            self._origin = np.array([obs.setpoint[0], obs.setpoint[1]])
+            self._z0 = obs.contact_height
+            first = c.fixed_depth if c.mode == "lateral_only" else c.first_indentation
+            self._start_move(t, first, c.first_indentation_s, quantised=False)
+            self._phase = "first"
+            self._t_wait = t + c.first_indentation_s + c.hold_s
+        state: dict[str, float] = {}
+        if self._phase == "first" and t >= self._t_wait - 1e-9:
+            self.threshold_E = self._E(obs)
+            state["threshold_E"] = self.threshold_E
+            if c.mode == "lateral_only":
+                self._begin_loop(t)
+            else:
+                self._phase = "init"
+                self._start_move(t, self._depth + c.increment, c.increment_s)
+                self._t_wait = t + c.increment_s + c.check_delay_s
+        elif self._phase == "init" and t >= self._t_wait - 1e-9:
+            self._forces.append(obs.normal_force)
+            if len(self._forces) < 2:
+                self._start_move(t, self._depth + c.increment, c.increment_s)
+                self._t_wait = t + c.increment_s + c.check_delay_s
+            else:
+                self._begin_loop(t)
+        elif self._phase == "loop":
+            self._loop(obs, state)
+        return self._command(obs, t, state)
+
+    # ---------------------------------------------------------------- internals
+    def _E(self, obs: Observation) -> float:
+        return float(hertz_stiffness_konstantinova(obs.normal_force, obs.indentation, self.cfg.radius, self.cfg.nu))
+
+    def _start_move(self, t: float, depth: float, duration: float, quantised: bool = True) -> None:
+        depth = min(max(depth, 0.0), self.cfg.max_depth)
+        d_from = self._depth
+        if quantised and depth != d_from:
+            self.depth_steps.append(depth - d_from)
+        self._move = (t, duration, d_from, depth)
+        self._depth = depth
+
+    def _depth_now(self, t: float) -> float:
+        if self._move is None:
+            return self._depth
+        t0, T, d0, d1 = self._move
+        return d0 + (d1 - d0) * min_jerk((t - t0) / T)
+
+    def _moving(self, t: float) -> bool:
+        return self._move is not None and t < self._move[0] + self._move[1] - 1e-9
+
+    def _begin_loop(self, t: float) -> None:
+        self._phase = "loop"
+        self._t_loop0 = t
+        self._k = -1
+        self._next_iter = t
+
+    def _loop(self, obs: Observation, state: dict[str, float]) -> None:
+        c = self.cfg
+        t = obs.t
+        if t >= self._next_iter - 1e-9:
+            if self._k >= 0:  # close the previous iteration
+                f = obs.normal_force
+                E = self._E(obs)
+                self.iterations.append(Iteration(self._iter_t, self._f_des, f, obs.indentation, E, self._n_inc))
+                state.update(E=E, force_iteration=f, indentation_iteration=obs.indentation)
+                if c.mode != "lateral_only":
+                    self._forces.append(f)
+            self._k += 1
+            self._iter_t = t
+            self._next_iter = self._t_loop0 + (self._k + 1) * c.loop_period_s
+            self._n_inc = 0
+            if c.mode == "lateral_only":
+                self._f_des = math.nan
+            else:
+                f1, f2 = self._forces[-1], self._forces[-2]
+                self._f_des = -c.a1 * f1 - c.a2 * f2
+                self._reached = False
+                self._t_check = t
+            state["F_desired"] = self._f_des
+            state["iteration"] = float(self._k)
+        if c.mode == "lateral_only" or self._reached or self._moving(t) or t < self._t_check - 1e-9:
+            return
+        err = self._f_des - obs.normal_force
+        if abs(err) <= c.force_tolerance:
+            self._reached = True
+            return
+        if t + c.increment_s > self._next_iter + 1e-9:
+            return  # no room for another increment in this iteration
+        step = c.increment if err > 0 else -c.increment
+        target = self._depth + step
+        if target > c.max_depth + 1e-12 or target < c.increment - 1e-12:
+            return  # at the workspace edge: wait for the iteration to end
+        self._start_move(t, target, c.increment_s)
+        self._n_inc += 1
+        self._t_check = t + c.increment_s + c.check_delay_s
+
+    def _command(self, obs: Observation, t: float, state: dict[str, float]) -> Command:
+        c = self.cfg
+        d = self._depth_now(t)
+        xy = self._origin.copy()
+        if self._phase == "loop" and c.mode != "normal_only" and c.lateral_range > 0:
+            s = 0.5 * c.lateral_range * math.sin(2.0 * math.pi * c.lateral_frequency_hz * (t - self._t_loop0))
+            xy = xy + s * np.asarray(c.lateral_direction)
+        state["depth_command"] = d
+        return Command(position=np.array([xy[0], xy[1], self._z0 - d]), state=state)

@@ -1,0 +1,3 @@
+"""Paper trial kinds registered with the campaign machinery."""
+
+from . import konstantinova2017  # noqa: F401  (registers konstantinova2017_palpation)

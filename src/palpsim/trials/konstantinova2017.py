@@ -1,0 +1,166 @@
+"""Trial kind ``konstantinova2017_palpation``: seed 001 robotic palpation in simulation.
+
+One trial = one location x one strategy: the Fanuc M-6iB with the Nano17 and the 8 mm
+sphere over a silicone phantom, closed through :func:`palpsim.control.base.run_controller`.
+
+Locations (the paper used several two-nodule phantoms; assumed pairing, one FE phantom
+per pair so the cached operators are shared by all trials of a location): phantom A =
+RTV615 nodules 3 mm (x = -25 mm) and 6 mm (x = +25 mm), phantom B = 9 and 12 mm, phantom
+C = 15 and 18 mm, all tops at 5 mm depth (paper); ``none`` = the centre of phantom A,
+25 mm from both nodule centres.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import numpy as np
+from pydantic import Field, model_validator
+
+from ..campaign.trials import TrialContext, TrialParams, TrialResult, register_trial_kind
+
+__all__ = ["KonstantinovaParams", "run_konstantinova2017", "LOCATIONS", "STRATEGIES", "build_location"]
+
+# location -> (nodule diameters of its phantom [mm] at x = -25, +25 mm; site (x, y) [mm]; nodule under the site [mm] or 0)
+LOCATIONS: dict[str, tuple[tuple[float, float], tuple[float, float], float]] = {
+    "none": ((3.0, 6.0), (0.0, 0.0), 0.0),
+    "d3": ((3.0, 6.0), (-25.0, 0.0), 3.0),
+    "d6": ((3.0, 6.0), (25.0, 0.0), 6.0),
+    "d9": ((9.0, 12.0), (-25.0, 0.0), 9.0),
+    "d12": ((9.0, 12.0), (25.0, 0.0), 12.0),
+    "d15": ((15.0, 18.0), (-25.0, 0.0), 15.0),
+}
+STRATEGIES = ("combined", "lateral_only", "normal_only", "static")
+
+
+class KonstantinovaParams(TrialParams):
+    """Parameters (paper defaults; mm / kPa / N at the edge, SI inside)."""
+
+    location: Literal["none", "d3", "d6", "d9", "d12", "d15"] = Field(description="palpation site, see LOCATIONS")
+    strategy: Literal["combined", "lateral_only", "normal_only", "static"] = Field(
+        "combined", description="AR palpation mode, or the static 5 mm indentation baseline")
+    duration_s: float = Field(55.0, gt=0, le=600, description="palpation time after touch [s] (paper: 55 s)")
+    mesh_size_mm: float = Field(1.5, ge=0.3, le=5, description="FE element size under the site [mm] (assumed coarse)")
+    contact_radius_mm: float = Field(6.0, ge=3, le=15, description="radius of the condensed contact region [mm]")
+    friction: float = Field(0.5, ge=0, le=2, description="Coulomb mu silicone/steel [-] (assumed 0.5)")
+    viscoelastic: bool = Field(True, description="RTV6166 Prony relaxation on")
+    noise_scale: float = Field(1.5, ge=0, le=20, description="Nano17 noise sigma / resolution [-]")
+    filter_span: int = Field(21, ge=1, le=201, description="moving-average span [samples] (human study: 21)")
+    first_indentation_mm: float = Field(4.0, gt=0, le=10, description="first indentation depth [mm] (assumed)")
+    max_depth_mm: float = Field(5.75, gt=0, le=10, description="deepest commanded depth [mm] (assumed)")
+    fixed_depth_mm: float = Field(5.0, gt=0, le=10, description="lateral-only depth [mm] (paper: 5 mm)")
+    static_depth_mm: float = Field(5.0, gt=0, le=10, description="static baseline depth [mm] (paper: 5 mm)")
+    max_indentation_mm: float = Field(6.0, gt=0, le=10, description="safety limit [mm] (paper: 6 mm)")
+    force_limit_N: float = Field(10.0, gt=0, le=17, description="safety force limit [N] (Nano17 Fz range 17 N)")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _case(cls, data):
+        """``case = {location = ..., strategy = ...}``: sweep both together (a campaign's
+        sweep is a cartesian product; the ablations run on two locations only)."""
+        if isinstance(data, dict) and "case" in data:
+            data = dict(data)
+            case = data.pop("case")
+            if not isinstance(case, dict) or not set(case) <= {"location", "strategy"}:
+                raise ValueError("case: a table with keys location and/or strategy")
+            clash = [k for k in case if k in data]
+            if clash:
+                raise ValueError(f"case: {clash} also given outside the case")
+            data.update(case)
+        return data
+
+
+def build_location(p: KonstantinovaParams):
+    """(Simulation, site (x, y) [m]) for the trial's location."""
+    from ..scenes.robotic_palpation import build_robotic_palpation
+    from ..sim import Simulation
+    from ..tissue import MeshSpec, konstantinova2017_phantom
+    from ..tissue.phantom import ContactOptions
+
+    (d1, d2), (sx, sy), _ = LOCATIONS[p.location]
+    phantom = konstantinova2017_phantom(d1 * 1e-3, d2 * 1e-3)
+    scene = build_robotic_palpation(phantom, mini40=False)
+    site = (sx * 1e-3, sy * 1e-3)
+    rc = p.contact_radius_mm * 1e-3
+    mesh = MeshSpec(size_local=p.mesh_size_mm * 1e-3, size_far=6e-3, local_radius=rc, grade_distance=12e-3,
+                    contact_radius=rc, sites=(site,))
+    sim = Simulation(scene, mesh=mesh, contact=ContactOptions(friction=p.friction, viscoelastic=p.viscoelastic))
+    return sim, site
+
+
+def make_controller(p: KonstantinovaParams):
+    from ..control.ar_palpation import ARPalpationConfig, ARPalpationController
+    from ..control.static_indentation import StaticIndentationConfig, StaticIndentationController
+
+    if p.strategy == "static":
+        return StaticIndentationController(StaticIndentationConfig(depth=p.static_depth_mm * 1e-3))
+    return ARPalpationController(ARPalpationConfig(
+        mode=p.strategy, first_indentation=p.first_indentation_mm * 1e-3, max_depth=p.max_depth_mm * 1e-3,
+        fixed_depth=p.fixed_depth_mm * 1e-3))
+
+
+def run_konstantinova2017(p: KonstantinovaParams, rng: np.random.Generator, ctx: TrialContext) -> TrialResult:
+    from ..control.base import RunnerConfig, run_controller
+    from ..scenes.robotic_palpation import arm_kinematics
+    from ..sensors.ft import FTSensor
+
+    sim, site = build_location(p)
+    ctrl = make_controller(p)
+    ft = {"nano17": FTSensor("nano17", 1000.0, p.noise_scale, rng=rng, filter_span=p.filter_span)}
+    cfg = RunnerConfig(max_indentation=p.max_indentation_mm * 1e-3, force_limit=p.force_limit_N)
+    duration = 60.0 if p.strategy == "static" else p.duration_s
+    log = run_controller(sim, ctrl, duration, ft, arm_kinematics(), site_xy=site, rng=rng, config=cfg)
+    res = TrialResult()
+    res.attrs.update(stop_reason=log.reason, location=p.location, strategy=p.strategy,
+                     nodule_mm=LOCATIONS[p.location][2])
+    f = log.ft["nano17"]
+    res.set_group_attrs("ft/nano17", sensor="ATI Nano17 SI-12-0.12", frame="sensing (ATI convention)",
+                        rate_hz=1000.0, filter_span=p.filter_span, noise_scale=p.noise_scale)
+    res.add("ft/nano17/time", f["time"], "s")
+    res.add("ft/nano17/force", f["force"], "N", columns="x,y,z")
+    res.add("ft/nano17/torque", f["torque"], "N m", columns="x,y,z")
+    res.add("poses/tcp/time", log.poses["time"], "s")
+    res.add("poses/tcp/position", log.poses["tcp"], "m", columns="x,y,z", frame="arm base (world)")
+    res.add("poses/tcp/setpoint", log.poses["setpoint"], "m", columns="x,y,z")
+    res.add("controller/time", log.commands["time"], "s")
+    res.add("controller/target", log.commands["target"], "m", columns="x,y,z")
+    for k, v in log.controller.items():
+        res.add(f"controller/state/{k}", v, "Pa" if "E" in k else ("N" if k.startswith(("F", "force")) else "m" if "depth" in k or "indentation" in k else "1"), allow_nan=True)
+    res.add("ground_truth/time", log.ground_truth["time"], "s")
+    res.add("ground_truth/force", log.ground_truth["force"], "N", columns="x,y,z", description="FE force on the probe, phantom frame")
+    res.add("ground_truth/indentation", log.ground_truth["indentation"], "m", description="true depth of the indenter's lowest point")
+    res.add_scalar("contact_height", log.contact_height, "m")
+    res.add_scalar("max_kinematic_indentation", log.max_kinematic_indentation, "m")
+    res.add_scalar("max_true_indentation", float(log.ground_truth["indentation"].max(initial=0.0)), "m")
+    res.add_scalar("max_true_force", float(np.abs(log.ground_truth["force"][:, 2]).max(initial=0.0)), "N")
+    if p.strategy == "static":
+        res.add_scalar("E_static", ctrl.E, "Pa")
+    else:
+        it = ctrl.iterations
+        E = np.array([i.E for i in it], float)
+        res.add("controller/iterations/time", np.array([i.t for i in it], float), "s")
+        res.add("controller/iterations/E", E, "Pa", allow_nan=True)
+        res.add("controller/iterations/force", np.array([i.force for i in it], float), "N")
+        res.add("controller/iterations/f_desired", np.array([i.f_desired for i in it], float), "N", allow_nan=True)
+        res.add("controller/iterations/indentation", np.array([i.indentation for i in it], float), "m")
+        res.add("controller/iterations/increments", np.array([i.increments for i in it], np.int64), "1")
+        res.add_scalar("E_threshold", ctrl.threshold_E, "Pa")
+        ok = np.isfinite(E)
+        res.add_scalar("E_mean", float(E[ok].mean()) if ok.any() else math.nan, "Pa")
+        res.add_scalar("E_var", float(E[ok].var()) if ok.sum() > 1 else math.nan, "Pa2")
+    return res
+
+
+def _estimate_s(p: KonstantinovaParams) -> float:
+    # measured: ~3.4 ms of wall time per 1 ms physics step at mesh 1.5 mm (the lead's solver work targets 1 ms)
+    sim_s = 3.0 if p.strategy == "static" else p.duration_s + 2.0
+    return 3.4 * sim_s * (1.5 / p.mesh_size_mm) ** 2
+
+
+register_trial_kind(
+    "konstantinova2017_palpation", KonstantinovaParams, run_konstantinova2017,
+    estimate_s=_estimate_s,
+    estimate_bytes=lambda p, record: 2e5 + (3e4 if p.strategy == "static" else 6e4 * p.duration_s),
+    description="seed 001 robotic palpation (AR / ablations / static baseline) on the FE phantom",
+)

@@ -1,0 +1,237 @@
+"""OCT emulator: optics formulas, config validation and the physics of the volumes."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from palpsim.errors import ConfigError
+from palpsim.sensors.oct import (
+    GELATIN_TIO2,
+    OCTConfig,
+    OCTScanner,
+    TissueInput,
+    analysis,
+    optics,
+    plane_mesh,
+    pose_matrix,
+)
+from palpsim.bench.oct import bench_scene
+
+TOP = 0.7e-3  # [m] scan top plane above the flat surface
+
+
+def _cfg(**kw):
+    c = OCTConfig.fast64()
+    # focus 0.2 mm below the surface
+    return c.with_(focus_depth_um=(TOP + 0.2e-3) / c.axial_scale_index * 1e6, **kw)
+
+
+@pytest.fixture(scope="module")
+def flat_volume():
+    cfg = _cfg()
+    _, _, tissue, pose = bench_scene(instrument=False)
+    return cfg, tissue, OCTScanner(cfg, 7).scan(tissue, scan_pose=pose, time=1.25)
+
+
+# ---- optics: analytic values -------------------------------------------------------
+def test_axial_resolution_telesto():
+    # (2 ln2 / pi) * 1300^2 / 100 nm = 7.46 um in air, / n_g in tissue
+    assert optics.axial_resolution(1300e-9, 100e-9) == pytest.approx(7.46e-6, rel=2e-3)
+    assert optics.axial_resolution(1300e-9, 100e-9, 1.4) == pytest.approx(7.46e-6 / 1.4, rel=2e-3)
+
+
+def test_gaussian_beam_lateral_and_rayleigh():
+    w0 = 1300e-9 / (math.pi * 0.055)
+    assert optics.lateral_resolution(1300e-9, 0.055) == pytest.approx(w0 * math.sqrt(2 * math.log(2)))
+    assert optics.lateral_resolution(1300e-9, 0.055) == pytest.approx(8.9e-6, rel=0.01)
+    assert optics.rayleigh_range(1300e-9, 0.055) == pytest.approx(136.8e-6, rel=0.01)
+
+
+def test_confocal_half_at_rayleigh_range():
+    h = optics.confocal_function(np.array([1.0, 1.0 + 0.2, 1.0 - 0.2]), 1.0, 0.2)
+    np.testing.assert_allclose(h, [1.0, 0.5, 0.5])
+
+
+def test_fresnel_and_snell():
+    n = 1.36
+    assert optics.fresnel_reflectance(1.0, 1.0, n) == pytest.approx(((1 - n) / (1 + n)) ** 2)
+    assert optics.fresnel_reflectance(0.0, 1.0, n) == pytest.approx(1.0)  # grazing
+    th = math.radians(30)
+    d = np.array([[math.sin(th), 0.0, -math.cos(th)]])
+    t = optics.refract(d, np.array([[0.0, 0.0, 1.0]]), 1.0, n)[0]
+    assert math.hypot(t[0], t[1]) == pytest.approx(math.sin(th) / n)
+
+
+def test_rolloff_db_linear():
+    assert 10 * math.log10(optics.rolloff_factor(2e-3, 3000.0)) == pytest.approx(-6.0)
+
+
+# ---- config validation ----------------------------------------------------------
+@pytest.mark.parametrize(
+    "kw, field",
+    [
+        ({"pitch_x_um": 0.0}, "oct.pitch_x_um"),
+        ({"pitch_y_um": -5.0}, "oct.pitch_y_um"),
+        ({"focus_depth_um": 5000.0}, "oct.focus_depth_um"),
+        ({"focus_depth_um": -1.0}, "oct.focus_depth_um"),
+        ({"n_x": 4096, "n_y": 4096, "n_z": 4096}, "oct.n_x*n_y*n_z"),
+        ({"output": "png"}, "oct.output"),
+        ({"placement": "moon"}, "oct.placement"),
+        ({"numerical_aperture": 0.0}, "oct.numerical_aperture"),
+        ({"n_x": 2.5}, "oct.n_x"),
+    ],
+)
+def test_bad_config_raises(kw, field):
+    with pytest.raises(ConfigError) as e:
+        OCTConfig(**kw)
+    assert e.value.field == field
+
+
+def test_defaults_match_seed_000():
+    c = OCTConfig()
+    assert (c.n_y, c.n_x, c.n_z) == (128, 128, 512)
+    assert c.pitch == pytest.approx((64e-6, 64e-6))
+    assert c.axial_pixel == pytest.approx(5.19e-6)
+    # a 128 x 128 volume at the fastest Telesto rate takes 0.216 s
+    assert c.acquisition_time == pytest.approx(16384 / 76e3)
+
+
+# ---- physics of the volumes --------------------------------------------------------
+def test_flat_surface_found_within_one_pixel(flat_volume):
+    _, _, vol = flat_volume
+    det = analysis.surface_from_gradient(vol.data)
+    truth = vol.truth.surface_depth_px
+    # the truth is the geometry: 0.7 mm below the top plane
+    assert np.nanmean(truth) * vol.metadata["axial_opl_per_px_m"] == pytest.approx(TOP, rel=1e-6)
+    assert np.sqrt(np.mean((det - truth) ** 2)) <= 1.0
+
+
+def test_tilted_plane_normal_within_half_degree():
+    cfg = _cfg()
+    _, _, tissue, pose = bench_scene(10.0, instrument=False, top_m=1.0e-3)
+    vol = OCTScanner(cfg, 3).scan(tissue, scan_pose=pose)
+    det = analysis.surface_from_gradient(vol.data)
+    n = analysis.fit_plane_normal(det, *cfg.pitch, cfg.axial_opl_per_px)
+    true_n = np.array([math.sin(math.radians(10)), 0.0, math.cos(math.radians(10))])
+    assert math.degrees(math.acos(min(1.0, float(n @ true_n)))) <= 0.5
+    # ground-truth normals in the scan frame agree with the plane
+    gt = vol.truth.surface_normal.reshape(-1, 3)
+    np.testing.assert_allclose(gt, np.broadcast_to(true_n, gt.shape), atol=1e-9)
+
+
+def test_fully_developed_speckle_contrast(flat_volume):
+    _, _, vol = flat_volume
+    k = int(math.ceil(np.nanmax(vol.truth.surface_depth_px)))
+    I = vol.intensity().reshape(-1, vol.data.shape[2])[:, k + 10:k + 40]
+    assert 0.9 <= analysis.speckle_contrast(I) <= 1.1
+
+
+def test_mean_ascan_recovers_attenuation(flat_volume):
+    cfg, tissue, vol = flat_volume
+    mat = tissue.matrix
+    dz = cfg.axial_opl_per_px
+    s = float(np.mean(vol.truth.surface_depth_px)) * dz
+    k0 = int(math.ceil(s / dz))
+    k = np.arange(k0 + 3, k0 + 150)
+    z = (k * dz - s) / mat.group_index  # physical depth below the surface
+    # known system response: confocal gate about the shifted focus, roll-off
+    z_f = mat.phase_index * (cfg.focus_opl - s)
+    zr = math.pi * mat.phase_index * (cfg.wavelength / (math.pi * cfg.numerical_aperture)) ** 2 / cfg.wavelength
+    system = 1.0 / (1.0 + ((z - z_f) / zr) ** 2) * 10 ** (-cfg.rolloff_db_per_mm * 1e3 * k * dz / 10)
+    mean = vol.intensity().reshape(-1, cfg.n_z)[:, k].mean(axis=0)
+    mu = analysis.fit_attenuation(mean, z, cfg.noise_floor, system)
+    assert mu == pytest.approx(mat.mu_t, rel=0.05)
+
+
+def test_instrument_reflects_and_casts_shadow():
+    cfg = _cfg()
+    model, data, tissue, pose = bench_scene(instrument=True)
+    vol = OCTScanner(cfg, 5).scan(tissue, model, data, scan_pose=pose)
+    mask = vol.truth.instrument_mask
+    assert 20 < mask.sum() < mask.size // 2
+    I = vol.intensity()
+    k = int(math.ceil(np.nanmax(vol.truth.surface_depth_px)))
+    tissue_band = I[..., k + 5:k + 60].mean(axis=2)
+    # below the instrument: only the noise floor; beside it: tissue far above it
+    assert np.median(tissue_band[mask]) < 2.0 * cfg.noise_floor
+    assert np.median(tissue_band[~mask]) > 100.0 * cfg.noise_floor
+    # the instrument surface is a strong reflector (brighter than the tissue)
+    kr = np.round(vol.truth.rigid_depth_px[mask]).astype(int)
+    ok = (kr > 1) & (kr < cfg.n_z - 2)
+    peak = np.take_along_axis(I[mask][ok], (kr[ok, None] + np.arange(-1, 2)), axis=1).max(axis=1)
+    assert np.median(peak) > 10.0 * np.median(I[~mask][:, k + 2:k + 20].max(axis=1))
+
+
+def test_same_seed_same_state_identical_volume():
+    cfg = _cfg()
+    model, data, tissue, pose = bench_scene()
+    a = OCTScanner(cfg, 11).scan(tissue, model, data, scan_pose=pose)
+    b = OCTScanner(cfg, 11).scan(tissue, model, data, scan_pose=pose)
+    c = OCTScanner(cfg, 12).scan(tissue, model, data, scan_pose=pose)
+    assert np.array_equal(a.data, b.data)
+    assert not np.array_equal(a.data, c.data)
+
+
+def _tissue_slab(vol, k):
+    return vol.data[..., k + 5:k + 60]
+
+
+def test_speckle_stable_and_follows_lateral_displacement():
+    cfg = _cfg(n_x=48, n_y=48)
+    sc = OCTScanner(cfg, 21)
+    v, t = plane_mesh(0.006, 96)
+    pose = pose_matrix((0, 0, TOP))
+    a = sc.scan(TissueInput(v, t), scan_pose=pose)
+    a2 = sc.scan(TissueInput(v, t), scan_pose=pose)  # nothing moved: new noise only
+    shift = np.array([2 * cfg.pitch[0], 0.0, 0.0])  # two A-scans along +x
+    moved = TissueInput(v + shift, t, reference=v, displacement=lambda X: np.broadcast_to(shift, X.shape))
+    b = sc.scan(moved, scan_pose=pose)
+    k = int(math.ceil(np.nanmax(a.truth.surface_depth_px)))
+    (dy, dx), r_still = analysis.ncc_shift(_tissue_slab(a, k), _tissue_slab(a2, k), 3)
+    assert (dy, dx) == (0, 0) and r_still > 0.8
+    (dy, dx), r_moved = analysis.ncc_shift(_tissue_slab(a, k), _tissue_slab(b, k), 3)
+    assert (dy, dx) == (0, 2) and r_moved > 0.8
+    other = OCTScanner(cfg, 22).scan(TissueInput(v, t), scan_pose=pose)
+    _, r_other = analysis.ncc_shift(_tissue_slab(a, k), _tissue_slab(other, k), 0)
+    assert r_other < 0.5 * r_moved
+
+
+def test_metadata_and_uint8_output(flat_volume):
+    cfg, _, vol = flat_volume
+    m = vol.metadata
+    assert m["timestamp_s"] == 1.25
+    assert m["voxel_size_m"] == pytest.approx([128e-6, 128e-6, 5.19e-6])
+    assert np.allclose(np.array(m["scan_pose_world"]), pose_matrix((0, 0, TOP)))
+    assert m["config"]["n_x"] == 64 and vol.data.dtype == np.float32
+    _, _, tissue, pose = bench_scene(instrument=False)
+    v8 = OCTScanner(cfg.with_(output="uint8"), 7).scan(tissue, scan_pose=pose)
+    assert v8.data.dtype == np.uint8 and v8.data.max() > 200
+
+
+def test_scan_follows_tool_pose():
+    cfg = OCTConfig.bscan(n_x=32, placement="tool_position", frame_position_mm=(0.0, 0.0, 0.7))
+    v, t = plane_mesh(0.006, 48)
+    sc = OCTScanner(cfg, 0)
+    tool = pose_matrix((1e-3, 0.0, 0.0))
+    vol = sc.scan(TissueInput(v, t), tool_pose=tool)
+    np.testing.assert_allclose(np.array(vol.metadata["scan_pose_world"])[:3, 3], [1e-3, 0.0, 0.7e-3])
+    assert np.nanmean(vol.truth.surface_depth_m) == pytest.approx(0.7e-3)
+
+
+def test_nodule_changes_signal():
+    from palpsim.sensors.oct import CLEAR_GELATIN, SphereRegion
+
+    cfg = _cfg(n_x=32, n_y=32)
+    v, t = plane_mesh(0.006, 64)
+    pose = pose_matrix((0, 0, TOP))
+    nod = SphereRegion((0.0, 0.0, -0.5e-3), 0.3e-3, CLEAR_GELATIN)
+    vol = OCTScanner(cfg, 1).scan(TissueInput(v, t, matrix=GELATIN_TIO2, regions=(nod,)), scan_pose=pose)
+    dz = cfg.axial_opl_per_px
+    k = int((TOP + 0.5e-3 * GELATIN_TIO2.group_index) / dz)  # nodule centre depth
+    I = vol.intensity()[..., k - 3:k + 3].mean(axis=2)
+    n0 = cfg.noise_floor
+    # the clear nodule is dark: its signal above the noise floor is a fraction of the matrix's
+    assert I[14:18, 14:18].mean() - n0 < 0.25 * (I[:6, :6].mean() - n0)
