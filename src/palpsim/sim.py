@@ -76,6 +76,20 @@ class Simulation:
         ps = d.site_xpos[self._pr_site]
         return Rph.T @ (ps - pph), Rph.T @ Rs
 
+    def phantom_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """Phantom frame in the world: (origin [m], rotation phantom->world)."""
+        return self.data.xpos[self._ph_body].copy(), self.data.xmat[self._ph_body].reshape(3, 3).copy()
+
+    def displacement(self, points_ref: np.ndarray) -> np.ndarray:
+        """Tissue displacement [m] at reference points (n, 3) in the phantom frame.
+
+        Exact on the top surface (P2 nodes, linear interpolation between them); below it
+        the surface displacement of the same (x, y) is used, a good approximation within
+        the ~2-3 mm OCT imaging depth only where the contact patch is wider than that
+        depth (documented limitation; exact interior values need a full FE solve).
+        """
+        return self.phantom.displacement(points_ref)
+
     def phantom_to_world(self, points: np.ndarray) -> np.ndarray:
         """Map (n, 3) phantom-frame points to the world frame [m]."""
         R = self.data.xmat[self._ph_body].reshape(3, 3)

@@ -192,7 +192,7 @@ class ARPalpationController:
                 self._t_wait = t + c.increment_s + c.check_delay_s
             else:
                 self._begin_loop(t)
-        elif self._phase == "loop":
+        if self._phase == "loop":  # also on the tick that began the loop
             self._loop(obs, state)
         return self._command(obs, t, state)
 

@@ -134,12 +134,16 @@ class RunnerConfig:
             increment in 10 ms).
         max_lateral_speed: setpoint speed limit in x, y [m/s] (assumed 0.2 m/s, above the
             0.14 m/s peak of a 2 mm, 22.3 Hz sinusoid).
-        settle_s: time the probe rests above the site before the sensors are tared [s].
+        settle_s: time the probe rests above the site before the sensors are tared, and
+            again after the tare so the moving average is full before the approach [s].
         retract_s: time simulated after a safety stop while the probe retracts [s].
         feedforward: add the servo feedforward ``((kv + damping) qd' + M qd'') / kp``
             to the joint targets so the position servos track the setpoint without the
             kv/kp velocity lag (the scene's links are gravity-compensated; the rig's
             R-J3iB has velocity/acceleration feedforward; assumed ideal here).
+        tracking_margin: servo tracking error allowed for [m]: a target deeper than
+            ``max_indentation - tracking_margin`` ends the trial (assumed 0.05 mm, 5x the
+            largest overshoot seen with feedforward).
     """
 
     max_indentation: float = 6.0e-3
@@ -153,6 +157,7 @@ class RunnerConfig:
     settle_s: float = 0.05
     retract_s: float = 0.2
     feedforward: bool = True
+    tracking_margin: float = 0.05e-3
 
     def __post_init__(self) -> None:
         check_range("runner.max_indentation", self.max_indentation, 0.0, 0.03, lo_inclusive=False, unit="m")
@@ -165,6 +170,7 @@ class RunnerConfig:
         check_range("runner.max_lateral_speed", self.max_lateral_speed, 0.0, 1.0, lo_inclusive=False, unit="m/s")
         check_range("runner.settle_s", self.settle_s, 0.0, 10.0, unit="s")
         check_range("runner.retract_s", self.retract_s, 0.0, 10.0, unit="s")
+        check_range("runner.tracking_margin", self.tracking_margin, 0.0, 0.5 * self.max_indentation, unit="m")
 
 
 @dataclass
@@ -202,14 +208,15 @@ def normal_force(sample: FTSample | None) -> float:
     return 0.0 if sample is None else float(-sample.force[2])
 
 
-def estimate_contact_height(z: np.ndarray, f: np.ndarray, search: float = 2.0e-3, step: float = 5e-6) -> float | None:
+def estimate_contact_height(z: np.ndarray, f: np.ndarray, search: float = 1.5e-3, step: float = 5e-6) -> float | None:
     """Contact height [m] from the approach samples (TCP z [m], normal force [N]).
 
     Hertz: f = k (z0 - z)^1.5 below the contact height z0, 0 above. For each candidate z0
     on a ``step`` grid from the lowest sample up to ``search`` above it, k is the linear
     least-squares fit; the z0 with the smallest residual wins. Every sample, the
     force-free ones before contact included, constrains z0, which makes the fit robust
-    to the sensor noise at the few-mN forces of first contact. None if < 4 samples.
+    to the sensor noise at the few-mN forces of first contact. None if < 4 samples or the
+    best z0 is at the top of the search range (the caller then uses the touch height).
     """
     z = np.asarray(z, float)
     f = np.asarray(f, float)
@@ -224,7 +231,8 @@ def estimate_contact_height(z: np.ndarray, f: np.ndarray, search: float = 2.0e-3
     resid[k <= 0] = np.inf
     if not np.isfinite(resid).any():
         return None
-    return float(cands[int(np.argmin(resid))])
+    i = int(np.argmin(resid))
+    return None if i == len(cands) - 1 else float(cands[i])  # at the search edge: no fit
 
 
 class _Servo:
@@ -388,13 +396,17 @@ def run_controller(
         sense()
     for s in ft_sensors.values():
         s.tare(min(20, len(s._raw_hist)))
+    for _ in range(max(1, int(round(cfg.settle_s / dt)))):
+        step()
+        sense()
     # approach at constant speed until touch
     z_app, f_app = [], []
     reason = ""
     contact_z = math.nan
     n_app = int(math.ceil((cfg.approach_height + 3e-3) / (cfg.approach_speed * dt)))
-    for _ in range(n_app):
-        setpoint = setpoint + np.array([0.0, 0.0, -cfg.approach_speed * dt])
+    n_acc = 20  # steps of a linear speed ramp: no acceleration spike on the sensor
+    for k in range(n_app):
+        setpoint = setpoint + np.array([0.0, 0.0, -cfg.approach_speed * dt * min(1.0, (k + 1) / n_acc)])
         ok, why = servo.command(setpoint, R)
         if not ok:
             reason = why
@@ -451,7 +463,7 @@ def run_controller(
                 cmd_target.append(target.copy())
                 ctrl_state.append({k: float(v) for k, v in cmd.state.items()})
                 # safety, before commanding: depth of the target from the contact point
-                if contact_z - target[2] > cfg.max_indentation + 1e-12:
+                if contact_z - target[2] > cfg.max_indentation - cfg.tracking_margin + 1e-12:
                     reason = "max_indentation"
                     break
                 if controller.done:

@@ -57,6 +57,8 @@ class ContactOptions:
         gap_tol: geometric tolerance on the gap [m].
         max_iterations: active-set passes per step before the step is declared failed.
         max_penetration: a converged state penetrating more than this is divergence [m].
+        work_margin: nodes closer than this to the probe (vertically) join the step's
+            working set [m]; must exceed the probe's motion per step.
         friction_passes: passes in which stick/slip states may change; later passes only
             settle the normal contact (bounds the work per step; the few nodes still at
             the stick/slip boundary then carry a friction force within ~1e-6 of the cone).
@@ -67,7 +69,8 @@ class ContactOptions:
     gap_tol: float = 1e-7
     max_iterations: int = 60
     max_penetration: float = 1e-5
-    friction_passes: int = 12
+    friction_passes: int = 6
+    work_margin: float = 0.5e-3
 
     def __post_init__(self) -> None:
         check_range("contact.friction", self.friction, 0.0, 5.0)
@@ -188,17 +191,26 @@ class Phantom:
         idx = np.nonzero(active)[0]
         u = self._displacement(Ce, idx, f[idx])
         x = X + u
-        phi, nrm, cp = probe_vertical_gap(self.probe, p, Rm, x)
-        xi_prev = self.xi.copy()
+        phi, nrm, cp = self._gap(p, Rm, X, x)
+        # working set: active nodes and nodes within `margin` of the probe; only they can
+        # change state in this step, so every pass works on this sub-block of C
+        work = active | (phi < self.options.work_margin)
+        widx = np.nonzero(work)[0]
+        wd = (3 * widx[:, None] + np.arange(3)).ravel()
+        Ce = Ce[np.ix_(wd, wd)]
+        X = X[widx]
+        self._u0w = self.u0[wd]
+        u, phi, nrm, cp = u[widx], phi[widx], nrm[widx], cp[widx]
+        active, stick, xi, tau, f = active[widx], stick[widx], xi[widx], tau[widx], f[widx]
+        xi_prev = self.xi[widx].copy()
         # anti-cycling: a node released in this step needs a clear penetration to come back
-        released = np.zeros(self.nc, dtype=bool)
-        toggles = np.zeros(self.nc, dtype=np.int64)
+        released = np.zeros(len(widx), dtype=bool)
+        toggles = np.zeros(len(widx), dtype=np.int64)
         slip_tol = 1e-3 * tol
         for it in range(1, self.options.max_iterations + 1):
             changed = False
             # activate penetrating nodes (stick at the touched point when friction is on)
-            new = (~active) & (phi < np.where(released, -10.0 * tol - 1e-3 * np.abs(phi).min(initial=0.0), -tol))
-            new &= (~released) | (phi < -self.options.max_penetration * 0.5)
+            new = (~active) & (phi < np.where(released, -0.5 * self.options.max_penetration, -tol))
             if new.any():
                 changed = True
                 active |= new
@@ -208,12 +220,12 @@ class Phantom:
             idx = np.nonzero(active)[0]
             if len(idx) == 0:
                 break
-            fA = self._solve_linear(Ce, idx, stick[idx], xi[idx], nrm[idx], cp[idx], tau[idx], p, Rm, mu)
+            fA = self._solve_linear(Ce, idx, stick[idx], xi[idx], nrm[idx], cp[idx], tau[idx], p, Rm, mu, X)
             f[:] = 0.0
             f[idx] = fA
-            u = self._displacement(Ce, idx, fA)
+            u = self._displacement_w(Ce, idx, fA)
             x = X + u
-            phi, nrm, cp = probe_vertical_gap(self.probe, p, Rm, x)
+            phi, nrm, cp = self._gap(p, Rm, X, x)
             lam = np.einsum("ij,ij->i", fA, nrm[idx])
             # separation: a node pulled by the probe leaves the contact
             release = lam < -1e-12 * max(1.0, np.abs(lam).max())
@@ -262,7 +274,8 @@ class Phantom:
                         tau[jj[moved]] = tau_new[moved]
             # slip (and frictionless) nodes are re-linearised at their new position
             geo = active & ~stick & (np.abs(phi) > tol)
-            if geo.any():
+            pending = (~active) & (phi < np.where(released, -0.5 * self.options.max_penetration, -tol))
+            if geo.any() or pending.any():
                 changed = True
             if not changed:
                 break
@@ -272,23 +285,52 @@ class Phantom:
             )
         inact = ~active
         pen = max(0.0, -phi[inact].min()) if inact.any() else 0.0
-        res = float(max(pen, np.abs(phi[active]).max() if active.any() else 0.0))
+        # stick nodes sit on the probe surface by construction; slip nodes must close the gap
+        slipping = active & ~stick
+        res = float(max(pen, np.abs(phi[slipping]).max() if slipping.any() else 0.0))
         if res > self.options.max_penetration or not np.all(np.isfinite(f)):
-            raise SimulationDiverged(f"contact residual {res:.3g} m at t = {self.time:.6f} s")
+            raise SimulationDiverged(
+                f"contact residual {res:.3g} m at t = {self.time:.6f} s (penetration {pen:.3g} m, "
+                f"{int(active.sum())} active, {int(slipping.sum())} slipping, {it} passes)"
+            )
         # slip nodes take their new probe-frame location
         sl = active & ~stick
         xi[sl] = (cp[sl] - p) @ Rm
-        self.active, self.stick, self.xi, self.tau = active, stick, xi, tau
-        self._u = u
-        return f, it, res
+        for name, arr in (("active", active), ("stick", stick), ("xi", xi), ("tau", tau)):
+            full_arr = getattr(self, name).copy()
+            if name in ("active", "stick"):
+                full_arr[:] = False
+            full_arr[widx] = arr
+            setattr(self, name, full_arr)
+        f_full = np.zeros((self.nc, 3))
+        f_full[widx] = f
+        self._widx = widx
+        self._uw = u
+        return f_full, it, res
 
-    def _solve_linear(self, Ce, idx, stick, xi, nrm, cp, tau, p, Rm, mu):
+    def _gap(self, p, Rm, X, x):
+        """Vertical gap at the node's reference (x, y) (Signorini, small deformation: well
+        posed also where the probe wall is steep, e.g. past a sphere's equator); the contact
+        point keeps the node's current lateral position for the friction kinematics."""
+        q = np.column_stack([X[:, 0], X[:, 1], x[:, 2]])
+        phi, nrm, cp = probe_vertical_gap(self.probe, p, Rm, q)
+        cp[:, :2] = x[:, :2]
+        return phi, nrm, cp
+
+    def _displacement_w(self, Ce: np.ndarray, idx: np.ndarray, fA: np.ndarray) -> np.ndarray:
+        """u (nw, 3) of the working-set nodes given forces on working-set nodes idx."""
+        if len(idx) == 0:
+            return self._u0w.reshape(-1, 3).copy()
+        dofs = (3 * idx[:, None] + np.arange(3)).ravel()
+        return (self._u0w + Ce[:, dofs] @ fA.ravel()).reshape(-1, 3)
+
+    def _solve_linear(self, Ce, idx, stick, xi, nrm, cp, tau, p, Rm, mu, Xw):
         """Forces on the active nodes for the current stick/slip sets and linearisation."""
         nA = len(idx)
-        X = self.X[idx]
+        X = Xw[idx]
         dofs = (3 * idx[:, None] + np.arange(3)).ravel()
         W = Ce[np.ix_(dofs, dofs)].reshape(nA, 3, nA, 3)
-        u0 = self.u0.reshape(-1, 3)[idx]
+        u0 = self._u0w.reshape(-1, 3)[idx]
         st = np.nonzero(stick)[0]
         sl = np.nonzero(~stick)[0]
         v = nrm[sl] + mu * tau[sl]  # force direction per unit normal force of slip nodes
@@ -310,13 +352,32 @@ class Phantom:
 
     # ------------------------------------------------------------------ outputs
     def _result(self, p, Rm, it, res) -> ContactResult:
-        f = self.f
-        x = self.X + self._u
+        w = self._widx
+        f = self.f[w]
+        x = self.X[w] + self._uw
         F_probe = -f.sum(axis=0)
         T_probe = np.cross(x - p, -f).sum(axis=0)
-        base = self.fe.R @ f.ravel()
+        wd = (3 * w[:, None] + np.arange(3)).ravel()
+        base = self.fe.R[:, wd] @ f.ravel()
         depth = max(0.0, -probe_lowest_z(self.probe, p, Rm))
         return ContactResult(F_probe, T_probe, base[:3], base[3:], depth, int(self.active.sum()), it, res)
+
+    def displacement(self, points_ref: np.ndarray) -> np.ndarray:
+        """Displacement [m] at reference points (n, 3), phantom frame: the top-surface
+        field interpolated linearly over the surface triangulation at each point's
+        (x, y) (points outside the top surface get zero). See Simulation.displacement."""
+        from scipy.interpolate import LinearNDInterpolator
+
+        pts = np.asarray(points_ref, dtype=float).reshape(-1, 3)
+        s = self.surface()
+        u = s.vertices - s.reference
+        key = id(self.fe)
+        if getattr(self, "_interp_key", None) != key:
+            from scipy.spatial import Delaunay
+
+            self._tri = Delaunay(self.fe.top_nodes[:, :2])
+            self._interp_key = key
+        return np.nan_to_num(LinearNDInterpolator(self._tri, u, fill_value=0.0)(pts[:, :2]))
 
     def surface(self) -> SurfaceState:
         """Deformed top surface (phantom frame) at the current state."""

@@ -1,3 +1,4 @@
 """Paper trial kinds registered with the campaign machinery."""
 
 from . import konstantinova2017  # noqa: F401  (registers konstantinova2017_palpation)
+from . import otte2016  # noqa: F401  (registers otte2016_pose_set)

@@ -7,7 +7,9 @@ import numpy as np
 from .config import CLEAR_GELATIN, GELATIN_TIO2, OpticalMaterial, SphereRegion
 from .scanner import OCTScanner, OCTVolume, TissueInput, pose_matrix
 
-__all__ = ["scan_simulation", "tissue_from_simulation"]
+__all__ = ["scan_simulation", "tissue_from_simulation", "OCT_SCANNER_BODY"]
+
+OCT_SCANNER_BODY = "oct_scanner"  # body of the scanner housing in the scenes (oct_indentation)
 
 
 def tissue_from_simulation(sim, matrix: OpticalMaterial = GELATIN_TIO2,
@@ -38,19 +40,47 @@ def scan_simulation(sim, scanner: OCTScanner, *, scan_pose=None, matrix: Optical
     """One volume of ``sim``'s current state, stamped with ``sim.time``.
 
     The scan frame: ``scan_pose`` if given; for the "world" placement the scene's
-    ``extras["oct_frame"]`` site (if any) times the configured offset; the ``tool``
-    placements read the site ``config.tool_site`` from ``sim.data``.
+    ``extras["oct_frame"]`` site (the objective, if any) moved along the beam by
+    ``working_distance - focus_opl`` to the image's top plane, times the configured
+    offset; the ``tool`` placements read the site ``config.tool_site`` from ``sim.data``.
+    Rays ignore the scene's ``phantom_body`` when ``config.exclude_body`` is not in the
+    model (the scanner's config is replaced by a copy with that body).
     """
-    tissue = tissue_from_simulation(sim, matrix)
-    site = getattr(sim.scene, "extras", {}).get("oct_frame")
-    if scan_pose is None and scanner.config.placement == "world" and site:
-        import mujoco
+    import mujoco
 
+    tissue = tissue_from_simulation(sim, matrix)
+    c = scanner.config
+    site = getattr(sim.scene, "extras", {}).get("oct_frame")
+    if scan_pose is None and c.placement == "world" and site:
         sid = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_SITE, site)
         if sid >= 0:
-            # the scene's oct_frame has +z along the beam (down); ours has +z towards the
-            # objective: rotate by pi about x, then apply the configured offset
+            # The scene's oct_frame is the objective (+z along the beam, down); the scan
+            # frame is the image's top plane (+z towards the objective). Rotate by pi about
+            # x, then move down the beam to the top plane: the focus (focus_opl below the
+            # top plane) lies working_distance below the objective, so the top plane is
+            # working_distance - focus_opl below it (the scanner's own ray-origin lead).
             flip = np.diag([1.0, -1.0, -1.0, 1.0])
-            scan_pose = pose_matrix(sim.data.site_xpos[sid], sim.data.site_xmat[sid]) @ flip @ \
-                scanner.config.frame_offset_matrix()
-    return scanner.scan(tissue, sim.model, sim.data, scan_pose=scan_pose, time=sim.time, rng=rng)
+            lead = np.eye(4)
+            lead[2, 3] = -(c.working_distance_mm * 1e-3 - c.focus_opl)
+            scan_pose = pose_matrix(sim.data.site_xpos[sid], sim.data.site_xmat[sid]) @ flip @ lead @ \
+                c.frame_offset_matrix()
+    # the rays must ignore the phantom's own visual geom: use the scene's phantom body when
+    # the configured exclude_body is not in this model
+    ph_body = getattr(sim.scene, "phantom_body", None)
+    if (c.exclude_body and ph_body and mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_BODY, c.exclude_body) < 0
+            and mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_BODY, ph_body) >= 0):
+        scanner.config = c.with_(exclude_body=ph_body)
+    # The scanner's rays start at the objective (working_distance - focus_opl above the top
+    # plane), i.e. on the objective housing's own face: hide that housing's geoms (MuJoCo's
+    # ray casts skip geoms with rgba alpha 0 and no material) for the scan, then restore.
+    m = sim.model
+    hidden = []
+    bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, OCT_SCANNER_BODY)
+    if bid >= 0:
+        hidden = [g for g in range(m.ngeom) if m.geom_bodyid[g] == bid and m.geom_matid[g] < 0]
+    alpha = m.geom_rgba[hidden, 3].copy()
+    m.geom_rgba[hidden, 3] = 0.0
+    try:
+        return scanner.scan(tissue, m, sim.data, scan_pose=scan_pose, time=sim.time, rng=rng)
+    finally:
+        m.geom_rgba[hidden, 3] = alpha

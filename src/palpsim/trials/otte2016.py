@@ -1,0 +1,291 @@
+"""Trial kind ``otte2016_pose_set``: one seed 000 pose set (Otte et al. 2016) in simulation.
+
+One trial = one set of Table I: the PI H-820 hexapod places the 3D-printed instrument at a
+random start P0 on the gelatin cylinder (on the ATI Nano43), then drives it through
+``n_poses`` poses ``step_mm`` apart along the trajectory; at every pose (P0 included) the
+rig settles quasi-statically, the Nano43 force (tared at P0; the regression label) is
+averaged over the last ``ft_average_ms`` of the settle, the FE contact force and the true
+tip pose are recorded as ground truth, and an OCT volume is taken. ``process_sequence``
+turns the volumes into the feature sets A (ΔS), B (Δn), C (both); the estimator side sees
+only the volumes and the Nano43 label (see docs/otte2016.md).
+
+Choices that are ours, not the paper's (all parameters or documented constants):
+- P0 "on the surface": the lowest point of the instrument's capsule touches the undeformed
+  surface (the scene's home pose puts the rod's axis end there, which for the 45 deg tilt
+  and 1.5 mm radius would already indent r (1 - cos 45 deg) = 0.44 mm).
+- The approach to P0 runs 1 mm above it without the tissue (nothing touches), then the
+  coupled simulation moves down to P0.
+- Quasi-static settle: ``move_ms`` linear ramp + ``settle_ms`` hold per pose (assumed; the
+  phantom model is quasi-static, the settle lets the hexapod's servo and the Nano43 mount
+  come to rest).
+- The OCT field (8.2 mm) is centred ``oct_offset_y_mm`` ahead (+y) of the phantom centre
+  and P0 drawn in a 1 mm disc, so the tip and the ROI ahead of it stay in the field.
+- Nano43: tared on ``tare_ms`` of samples at P0; each pose's label is the mean over the last
+  ``ft_average_ms`` of its hold (the paper does not say how it sampled the sensor).
+- fast64 volumes (128 µm pitch) use a 30 px ROI so the ROI covers the same 3.84 mm as the
+  paper's 60 px at 64 µm.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import mujoco
+import numpy as np
+from pydantic import Field, model_validator
+
+from ..campaign.trials import TrialContext, TrialParams, TrialResult, register_trial_kind
+
+__all__ = ["OtteParams", "run_otte2016", "TRAJECTORIES", "MODULI_KPA", "SETS_PER_TRAJECTORY", "get_simulation", "clear_cache"]
+
+# trajectory name -> (kind, angle_deg) of palpsim.control.trajectories (Table I, seed 000: C;
+# left/right angle: the library's assumed lateral angle, NaN here = its default)
+TRAJECTORIES: dict[str, tuple[str, float]] = {
+    "downwards": ("downwards", 0.0),
+    "forward5": ("forward", 5.0),
+    "forward10": ("forward", 10.0),
+    "forward15": ("forward", 15.0),
+    "left": ("left", math.nan),
+    "right": ("right", math.nan),
+}
+SETS_PER_TRAJECTORY = {"downwards": 10, "forward5": 5, "forward10": 5, "forward15": 5, "left": 10, "right": 10}  # Table I (C)
+MODULI_KPA = (18.1, 38.0, 82.7)  # kPa, seed 000 gelatin phantoms (C)
+APPROACH_CLEARANCE = 1e-3  # m above P0 for the tissue-free approach (assumed)
+NANO43_LABEL = "ATI Nano43 SI-18-0.25"
+
+
+class OtteParams(TrialParams):
+    """Parameters (mm / kPa / ms at the edge, SI inside)."""
+
+    E_kpa: float = Field(description="gelatin Young's modulus [kPa], one of MODULI_KPA (seed 000)")
+    trajectory: Literal["downwards", "forward5", "forward10", "forward15", "left", "right"] = Field(
+        description="Table I trajectory")
+    set_index: int = Field(0, ge=0, le=9, description="set number within the trajectory (Table I counts)")
+    n_poses: int = Field(10, ge=1, le=50, description="poses after P0 (paper: 10)")
+    step_mm: float = Field(0.1, gt=0, le=1.0, description="pose spacing in robot coordinates [mm] (paper: 0.1)")
+    start_radius_mm: float = Field(1.0, ge=0, le=5, description="disc of random P0 locations [mm] (assumed)")
+    oct_offset_y_mm: float = Field(1.5, ge=-4, le=4, description="scan field centre ahead of the phantom centre, world +y [mm] (assumed)")
+    lateral_angle_deg: float = Field(10.0, ge=0, lt=90, description="alpha of left/right [deg] (assumed)")
+    oct: Literal["telesto", "fast64"] = Field("telesto", description="OCT preset: 128x128x512 @ 64 um or 64x64 @ 128 um")
+    store_volumes: bool = Field(False, description="store the OCT volumes (also needs [record] oct_volumes)")
+    mesh_size_mm: float = Field(1.0, ge=0.3, le=3, description="FE element size around the start disc [mm]")
+    refined_radius_mm: float = Field(5.0, ge=2, le=15, description="radius of the refined region and contact operator [mm]")
+    friction: float = Field(0.0, ge=0, le=2, description="Coulomb mu gelatin/resin [-] (assumed frictionless)")
+    move_ms: float = Field(20.0, ge=1, le=1000, description="linear ramp between poses [ms] (assumed)")
+    settle_ms: float = Field(30.0, ge=5, le=2000, description="hold before recording each pose [ms] (assumed)")
+    ft_average_ms: float = Field(20.0, ge=1, le=2000, description="Nano43 average at the end of the hold [ms] (assumed)")
+    tare_ms: float = Field(100.0, ge=1, le=2000, description="Nano43 tare (bias) window at P0 [ms] (assumed)")
+    noise_scale: float = Field(1.5, ge=0, le=20, description="Nano43 noise sigma / resolution [-]")
+
+    @model_validator(mode="after")
+    def _check(self):
+        if float(self.E_kpa) not in MODULI_KPA:
+            raise ValueError(f"E_kpa = {self.E_kpa}: allowed one of {list(MODULI_KPA)} (seed 000 phantoms)")
+        n = SETS_PER_TRAJECTORY[self.trajectory]
+        if self.set_index >= n:
+            raise ValueError(f"set_index = {self.set_index}: allowed 0..{n - 1} for trajectory {self.trajectory} (Table I)")
+        if self.ft_average_ms > self.settle_ms:
+            raise ValueError(f"ft_average_ms = {self.ft_average_ms}: allowed <= settle_ms ({self.settle_ms})")
+        return self
+
+
+# (E_kpa, mesh_size_mm, refined_radius_mm, friction) -> (scene, phantom): one FE phantom per
+# modulus per worker process, shared by the trials that worker runs
+_CACHE: dict[tuple, tuple] = {}
+
+
+def get_simulation(p: OtteParams):
+    """A fresh :class:`palpsim.sim.Simulation` on the worker's cached scene and phantom."""
+    from ..scene import build_scene
+    from ..sim import Simulation
+    from ..tissue import MeshSpec
+    from ..tissue.phantom import ContactOptions, Phantom
+
+    key = (float(p.E_kpa), float(p.mesh_size_mm), float(p.refined_radius_mm), float(p.friction))
+    if key not in _CACHE:
+        scene = build_scene("oct_indentation", E_kpa=float(p.E_kpa))
+        r = p.refined_radius_mm * 1e-3
+        mesh = MeshSpec(size_local=p.mesh_size_mm * 1e-3, local_radius=r, contact_radius=r, sites=((0.0, 0.0),))
+        phantom = Phantom(scene.phantom, scene.probe, mesh, ContactOptions(friction=p.friction))
+        _CACHE[key] = (scene, phantom)
+    scene, phantom = _CACHE[key]
+    phantom.reset()
+    return Simulation(scene, phantom=phantom)
+
+
+def clear_cache() -> None:
+    _CACHE.clear()
+
+
+def _capsule_lowest_z(model, data, geom_id: int) -> float:
+    """World z of the lowest point of a capsule geom [m]."""
+    r, h = model.geom_size[geom_id, 0], model.geom_size[geom_id, 1]
+    c = data.geom_xpos[geom_id]
+    a = data.geom_xmat[geom_id].reshape(3, 3)[:, 2]
+    return float(min(c[2] + h * a[2], c[2] - h * a[2]) - r)
+
+
+def _oct_config(name: str, offset_y: float):
+    from ..sensors.oct import OCTConfig
+
+    kw = {"frame_position_mm": (0.0, offset_y * 1e3, 0.0)}
+    return OCTConfig.telesto(**kw) if name == "telesto" else OCTConfig.fast64(**kw)
+
+
+def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> TrialResult:
+    from ..control.trajectories import seed000_library
+    from ..estimation import process_sequence
+    from ..robots.hexapod import HexapodPose
+    from ..scenes.oct_indentation import HexapodRig
+    from ..sensors.ft import FTSensor, mujoco_to_ati
+    from ..sensors.oct import OCTScanner
+    from ..sensors.oct.sim_adapter import scan_simulation
+
+    kind, angle = TRAJECTORIES[p.trajectory]
+    tset = seed000_library(rng, step=p.step_mm * 1e-3, n_poses=p.n_poses, start_radius=p.start_radius_mm * 1e-3,
+                           lateral_angle_deg=p.lateral_angle_deg, table=((kind, angle, 1),))[0]
+    sim = get_simulation(p)
+    scene, m, d = sim.scene, sim.model, sim.data
+    rig = HexapodRig(scene)
+    rod = m.geom("instrument/rod").id
+    mount = scene.ft_sensors["nano43"]
+    ft = FTSensor("nano43", 1000.0, p.noise_scale, rng=rng)
+    cfg = _oct_config(p.oct, p.oct_offset_y_mm * 1e-3)
+    scanner = OCTScanner(cfg, rng=rng)
+    dt = sim.dt
+    n_move = max(1, int(round(p.move_ms * 1e-3 / dt)))
+    n_settle = max(1, int(round(p.settle_ms * 1e-3 / dt)))
+    n_avg = max(1, int(round(p.ft_average_ms * 1e-3 / dt)))
+    n_tare = max(1, int(round(p.tare_ms * 1e-3 / dt)))
+
+    def feed():
+        F, T = mujoco_to_ati(d.sensor(mount.force_sensor).data, d.sensor(mount.torque_sensor).data)
+        return ft.sample(sim.time, np.concatenate([F, T]))
+
+    def ramp(pose: HexapodPose, n: int, coupled: bool = True) -> list:
+        c0 = d.ctrl[rig.act_ids].copy()
+        c1 = rig.ctrl_for(pose)
+        samples = []
+        for k in range(1, n + 1):
+            d.ctrl[rig.act_ids] = c0 + (c1 - c0) * (k / n)
+            if coupled:
+                sim.step(1)
+            else:
+                mujoco.mj_step(m, d)
+            samples += feed()
+        return samples
+
+    def hold(n: int) -> list:
+        samples = []
+        for _ in range(n):
+            sim.step(1)
+            samples += feed()
+        return samples
+
+    def shifted(pose: HexapodPose, dz: float) -> HexapodPose:
+        return HexapodPose(pose.x, pose.y, pose.z + dz, pose.u, pose.v, pose.w)
+
+    # tissue-free approach to 1 mm above the commanded P0, then find the lift that puts the
+    # capsule's lowest point on the undeformed surface (the phantom origin is on its top)
+    surface_z = float(sim.phantom_pose()[0][2])
+    ramp(shifted(tset.poses[0], APPROACH_CLEARANCE), int(round(0.2 / dt)), coupled=False)
+    ramp(shifted(tset.poses[0], APPROACH_CLEARANCE), int(round(0.1 / dt)), coupled=False)
+    lift = APPROACH_CLEARANCE + surface_z - _capsule_lowest_z(m, d, rod)
+    # (second pass: the servo's small sag depends little on the height)
+    ramp(shifted(tset.poses[0], lift + APPROACH_CLEARANCE * 0.5), int(round(0.1 / dt)), coupled=False)
+    lift += (surface_z + APPROACH_CLEARANCE * 0.5) - _capsule_lowest_z(m, d, rod)
+    poses = [shifted(q, lift) for q in tset.poses]
+
+    n_rec = len(poses)
+    F_ft = np.zeros((n_rec, 3))
+    T_ft = np.zeros((n_rec, 3))
+    F_true = np.zeros((n_rec, 3))
+    depth = np.zeros(n_rec)
+    n_active = np.zeros(n_rec, np.int64)
+    tip = np.zeros((n_rec, 3))
+    axis = np.zeros((n_rec, 3))
+    t_rec = np.zeros(n_rec)
+    vols = []
+    R_ph = sim.phantom_pose()[1]
+    o_ph = sim.phantom_pose()[0]
+    inst = m.body(scene.probe_body).id
+    for i, pose in enumerate(poses):
+        s = ramp(pose, n_move) + hold(n_settle)
+        if i == 0:
+            s = hold(n_tare)
+            ft.tare(n_tare)  # Net F/T bias at P0 (instrument touching, no load)
+            s = hold(n_avg)
+        w = np.array([np.concatenate([x.force, x.torque]) for x in s[-n_avg:]])
+        F_ft[i], T_ft[i] = w[:, :3].mean(axis=0), w[:, 3:].mean(axis=0)
+        res = sim.last
+        F_true[i] = res.force_on_probe
+        depth[i] = res.max_indentation
+        n_active[i] = res.n_active
+        tip[i] = R_ph.T @ (rig.tip_position(d) - o_ph)
+        axis[i] = R_ph.T @ d.xmat[inst].reshape(3, 3)[:, 2]
+        t_rec[i] = sim.time
+        ctx.check_finite("ground_truth/force", F_true[i], step=i)
+        ctx.check_finite("ft/nano43/force", F_ft[i], step=i)
+        vols.append(scan_simulation(sim, scanner, rng=rng))
+
+    voxel = tuple(float(v) for v in vols[0].metadata["voxel_size_m"])
+    data = np.stack([v.data for v in vols])
+    roi = 60 if p.oct == "telesto" else 30
+    feats = {fs: process_sequence(data, voxel, fs, roi_size=roi) for fs in ("A", "B", "C")}
+
+    res = TrialResult()
+    res.attrs.update(trajectory=p.trajectory, trajectory_kind=kind, angle_deg=float(tset.angle_deg),
+                     E=float(p.E_kpa) * 1e3, start_x=float(tset.start_xy[0]), start_y=float(tset.start_xy[1]),
+                     lift=float(lift))
+    res.set_group_attrs("ft/nano43", sensor=NANO43_LABEL, frame="sensing (ATI convention)", rate_hz=1000.0,
+                        noise_scale=p.noise_scale, average_s=p.ft_average_ms * 1e-3, tare="P0")
+    res.add("ft/nano43/time", t_rec, "s", description="end of each pose's averaging window")
+    res.add("ft/nano43/force", F_ft, "N", columns="x,y,z", description="per pose P0..PN: mean of the tared samples")
+    res.add("ft/nano43/torque", T_ft, "N m", columns="x,y,z")
+    res.add("ft/nano43/force_magnitude", np.linalg.norm(F_ft, axis=1), "N",
+            description="|F| per pose P0..PN: the regression label (P1..PN)")
+    res.add("poses/tip/time", t_rec, "s")
+    res.add("poses/tip/position", tip, "m", columns="x,y,z", description="true tip site, phantom frame")
+    res.add("poses/tip/axis", axis, "1", columns="x,y,z", description="rod axis (tip to proximal end), phantom frame")
+    res.add("poses/hexapod/command", np.array([[q.x, q.y, q.z] for q in poses]), "m", columns="x,y,z",
+            description="commanded platform translation (robot coordinates), P0 lift included")
+    res.add("ground_truth/time", t_rec, "s")
+    res.add("ground_truth/force", F_true, "N", columns="x,y,z", description="FE force on the instrument, phantom frame")
+    res.add("ground_truth/force_magnitude", np.linalg.norm(F_true, axis=1), "N")
+    res.add("ground_truth/depth", depth, "m", description="deepest penetration below the undeformed surface")
+    res.add("ground_truth/n_active", n_active, "1", description="surface nodes in contact")
+    units = {"A": "m", "B": "1", "C": "m (first 36: dS), 1 (then dn_u, dn_v)"}
+    for fs, sf in feats.items():
+        res.add(f"features/{fs}", sf.X, units[fs], description=f"feature set {fs}, poses P1..PN (docs/estimation.md)")
+    res.add("features/tip_px", feats["C"].tip_px, "1", columns="x,y", description="tracked tip [px], P0..PN")
+    res.add("features/roi_shift_px", feats["C"].roi_shift_px, "1", description="ROI border shifts [px]")
+    res.add("features/voxel_size", np.array(voxel), "m", columns="x,y,z")
+    res.add_scalar("max_force_nano43", float(np.linalg.norm(F_ft, axis=1).max()), "N")
+    res.add_scalar("max_force_true", float(np.linalg.norm(F_true, axis=1).max()), "N")
+    res.add_scalar("max_depth", float(depth.max()), "m")
+    if p.store_volumes and (ctx.record is None or ctx.record.oct_volumes):
+        res.add("oct/volumes", data, "dB", chunks=(1, *data.shape[1:]), description="[pose, y, x, depth], P0..PN")
+    return res
+
+
+def _estimate_s(p: OtteParams) -> float:
+    # measured on the dev box (2 CPUs, mesh 1.5 mm, frictionless): ~1 ms per coupled step,
+    # ~0.6 s per fast64 volume; telesto assumed 4x the A-scans
+    steps = 0.4 / 1e-3 + (p.n_poses + 1) * (p.move_ms + p.settle_ms) + p.ft_average_ms + p.tare_ms
+    per_step = 1e-3 * (1.5 / p.mesh_size_mm) ** 2 * (3.0 if p.friction > 0 else 1.0)
+    scan = 0.6 if p.oct == "fast64" else 2.4
+    return steps * per_step + (p.n_poses + 1) * scan
+
+
+def _estimate_bytes(p: OtteParams, record) -> float:
+    nvox = (64 * 64 if p.oct == "fast64" else 128 * 128) * 512
+    vol = 4 * nvox * (p.n_poses + 1) * 0.5 if (p.store_volumes and getattr(record, "oct_volumes", False)) else 0
+    return 6e4 + 1e3 * p.n_poses + vol
+
+
+register_trial_kind(
+    "otte2016_pose_set", OtteParams, run_otte2016,
+    estimate_s=_estimate_s, estimate_bytes=_estimate_bytes,
+    description="seed 000 pose set: hexapod instrument into gelatin on the Nano43, OCT volumes, features A/B/C",
+)

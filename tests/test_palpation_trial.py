@@ -1,0 +1,29 @@
+"""The konstantinova2017_palpation trial kind: parameters, one short trial, the case table."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from palpsim.campaign.trials import TrialContext, get_trial_kind
+from palpsim.trials.konstantinova2017 import KonstantinovaParams, run_konstantinova2017
+
+
+def test_kind_registered_and_case_table():
+    kind = get_trial_kind("konstantinova2017_palpation")
+    p = kind.params_model.model_validate({"case": {"location": "d3", "strategy": "lateral_only"}})
+    assert (p.location, p.strategy) == ("d3", "lateral_only")
+    with pytest.raises(ValidationError, match="location"):
+        KonstantinovaParams(location="d4")
+
+
+def test_short_static_trial(tmp_path):
+    p = KonstantinovaParams(location="d9", strategy="static", friction=0.0, static_depth_mm=2.0)
+    ctx = TrialContext("t0", 0, 1, 0, None, None, tmp_path)
+    res = run_konstantinova2017(p, np.random.default_rng(1), ctx)
+    assert res.attrs["stop_reason"] == "complete"
+    E = res.scalars["E_static"][0]
+    assert 5e3 < E < 1e6  # between the RTV6166 matrix (~15 kPa) and a stiffened nodule site
+    assert res.scalars["max_true_indentation"][0] < 2.3e-3
+    assert "ground_truth/force" in res.arrays and "ft/nano17/force" in res.arrays
