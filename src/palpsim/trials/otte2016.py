@@ -78,6 +78,21 @@ class OtteParams(TrialParams):
     tare_ms: float = Field(100.0, ge=1, le=2000, description="Nano43 tare (bias) window at P0 [ms] (assumed)")
     noise_scale: float = Field(1.5, ge=0, le=20, description="Nano43 noise sigma / resolution [-]")
 
+    @model_validator(mode="before")
+    @classmethod
+    def _case(cls, data):
+        """``case = {trajectory = ..., set_index = ...}``: sweep both together (Table I counts differ)."""
+        if isinstance(data, dict) and "case" in data:
+            data = dict(data)
+            case = data.pop("case")
+            if not isinstance(case, dict) or not set(case) <= {"trajectory", "set_index"}:
+                raise ValueError("case: a table with keys trajectory and/or set_index")
+            clash = [k for k in case if k in data]
+            if clash:
+                raise ValueError(f"case: {clash} also given outside the case")
+            data.update(case)
+        return data
+
     @model_validator(mode="after")
     def _check(self):
         if float(self.E_kpa) not in MODULI_KPA:

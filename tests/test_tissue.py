@@ -1,0 +1,144 @@
+"""Physics checks of the FE phantom and its MuJoCo coupling (coarse meshes: fast).
+
+Accuracy against Hertz on the fine default mesh is `palpsim bench hertz`; here we
+check properties that wrong physics would break: force balance through MuJoCo,
+monotonicity, Hertz scaling within the coarse mesh's error, friction direction,
+viscoelastic relaxation, nodule stiffening, and input validation before meshing.
+"""
+
+import numpy as np
+import pytest
+
+from palpsim.contact_theory import dimitriadis_force
+from palpsim.errors import ConfigError
+from palpsim.materials import Material
+from palpsim.tissue import MeshSpec, Nodule, PhantomSpec, SphereProbe, otte2016_phantom
+from palpsim.tissue.phantom import ContactOptions, Phantom
+from palpsim.tissue.types import probe_from_config
+
+R = 0.004
+COARSE = MeshSpec(size_local=1.2e-3, size_far=6e-3, local_radius=4e-3, contact_radius=5e-3)
+
+
+@pytest.fixture(scope="module")
+def gel():
+    return Phantom(otte2016_phantom(38.0), SphereProbe(R), COARSE, ContactOptions(friction=0.5))
+
+
+def indent(ph, depth, x=0.0, y=0.0, n=20):
+    ph.reset()
+    for k in range(1, n + 1):
+        r = ph.step([x, y, R - depth * k / n])
+    return r
+
+
+def test_bad_input_fails_before_meshing(monkeypatch):
+    import palpsim.tissue.mesh as mesh
+
+    monkeypatch.setattr(mesh, "_mesh_with_gmsh", lambda *a: pytest.fail("meshed bad input"))
+    with pytest.raises(ConfigError, match=r"nu.*\[0, 0.5\)"):
+        Material("bad", 1e4, 0.5, 1000.0)
+    with pytest.raises(ConfigError, match=r"\.E "):
+        Material("bad", 0.0, 0.4, 1000.0)
+    with pytest.raises(ConfigError, match=r"nodules\[0\]\.depth"):
+        PhantomSpec(nodules=(Nodule(0.006, 0.0),))
+    with pytest.raises(ConfigError, match=r"nodules\[0\]\.\(x, y\)"):
+        PhantomSpec(nodules=(Nodule(0.006, 0.005, x=0.024),))
+    with pytest.raises(ConfigError, match="probe.shape"):
+        probe_from_config({"shape": "cube", "radius_m": 0.004})
+    with pytest.raises(ConfigError, match=r"mesh.sites\[0\]"):
+        Phantom(otte2016_phantom(38.0), SphereProbe(R), MeshSpec(sites=((0.024, 0.0),)))
+
+
+def test_force_monotonic_and_hertz_scaling(gel):
+    depths = [0.25e-3, 0.5e-3, 1.0e-3, 1.5e-3]
+    F = np.array([indent(gel, d).force_on_probe[2] for d in depths])
+    assert np.all(np.diff(F) > 0)
+    ref = dimitriadis_force(38e3, 0.49, R, np.array(depths), 0.020)
+    # coarse mesh: within 10 % of Hertz x Dimitriadis (a wrong modulus or exponent fails)
+    assert np.all(np.abs(F / ref - 1) < 0.10), F / ref
+    # d^1.5 scaling between 0.5 and 1.5 mm, corrected for the layer factor
+    slope = np.log(F[3] / F[1]) / np.log(3.0)
+    slope_ref = np.log(ref[3] / ref[1]) / np.log(3.0)
+    assert abs(slope - slope_ref) < 0.08
+
+
+def test_base_reaction_balances_probe_force(gel):
+    r = indent(gel, 1.0e-3)
+    # the base reaction comes from the FE reaction forces at the bonded base DOFs
+    np.testing.assert_allclose(r.base_force, -r.force_on_probe, rtol=5e-3, atol=1e-6)
+
+
+def test_friction_drags_probe_back(gel):
+    indent(gel, 1.0e-3)
+    for k in range(1, 31):
+        r = gel.step([0.5e-3 * k / 30, 0.0, R - 1.0e-3])
+    assert r.force_on_probe[0] < -1e-3  # probe moved +x: tissue pulls it back (-x)
+    assert abs(r.force_on_probe[0]) <= 0.5 * r.force_on_probe[2] * 1.01  # Coulomb bound
+
+
+def test_frictionless_has_no_lateral_force():
+    ph = Phantom(otte2016_phantom(38.0), SphereProbe(R), COARSE, ContactOptions(friction=0.0))
+    indent(ph, 1.0e-3)
+    for k in range(1, 11):
+        r = ph.step([0.3e-3 * k / 10, 0.0, R - 1.0e-3])
+    assert abs(r.force_on_probe[0]) < 1e-3 * r.force_on_probe[2]
+
+
+def test_viscoelastic_relaxation():
+    mat = Material("visco_test", 20e3, 0.49, 1000.0, ((0.5, 0.05),))
+    ph = Phantom(PhantomSpec(material=mat), SphereProbe(R), COARSE, ContactOptions(viscoelastic=True))
+    el = Phantom(PhantomSpec(material=mat), SphereProbe(R), COARSE)  # same mesh, elastic
+    d = 1.0e-3
+    ph.reset()
+    for k in range(1, 6):  # fast 5 ms ramp: nearly instantaneous response
+        r0 = ph.step([0, 0, R - d * k / 5], dt=1e-3)
+    for _ in range(500):  # 10 time constants
+        r1 = ph.step([0, 0, R - d], dt=1e-3)
+    F_el = indent(el, d).force_on_probe[2]
+    assert r0.force_on_probe[2] > 1.3 * F_el  # E(0) = 1.5 E_inf
+    assert r0.force_on_probe[2] < 1.5 * F_el * 1.01
+    np.testing.assert_allclose(r1.force_on_probe[2], F_el, rtol=0.01)
+
+
+def test_surface_output(gel):
+    r = indent(gel, 1.0e-3)
+    s = gel.surface()
+    assert s.vertices.shape == s.reference.shape and s.triangles.shape[1] == 3
+    np.testing.assert_allclose(np.linalg.norm(s.normals, axis=1), 1.0, rtol=1e-6)
+    # the deepest surface point is at the probe tip depth (node-to-surface contact)
+    assert abs(s.vertices[:, 2].min() + r.max_indentation) < 0.05e-3
+    assert s.pressure.max() > 0
+
+
+def test_nodules_stiffen_and_grow_with_diameter():
+    spec = PhantomSpec(
+        shape="box", size_x=0.12, size_y=0.08, thickness=0.03, material="rtv6166",
+        nodules=(Nodule(0.006, 0.005, -0.035, 0.0), Nodule(0.009, 0.005, 0.0, 0.0), Nodule(0.012, 0.005, 0.035, 0.0)),
+    )
+    sites = ((-0.035, 0.0), (0.0, 0.0), (0.035, 0.0), (0.0, 0.02))
+    ph = Phantom(spec, SphereProbe(R), MeshSpec(size_local=1.5e-3, size_far=8e-3, local_radius=5e-3, contact_radius=5e-3, sites=sites))
+    for d in (3e-3, 5e-3):
+        F = [indent(ph, d, x, y, n=30).force_on_probe[2] for (x, y) in sites]
+        assert F[0] > F[3] and F[1] > F[3] and F[2] > F[3], F
+        assert F[0] < F[1] < F[2], F
+
+
+def test_mujoco_coupling_sensor_reads_contact_force():
+    from palpsim.minimal_scene import build_minimal_indentation
+    from palpsim.sim import Simulation
+
+    scene = build_minimal_indentation(otte2016_phantom(38.0), probe_radius=R)
+    sim = Simulation(scene, mesh=COARSE)
+    sim.step(5)
+    tare = sim.sensor("nano43_force")[2]
+    zi = scene.model.actuator("probe_z").id
+    for k in range(1, 61):
+        sim.data.ctrl[zi] = -1.0e-3 * k / 60
+        sim.step()
+    r = sim.step(60)
+    F_sensor = sim.sensor("nano43_force")[2] - tare  # parent pushes the plate up by the load
+    assert r.force_on_probe[2] > 0.05
+    np.testing.assert_allclose(F_sensor, r.force_on_probe[2], rtol=5e-3)
+    p, _ = sim.probe_pose()
+    assert abs((R - p[2]) - 1.0e-3) < 0.05e-3  # the stiff carriage servo holds the depth
