@@ -1,14 +1,18 @@
 """`palpsim bench oct`: OCT emulator speed and physics checks.
 
 Speed: A-scans per second for full 128 × 128 × 512 volumes (median of several) on
-one core (numba single-threaded; the kernel has no parallel loops). Until the
-``oct_indentation`` scene and the FE phantom are available this images a flat
-gelatin+TiO2 surface with the instrument (a 1 mm capsule rod at 45°, tip on the
-surface) built in a small MjSpec; the table says what was imaged.
+one core (numba single-threaded; the kernel has no parallel loops) of the
+``oct_indentation`` scene: the FE gelatin phantom with the instrument pressed
+:data:`INDENT_DEPTH_M` into it by the hexapod, imaged through
+:func:`palpsim.sensors.oct.scan_simulation` (the whole scan: surface mesh, FE
+displacement field, ray casts, synthesis). The flat bench scene (a flat
+gelatin+TiO2 surface with a 1 mm capsule rod at 45°, tip on the surface, in a small
+MjSpec) is timed as well; the table says which scene each row used.
 
-Checks, all from the volume alone against the geometric ground truth:
-surface (largest dB rise per A-scan) RMS error [px]; normal of a 10° tilted plane
-[deg]; speckle contrast σ/μ of the homogeneous tissue; μ_t from the mean A-scan [rel].
+Checks, all from the volume alone against the geometric ground truth, on the flat
+bench phantoms: surface (largest dB rise per A-scan) RMS error [px]; normal of a 10°
+tilted plane [deg]; speckle contrast σ/μ of the homogeneous tissue; μ_t from the
+mean A-scan [rel].
 """
 
 from __future__ import annotations
@@ -31,6 +35,8 @@ def add_arguments(parser, command: str = "oct") -> None:
     parser.add_argument("--json", action="store_true", help="print JSON (stable field names)")
     parser.add_argument("--volumes", type=int, default=5, help="volumes timed (median) [default 5]")
     parser.add_argument("--seed", type=int, default=0, help="scanner seed")
+    parser.add_argument("--flat-only", action="store_true",
+                        help="time the flat bench scene only (skip the oct_indentation FE scene)")
 
 
 def bench_scene(tilt_deg: float = 0.0, instrument: bool = True, top_m: float = SURFACE_BELOW_TOP_M):
@@ -62,6 +68,64 @@ def bench_scene(tilt_deg: float = 0.0, instrument: bool = True, top_m: float = S
     return model, data, tissue, pose_matrix((0.0, 0.0, top_m))
 
 
+INDENT_DEPTH_M = 0.3e-3  # [m] instrument pressed into the gelatin (lowest capsule point below the surface)
+# FE mesh of the bench's oct_indentation phantom (coarse, cached on disk after the first build)
+INDENT_MESH = dict(size_local=1.5e-3, local_radius=5e-3, contact_radius=5e-3)
+
+
+def indentation_scene(depth_m: float = INDENT_DEPTH_M, E_kpa: float = 38.0):
+    """The ``oct_indentation`` scene with the instrument pressed ``depth_m`` into the gelatin.
+
+    Hexapod (PI) pose: approach tissue-free to 1 mm above the surface, measure the lift
+    that puts the capsule's lowest point on the undeformed surface (two passes, as in
+    the otte2016 trial), then ramp coupled (FE contact, frictionless) to ``depth_m``
+    below it over 0.15 s and hold 0.1 s. Returns (Simulation, info dict).
+    """
+    import mujoco
+
+    from ..robots.hexapod import HexapodPose
+    from ..scene import build_scene
+    from ..scenes.oct_indentation import HexapodRig
+    from ..sim import Simulation
+    from ..tissue.phantom import ContactOptions
+    from ..tissue.spec import MeshSpec
+
+    scene = build_scene("oct_indentation", E_kpa=E_kpa)
+    sim = Simulation(scene, mesh=MeshSpec(**INDENT_MESH), contact=ContactOptions(friction=0.0))
+    m, d = sim.model, sim.data
+    rig = HexapodRig(scene)
+    rod = m.geom("instrument/rod").id
+
+    def lowest() -> float:
+        r, h = m.geom_size[rod, 0], m.geom_size[rod, 1]
+        c, a = d.geom_xpos[rod], d.geom_xmat[rod].reshape(3, 3)[:, 2]
+        return float(min(c[2] + h * a[2], c[2] - h * a[2]) - r)
+
+    def ramp(z: float, seconds: float, coupled: bool) -> None:
+        c0 = d.ctrl[rig.act_ids].copy()
+        c1 = rig.ctrl_for(HexapodPose(0.0, 0.0, z, 0.0, 0.0, 0.0))
+        n = max(1, int(round(seconds / sim.dt)))
+        for k in range(1, n + 1):
+            d.ctrl[rig.act_ids] = c0 + (c1 - c0) * (k / n)
+            if coupled:
+                sim.step(1)
+            else:
+                mujoco.mj_step(m, d)
+
+    surf = float(sim.phantom_pose()[0][2])
+    clear = 1e-3
+    ramp(clear, 0.2, False)
+    ramp(clear, 0.1, False)
+    lift = clear + surf - lowest()
+    ramp(lift + 0.5 * clear, 0.1, False)
+    lift += (surf + 0.5 * clear) - lowest()
+    ramp(lift - depth_m, 0.15, True)
+    sim.step(int(round(0.1 / sim.dt)))
+    F = sim.last.force_on_probe if sim.last is not None else np.zeros(3)
+    info = {"indentation_mm": (surf - lowest()) * 1e3, "contact_force_mN": float(np.linalg.norm(F)) * 1e3}
+    return sim, info
+
+
 def _config(**kw):
     from ..sensors.oct import OCTConfig
 
@@ -71,21 +135,59 @@ def _config(**kw):
     return OCTConfig(focus_depth_um=focus_um, **kw)
 
 
-def measure(n_volumes: int = 5, seed: int = 0) -> dict:
-    """Run the timing and the checks; returns the JSON fields (plus a description)."""
-    from ..sensors.oct import OCTScanner, analysis, optics
+def _time_volumes(scan, n_volumes: int):
+    """Median wall and CPU time of ``n_volumes`` calls of ``scan()`` after one warm-up."""
+    vol = scan()  # warm-up (numba cache load, per-scanner constants)
+    wall, cpu = [], []
+    for _ in range(max(1, n_volumes)):
+        t0, c0 = time.perf_counter(), time.process_time()
+        vol = scan()
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return vol, float(np.median(wall)), float(np.median(cpu))
+
+
+def _loadavg() -> str:
+    try:
+        with open("/proc/loadavg") as f:
+            return " ".join(f.read().split()[:3])
+    except OSError:
+        return "n/a"
+
+
+def measure(n_volumes: int = 5, seed: int = 0, indentation: bool = True) -> dict:
+    """Run the timing and the checks; returns the JSON fields (plus a description).
+
+    Timing (``ascans_per_s``, ``volume_s``): volumes of the ``oct_indentation`` scene,
+    instrument pressed :data:`INDENT_DEPTH_M` into the gelatin, through
+    :func:`~palpsim.sensors.oct.scan_simulation` (``indentation=False``: the flat
+    bench scene instead). The flat bench scene is timed too (``flat_*``). Physics
+    checks: flat / tilted phantoms (:func:`bench_scene`).
+    """
+    from ..sensors.oct import OCTConfig, OCTScanner, analysis, optics, scan_simulation
 
     cfg = _config()
     sc = OCTScanner(cfg, seed)
     model, data, tissue, pose = bench_scene()
-    vol = sc.scan(tissue, model, data, scan_pose=pose)  # warm-up (numba cache load)
-    wall, cpu = [], []
-    for _ in range(max(1, n_volumes)):
-        t0, c0 = time.perf_counter(), time.process_time()
-        vol = sc.scan(tissue, model, data, scan_pose=pose)
-        wall.append(time.perf_counter() - t0)
-        cpu.append(time.process_time() - c0)
-    volume_s = float(np.median(wall))
+    load_flat = _loadavg()
+    vol, flat_s, flat_cpu = _time_volumes(lambda: sc.scan(tissue, model, data, scan_pose=pose), n_volumes)
+    ind = {}
+    if indentation:
+        t0 = time.perf_counter()
+        sim, info = indentation_scene()
+        setup_s = time.perf_counter() - t0
+        sc_i = OCTScanner(OCTConfig(), seed)
+        load_ind = _loadavg()
+        vol_i, ind_s, ind_cpu = _time_volumes(lambda: scan_simulation(sim, sc_i), n_volumes)
+        ti = vol_i.truth
+        ind = {
+            "indentation_volume_s": ind_s, "indentation_volume_cpu_s": ind_cpu,
+            "indentation_mm": info["indentation_mm"], "contact_force_mN": info["contact_force_mN"],
+            "indentation_setup_s": setup_s, "indentation_instrument_ascans": int(ti.instrument_mask.sum()),
+            "indentation_surface_px": [float(np.nanmin(ti.surface_depth_px)), float(np.nanmax(ti.surface_depth_px))],
+            "loadavg_indentation": load_ind,
+        }
+    volume_s = ind.get("indentation_volume_s", flat_s)
     tr = vol.truth
     keep = ~tr.instrument_mask & np.isfinite(tr.surface_depth_px)
 
@@ -117,16 +219,28 @@ def measure(n_volumes: int = 5, seed: int = 0) -> dict:
     n_true = np.array([math.sin(tt), 0.0, math.cos(tt)])
     normal_err = math.degrees(math.acos(min(1.0, abs(float(n_fit @ n_true)))))
 
+    timed = "oct_indentation" if indentation else "flat"
     return {
         "ascans_per_s": cfg.n_ascans / volume_s,
         "volume_s": volume_s,
-        "volume_cpu_s": float(np.median(cpu)),
+        "volume_cpu_s": ind.get("indentation_volume_cpu_s", flat_cpu),
+        "timed_scene": timed,
         "surface_rms_px": surface_rms,
         "normal_err_deg": normal_err,
         "speckle_contrast": contrast,
         "attenuation_rel_err": att_err,
-        "imaged": "flat gelatin+TiO2 surface + 1 mm capsule instrument at 45 deg (MjSpec); "
-                  "oct_indentation scene not available yet",
+        "flat_ascans_per_s": cfg.n_ascans / flat_s,
+        "flat_volume_s": flat_s,
+        "flat_volume_cpu_s": flat_cpu,
+        "loadavg_flat": load_flat,
+        **ind,
+        "imaged": {
+            "timing": (f"oct_indentation scene (FE phantom {INDENT_MESH}, frictionless), instrument pressed "
+                       f"{ind['indentation_mm']:.3f} mm into the gelatin, scan_simulation, OCTConfig() defaults"
+                       if indentation else "flat bench scene"),
+            "flat": "flat gelatin+TiO2 plane + 1 mm capsule instrument at 45 deg (MjSpec), focus 0.2 mm below",
+            "tilted": f"{TILT_DEG:g} deg plane, no instrument",
+        },
         "numba_threads": os.environ.get("NUMBA_NUM_THREADS", "default (kernel is serial)"),
     }
 
@@ -135,23 +249,35 @@ def run(args) -> int:
     from ._table import emit, print_table
 
     os.environ.setdefault("NUMBA_NUM_THREADS", "1")
-    res = measure(args.volumes, args.seed)
+    res = measure(args.volumes, args.seed, indentation=not getattr(args, "flat_only", False))
 
     def table(d):
-        print(f"imaged: {d['imaged']}")
-        print_table(
-            ["check", "value", "target"],
-            [
-                ["A-scans/s (1 core, 128x128x512)", d["ascans_per_s"], ">= 76000"],
-                ["volume time [s] (median wall)", d["volume_s"], "< 0.216"],
-                ["volume CPU time [s] (median)", d["volume_cpu_s"], ""],
-                ["surface RMS error [px]", d["surface_rms_px"], "<= 1"],
-                [f"normal error, {TILT_DEG:g} deg plane [deg]", d["normal_err_deg"], "<= 0.5"],
-                ["speckle contrast sigma/mu", d["speckle_contrast"], "0.9 - 1.1"],
-                ["mu_t fit relative error", d["attenuation_rel_err"], "<= 0.05"],
-            ],
-        )
+        for k, v in d["imaged"].items():
+            print(f"{k}: {v}")
+        ts = d["timed_scene"]
+        rows = [
+            [f"A-scans/s (1 core, 128x128x512)", ts, d["ascans_per_s"], ">= 76000"],
+            ["volume time [s] (median wall)", ts, d["volume_s"], "< 0.216"],
+            ["volume CPU time [s] (median)", ts, d["volume_cpu_s"], ""],
+        ]
+        if ts != "flat":
+            rows += [
+                ["indentation depth [mm] / force [mN]", ts, f"{d['indentation_mm']:.3f} / {d['contact_force_mN']:.1f}", "~0.3"],
+                ["A-scans on the instrument/shadow", ts, d["indentation_instrument_ascans"], ""],
+                ["load average (1, 5, 15 min)", ts, d["loadavg_indentation"], ""],
+            ]
+        rows += [
+            ["A-scans/s (1 core, 128x128x512)", "flat", d["flat_ascans_per_s"], ">= 76000"],
+            ["volume time [s] (median wall)", "flat", d["flat_volume_s"], "< 0.216"],
+            ["load average (1, 5, 15 min)", "flat", d["loadavg_flat"], ""],
+            ["surface RMS error [px]", "flat", d["surface_rms_px"], "<= 1"],
+            [f"normal error, {TILT_DEG:g} deg plane [deg]", "tilted", d["normal_err_deg"], "<= 0.5"],
+            ["speckle contrast sigma/mu", "flat", d["speckle_contrast"], "0.9 - 1.1"],
+            ["mu_t fit relative error", "flat", d["attenuation_rel_err"], "<= 0.05"],
+        ]
+        print_table(["check", "scene", "value", "target"], rows)
 
-    keys = ("ascans_per_s", "volume_s", "surface_rms_px", "normal_err_deg", "speckle_contrast", "attenuation_rel_err")
+    keys = ("ascans_per_s", "volume_s", "surface_rms_px", "normal_err_deg", "speckle_contrast", "attenuation_rel_err",
+            "timed_scene", "flat_ascans_per_s")
     emit({k: res[k] for k in keys} if args.json else res, args.json, table)
     return 0

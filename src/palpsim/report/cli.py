@@ -17,6 +17,7 @@ __all__ = ["REPORTS", "add_arguments", "run", "campaign_kind"]
 REPORTS: dict[str, str] = {
     "konstantinova2017_palpation": "palpsim.report.konstantinova2017",
     "otte2016_pose_set": "palpsim.report.otte2016",
+    "closed_loop_indentation": "palpsim.report.closed_loop",
 }
 
 

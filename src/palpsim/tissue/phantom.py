@@ -59,9 +59,15 @@ class ContactOptions:
         max_penetration: a converged state penetrating more than this is divergence [m].
         work_margin: nodes closer than this to the probe (vertically) join the step's
             working set [m]; must exceed the probe's motion per step.
-        friction_passes: passes in which stick/slip states may change; later passes only
-            settle the normal contact (bounds the work per step; the few nodes still at
-            the stick/slip boundary then carry a friction force within ~1e-6 of the cone).
+        sor: over-relaxation of the tangential Gauss-Seidel sweeps (numba engine), 1..1.9.
+        work_reuse: extra margin of a rebuilt working set, so it serves many steps [m].
+        engine: "numba" (compiled kernel, default) or "numpy" (readable reference).
+        pgs_sweeps: maximum Gauss-Seidel sweeps of the tangential problem per pass.
+        force_tol: tangential convergence tolerance, relative to the largest nodal normal
+            force [-].
+        friction_passes: normal/tangential alternations per step; the last normal solve
+            always closes the gaps exactly, and the tangential forces, warm started, keep
+            converging over the following steps (quasi-static loading changes slowly).
     """
 
     friction: float = 0.0
@@ -69,14 +75,24 @@ class ContactOptions:
     gap_tol: float = 1e-7
     max_iterations: int = 60
     max_penetration: float = 1e-5
-    friction_passes: int = 6
     work_margin: float = 0.5e-3
+    work_reuse: float = 1.5e-3
+    engine: str = "numba"
+    sor: float = 1.5
+    pgs_sweeps: int = 200
+    force_tol: float = 1e-4
+    friction_passes: int = 2
 
     def __post_init__(self) -> None:
         check_range("contact.friction", self.friction, 0.0, 5.0)
         check_range("contact.gap_tol", self.gap_tol, 1e-12, 1e-4, unit="m")
         check_range("contact.max_iterations", self.max_iterations, 1, 10_000)
-        check_range("contact.friction_passes", self.friction_passes, 0, 10_000)
+        check_range("contact.sor", self.sor, 1.0, 1.9)
+        if self.engine not in ("numba", "numpy"):
+            raise ConfigError("contact.engine", self.engine, "'numba' or 'numpy'")
+        check_range("contact.pgs_sweeps", self.pgs_sweeps, 1, 100_000)
+        check_range("contact.force_tol", self.force_tol, 1e-12, 1e-1)
+        check_range("contact.friction_passes", self.friction_passes, 1, 1000)
         check_range("contact.max_penetration", self.max_penetration, 0.0, 1e-3, lo_inclusive=False, unit="m")
 
 
@@ -127,12 +143,13 @@ class Phantom:
         nc = self.nc
         self.f = np.zeros((nc, 3))  # force from the probe on each candidate node [N]
         self.active = np.zeros(nc, dtype=bool)
-        self.stick = np.zeros(nc, dtype=bool)
         self.xi = np.zeros((nc, 3))  # probe-frame attachment point of each active node [m]
-        self.tau = np.zeros((nc, 3))  # friction direction of slipping nodes [-]
         self.f_el = np.zeros(3 * nc)
         self.h = np.zeros((len(self.prony), 3 * nc))
-        self.u0 = np.zeros(3 * nc)
+        self._touched = np.zeros(nc, dtype=bool)  # nodes carrying viscoelastic memory
+        self._blocks: dict = {}
+        self._work = None
+        self._work_idx = np.zeros(0, dtype=np.int64)
         self.time = 0.0
         self.last: ContactResult | None = None
         self._pose = None
@@ -145,9 +162,17 @@ class Phantom:
         if not (np.all(np.isfinite(p)) and np.all(np.isfinite(Rm))):
             raise SimulationDiverged(f"non-finite probe pose at t = {self.time:.6f} s: {p}")
         alpha, b = self._visco_terms(dt)
-        Ce = self.fe.C / alpha
-        self.u0 = -(self.fe.C @ b) / alpha if b is not None else np.zeros(3 * self.nc)
-        f, it, res = self._solve(p, Rm, Ce)
+        widx = self._working_set(p, Rm)
+        wd = (3 * widx[:, None] + np.arange(3)).ravel()
+        Cw = self._block(widx, None) / alpha
+        u0w = np.zeros(len(wd))
+        if b is not None:
+            sidx = np.nonzero(self._touched)[0]
+            if len(sidx):
+                sd = (3 * sidx[:, None] + np.arange(3)).ravel()
+                u0w = -(self._block(widx, sidx) @ b[sd]) / alpha
+        f, it, res = self._solve(p, Rm, widx, Cw, u0w)
+        self._touched |= self.active
         # viscoelastic memory update
         f_el_new = (f.ravel() - (b if b is not None else 0.0)) / alpha
         if self.prony:
@@ -174,181 +199,229 @@ class Phantom:
             b += g * (e * self.h[k] - gam * self.f_el)
         return alpha, b
 
-    def _displacement(self, Ce: np.ndarray, idx: np.ndarray, fA: np.ndarray) -> np.ndarray:
-        """u (nc, 3) of all candidates given forces fA (len(idx), 3) on nodes idx."""
-        if len(idx) == 0:
-            return self.u0.reshape(-1, 3).copy()
-        dofs = (3 * idx[:, None] + np.arange(3)).ravel()
-        return (self.u0 + Ce[:, dofs] @ fA.ravel()).reshape(-1, 3)
+    def _block(self, rows: np.ndarray, cols: np.ndarray | None) -> np.ndarray:
+        """C[rows, cols] on node index sets (3 DOFs each), from a small LRU cache: a
+        periodic motion revisits the same working sets, and extraction costs more than
+        the contact solve itself."""
+        key = (rows.tobytes(), None if cols is None else cols.tobytes())
+        hit = self._blocks.get(key)
+        if hit is None:
+            rd = (3 * rows[:, None] + np.arange(3)).ravel()
+            cd = rd if cols is None else (3 * cols[:, None] + np.arange(3)).ravel()
+            hit = np.ascontiguousarray(self.fe.C.take(rd, axis=0).take(cd, axis=1))
+            if len(self._blocks) >= 64:
+                self._blocks.pop(next(iter(self._blocks)))
+            self._blocks[key] = hit
+        return hit
 
-    def _solve(self, p: np.ndarray, Rm: np.ndarray, Ce: np.ndarray):
-        mu = self.options.friction
-        tol = self.options.gap_tol
-        X = self.X
-        active, stick, xi, tau = self.active.copy(), self.stick.copy(), self.xi.copy(), self.tau.copy()
-        f = self.f.copy()
-        f[~active] = 0.0
-        idx = np.nonzero(active)[0]
-        u = self._displacement(Ce, idx, f[idx])
-        x = X + u
-        phi, nrm, cp = self._gap(p, Rm, X, x)
-        # working set: active nodes and nodes within `margin` of the probe; only they can
-        # change state in this step, so every pass works on this sub-block of C
-        work = active | (phi < self.options.work_margin)
-        widx = np.nonzero(work)[0]
-        wd = (3 * widx[:, None] + np.arange(3)).ravel()
-        Ce = Ce[np.ix_(wd, wd)]
-        X = X[widx]
-        self._u0w = self.u0[wd]
-        u, phi, nrm, cp = u[widx], phi[widx], nrm[widx], cp[widx]
-        active, stick, xi, tau, f = active[widx], stick[widx], xi[widx], tau[widx], f[widx]
-        xi_prev = self.xi[widx].copy()
-        # anti-cycling: a node released in this step needs a clear penetration to come back
-        released = np.zeros(len(widx), dtype=bool)
-        toggles = np.zeros(len(widx), dtype=np.int64)
-        slip_tol = 1e-3 * tol
-        for it in range(1, self.options.max_iterations + 1):
-            changed = False
-            # activate penetrating nodes (stick at the touched point when friction is on)
-            new = (~active) & (phi < np.where(released, -0.5 * self.options.max_penetration, -tol))
-            if new.any():
-                changed = True
-                active |= new
-                stick[new] = mu > 0
-                xi[new] = (cp[new] - p) @ Rm
-                xi_prev[new] = xi[new]
-            idx = np.nonzero(active)[0]
-            if len(idx) == 0:
-                break
-            fA = self._solve_linear(Ce, idx, stick[idx], xi[idx], nrm[idx], cp[idx], tau[idx], p, Rm, mu, X)
-            f[:] = 0.0
-            f[idx] = fA
-            u = self._displacement_w(Ce, idx, fA)
-            x = X + u
-            phi, nrm, cp = self._gap(p, Rm, X, x)
-            lam = np.einsum("ij,ij->i", fA, nrm[idx])
-            # separation: a node pulled by the probe leaves the contact
-            release = lam < -1e-12 * max(1.0, np.abs(lam).max())
-            if release.any():
-                changed = True
-                gone = idx[release]
-                released[gone] = True
-                active[gone] = False
-                stick[gone] = False
-                f[gone] = 0.0
-            if mu > 0 and it <= self.options.friction_passes:
-                keep = ~release
-                ii = idx[keep]
-                fa = fA[keep]
-                ft = fa - lam[keep, None] * nrm[ii]
-                ftn = np.linalg.norm(ft, axis=1)
-                st = stick[ii]
-                # stick -> slip where the cone is exceeded
-                over = st & (ftn > mu * lam[keep] * (1 + 1e-6) + 1e-15)
-                if over.any():
-                    changed = True
-                    jj = ii[over]
-                    stick[jj] = False
-                    toggles[jj] += 1
-                    tau[jj] = ft[over] / ftn[over, None]
-                # slip nodes: friction must oppose the slip relative to the probe
-                sl = ~st & ~over
-                if sl.any():
-                    jj = ii[sl]
-                    xi_now = (cp[jj] - p) @ Rm
-                    slip = (xi_now - xi_prev[jj]) @ Rm.T  # world-frame slip since last step
-                    slip -= np.einsum("ij,ij->i", slip, nrm[jj])[:, None] * nrm[jj]
-                    sn = np.linalg.norm(slip, axis=1)
-                    big = sn > slip_tol
-                    tau_new = np.where(big[:, None], -slip / np.maximum(sn, 1e-300)[:, None], tau[jj])
-                    back = big & (np.einsum("ij,ij->i", tau_new, tau[jj]) < -0.5) & (toggles[jj] < 4)
-                    if back.any():
-                        changed = True
-                        kk = jj[back]
-                        stick[kk] = True
-                        toggles[kk] += 1
-                        xi[kk] = xi_prev[kk]
-                    moved = big & ~back & (np.linalg.norm(tau_new - tau[jj], axis=1) > 1e-3)
-                    if moved.any():
-                        changed = True
-                        tau[jj[moved]] = tau_new[moved]
-            # slip (and frictionless) nodes are re-linearised at their new position
-            geo = active & ~stick & (np.abs(phi) > tol)
-            pending = (~active) & (phi < np.where(released, -0.5 * self.options.max_penetration, -tol))
-            if geo.any() or pending.any():
-                changed = True
-            if not changed:
-                break
-        else:
+    def _working_set(self, p: np.ndarray, Rm: np.ndarray) -> np.ndarray:
+        """Candidate nodes that can touch the probe this step: the active ones and those
+        whose reference (x, y) lies under the probe footprint widened by work_margin.
+
+        The set is kept while it still contains them, and rebuilt with an extra
+        ``work_reuse`` margin when not, so that the dense block of C it needs is reused
+        over many steps (block extraction costs more than the contact solve itself).
+        """
+        need = self.active | self._under_footprint(p, Rm, self.options.work_margin)
+        cur = self._work
+        if cur is not None and not (need & ~cur).any():
+            return self._work_idx
+        wide = self.active | self._under_footprint(p, Rm, self.options.work_margin + self.options.work_reuse)
+        self._work = wide
+        self._work_idx = np.nonzero(wide)[0]
+        return self._work_idx
+
+    def _under_footprint(self, p, Rm, margin: float) -> np.ndarray:
+        from dataclasses import replace
+
+        wide = replace(self.probe, radius=self.probe.radius + margin)
+        q = self.X.copy()
+        q[:, 2] = -1.0  # any point below the probe: only whether the vertical ray hits matters
+        phi, _, _ = probe_vertical_gap(wide, p, Rm, q)
+        return np.isfinite(phi)
+
+    def _solve(self, p, Rm, widx, Ce, u0w):
+        if self.options.engine == "numpy":
+            return self._solve_numpy(p, Rm, widx, Ce, u0w)
+        from ._kernel import contact_step
+
+        opt = self.options
+        X = np.ascontiguousarray(self.X[widx])
+        active = self.active[widx].copy()
+        xi = np.ascontiguousarray(self.xi[widx])
+        f = np.ascontiguousarray(self.f[widx])
+        kind = 0 if isinstance(self.probe, SphereProbe) else 1
+        half = getattr(self.probe, "half_length", 0.0)
+        status, it, res, sweeps, u, phi = contact_step(
+            kind, float(self.probe.radius), float(half), p, np.ascontiguousarray(Rm), X,
+            np.ascontiguousarray(Ce), np.ascontiguousarray(u0w), active, xi, f, float(opt.friction),
+            float(opt.gap_tol), float(opt.max_penetration), int(opt.max_iterations),
+            int(opt.friction_passes), int(opt.pgs_sweeps), float(opt.force_tol), float(opt.sor),
+        )
+        if status == 1:
             raise SimulationDiverged(
-                f"contact active set did not converge in {self.options.max_iterations} passes at t = {self.time:.6f} s"
+                f"contact did not converge in {opt.max_iterations} passes at t = {self.time:.6f} s"
             )
-        inact = ~active
-        pen = max(0.0, -phi[inact].min()) if inact.any() else 0.0
-        # stick nodes sit on the probe surface by construction; slip nodes must close the gap
-        slipping = active & ~stick
-        res = float(max(pen, np.abs(phi[slipping]).max() if slipping.any() else 0.0))
-        if res > self.options.max_penetration or not np.all(np.isfinite(f)):
-            raise SimulationDiverged(
-                f"contact residual {res:.3g} m at t = {self.time:.6f} s (penetration {pen:.3g} m, "
-                f"{int(active.sum())} active, {int(slipping.sum())} slipping, {it} passes)"
-            )
-        # slip nodes take their new probe-frame location
-        sl = active & ~stick
-        xi[sl] = (cp[sl] - p) @ Rm
-        for name, arr in (("active", active), ("stick", stick), ("xi", xi), ("tau", tau)):
-            full_arr = getattr(self, name).copy()
-            if name in ("active", "stick"):
-                full_arr[:] = False
-            full_arr[widx] = arr
-            setattr(self, name, full_arr)
+        if status == 2 or not np.all(np.isfinite(f)):
+            raise SimulationDiverged(f"contact residual {res:.3g} m at t = {self.time:.6f} s")
+        self.active = np.zeros(self.nc, dtype=bool)
+        self.active[widx] = active
+        self.xi[widx] = xi
         f_full = np.zeros((self.nc, 3))
         f_full[widx] = f
         self._widx = widx
         self._uw = u
+        self._u0w = u0w
+        self._pgs_sweeps = sweeps
+        return f_full, it, res
+
+    def _solve_numpy(self, p: np.ndarray, Rm: np.ndarray, widx: np.ndarray, Ce: np.ndarray, u0w: np.ndarray):
+        """Quasi-static contact on the working set.
+
+        Alternates (i) the exact normal problem (vertical Signorini gap, primal-dual active
+        set, tangential forces held) and (ii) the tangential Coulomb problem with the
+        normal forces held (projected block Gauss-Seidel on the 2x2 nodal blocks, warm
+        started: a node sticks to its probe attachment point while |f_t| < mu f_n, else
+        slides with |f_t| = mu f_n opposing its slip). Repeats until the forces settle.
+        """
+        mu = self.options.friction
+        tol = self.options.gap_tol
+        opt = self.options
+        X = self.X[widx]
+        nw = len(widx)
+        self._u0w = u0w
+        u0 = u0w.reshape(-1, 3)
+        active = self.active[widx].copy()
+        xi = self.xi[widx].copy()
+        f = self.f[widx].copy()
+        f[~active] = 0.0
+        zd = 3 * np.arange(nw) + 2
+        Wzz = Ce[np.ix_(zd, zd)]
+        if mu > 0:
+            td = np.stack([3 * np.arange(nw), 3 * np.arange(nw) + 1], axis=1).ravel()
+            Wtt = np.ascontiguousarray(Ce[np.ix_(td, td)])
+            Wtz = Ce[np.ix_(td, zd)]
+            Wzt = Ce[np.ix_(zd, td)]
+        released = np.zeros(nw, dtype=bool)
+        u = self._displacement_w(Ce, np.arange(nw), f)
+        phi, _, cp = self._gap(p, Rm, X, X + u)
+        it = 0
+        sweeps = 0
+        final = final_done = False
+        for outer in range(opt.max_iterations):
+            final_done = final
+            # ---- normal: active set on lam = -f_z. Sticking nodes' tangential forces are held;
+            # sliding nodes' follow lam (t = mu lam tau), which the normal solve includes.
+            if mu > 0:
+                tn = np.linalg.norm(f[:, :2], axis=1)
+                slide = active & (tn >= mu * np.maximum(-f[:, 2], 0.0) * (1 - 1e-6)) & (tn > 0)
+                tau = np.zeros((nw, 2))
+                tau[slide] = f[slide, :2] / tn[slide, None]
+                t_hold = f[:, :2].copy()
+                t_hold[slide] = 0.0
+                t_load = Wzt @ t_hold.ravel()
+            for _ in range(opt.max_iterations):
+                it += 1
+                new = (~active) & (phi < np.where(released, -0.5 * opt.max_penetration, -tol))
+                if new.any():
+                    active |= new
+                    xi[new] = (cp[new] - p) @ Rm  # attachment point on the probe
+                    f[new, :2] = 0.0
+                    if mu > 0:
+                        slide[new] = False
+                A = np.nonzero(active)[0]
+                if len(A) == 0:
+                    f[:] = 0.0
+                    break
+                # u_z = u0_z - Wzz lam + Wzt t = cp_z - X_z on active nodes
+                rhs = cp[A, 2] - X[A, 2] - u0[A, 2]
+                M = -Wzz[np.ix_(A, A)]
+                if mu > 0:
+                    rhs = rhs - t_load[A]
+                    S = A[slide[A]]
+                    if len(S):
+                        cols = np.nonzero(slide[A])[0]
+                        M[:, cols] += mu * (Wzt[np.ix_(A, 2 * S)] * tau[S, 0] + Wzt[np.ix_(A, 2 * S + 1)] * tau[S, 1])
+                lam = np.linalg.solve(M, rhs)
+                f[:, 2] = 0.0
+                f[A, 2] = -lam
+                if mu > 0:
+                    f[slide, :2] = mu * np.maximum(-f[slide, 2], 0.0)[:, None] * tau[slide]
+                u = self._displacement_w(Ce, np.arange(nw), f)
+                phi, _, cp = self._gap(p, Rm, X, X + u)
+                rel = lam < -1e-12 * max(1.0, np.abs(lam).max())
+                pending = (~active) & (phi < np.where(released, -0.5 * opt.max_penetration, -tol))
+                if rel.any():
+                    gone = A[rel]
+                    released[gone] = True
+                    active[gone] = False
+                    f[gone] = 0.0
+                    if mu > 0:
+                        slide[gone] = False
+                elif not pending.any():
+                    break
+            if mu <= 0 or final_done:
+                break
+            # ---- tangential: Coulomb discs, normal forces held
+            lim = np.where(active, mu * np.maximum(-f[:, 2], 0.0), 0.0)
+            target = (p + xi @ Rm.T)[:, :2] - X[:, :2] - u0[:, :2]
+            b = (target - (Wtz @ f[:, 2]).reshape(-1, 2)).ravel()
+            t_old = f[:, :2].copy()
+            t = np.ascontiguousarray(f[:, :2].ravel())
+            sweeps += _pgs_tangential(Wtt, b, lim, t, opt.pgs_sweeps, 0.1 * opt.force_tol * max(lim.max(initial=0.0), 1e-12))
+            f[:, :2] = t.reshape(-1, 2)
+            u = self._displacement_w(Ce, np.arange(nw), f)
+            phi, _, cp = self._gap(p, Rm, X, X + u)
+            dz = np.abs(f[:, :2] - t_old).max(initial=0.0)
+            scale = max(np.abs(f[:, 2]).max(initial=0.0), 1e-12)
+            if dz <= opt.force_tol * scale or outer + 1 >= opt.friction_passes:
+                final = True  # one more normal solve below makes the gaps exact again
+            if final_done:
+                break
+        else:
+            raise SimulationDiverged(
+                f"contact did not converge in {opt.max_iterations} outer passes at t = {self.time:.6f} s"
+            )
+        inact = ~active
+        pen = max(0.0, -phi[inact].min()) if inact.any() else 0.0
+        res = float(max(pen, np.abs(phi[active]).max() if active.any() else 0.0))
+        if res > opt.max_penetration or not np.all(np.isfinite(f)):
+            raise SimulationDiverged(
+                f"contact residual {res:.3g} m at t = {self.time:.6f} s (penetration {pen:.3g} m, "
+                f"{int(active.sum())} active, {it} passes)"
+            )
+        if mu > 0:
+            # sliding nodes (on the cone) re-attach where they now are
+            ftn = np.linalg.norm(f[:, :2], axis=1)
+            sliding = active & (ftn >= mu * (-f[:, 2]) * (1 - 1e-6))
+            xi[sliding] = (np.column_stack([X[sliding, :2] + u[sliding, :2], cp[sliding, 2]]) - p) @ Rm
+            self._n_sliding = int(sliding.sum())
+        self.active = np.zeros(self.nc, dtype=bool)
+        self.active[widx] = active
+        self.xi[widx] = xi
+        f_full = np.zeros((self.nc, 3))
+        f_full[widx] = f
+        self._widx = widx
+        self._uw = u
+        self._pgs_sweeps = sweeps
         return f_full, it, res
 
     def _gap(self, p, Rm, X, x):
         """Vertical gap at the node's reference (x, y) (Signorini, small deformation: well
-        posed also where the probe wall is steep, e.g. past a sphere's equator); the contact
-        point keeps the node's current lateral position for the friction kinematics."""
+        posed also where the probe wall is steep, e.g. past a sphere's equator)."""
         q = np.column_stack([X[:, 0], X[:, 1], x[:, 2]])
         phi, nrm, cp = probe_vertical_gap(self.probe, p, Rm, q)
-        cp[:, :2] = x[:, :2]
+        cp[:, :2] = x[:, :2]  # contact point above the node's current lateral position
         return phi, nrm, cp
 
     def _displacement_w(self, Ce: np.ndarray, idx: np.ndarray, fA: np.ndarray) -> np.ndarray:
         """u (nw, 3) of the working-set nodes given forces on working-set nodes idx."""
         if len(idx) == 0:
             return self._u0w.reshape(-1, 3).copy()
+        if len(idx) == Ce.shape[0] // 3:
+            return (self._u0w + Ce @ fA.ravel()).reshape(-1, 3)
         dofs = (3 * idx[:, None] + np.arange(3)).ravel()
         return (self._u0w + Ce[:, dofs] @ fA.ravel()).reshape(-1, 3)
-
-    def _solve_linear(self, Ce, idx, stick, xi, nrm, cp, tau, p, Rm, mu, Xw):
-        """Forces on the active nodes for the current stick/slip sets and linearisation."""
-        nA = len(idx)
-        X = Xw[idx]
-        dofs = (3 * idx[:, None] + np.arange(3)).ravel()
-        W = Ce[np.ix_(dofs, dofs)].reshape(nA, 3, nA, 3)
-        u0 = self._u0w.reshape(-1, 3)[idx]
-        st = np.nonzero(stick)[0]
-        sl = np.nonzero(~stick)[0]
-        v = nrm[sl] + mu * tau[sl]  # force direction per unit normal force of slip nodes
-        # columns: stick nodes 3 unknowns each; slip nodes 1 unknown (normal force)
-        Wc_st = W[:, :, st, :].reshape(nA, 3, -1)
-        Wc_sl = np.einsum("iajc,jc->iaj", W[:, :, sl, :], v)
-        Wc = np.concatenate([Wc_st, Wc_sl], axis=2)  # (nA, 3, nunk)
-        rows_st = Wc[st].reshape(-1, Wc.shape[2])
-        rows_sl = np.einsum("iak,ia->ik", Wc[sl], nrm[sl])
-        M = np.concatenate([rows_st, rows_sl], axis=0)
-        target_st = (p + xi[st] @ Rm.T) - X[st] - u0[st]
-        target_sl = np.einsum("ij,ij->i", nrm[sl], cp[sl] - X[sl] - u0[sl])
-        rhs = np.concatenate([target_st.ravel(), target_sl])
-        z = np.linalg.solve(M, rhs)
-        fA = np.zeros((nA, 3))
-        fA[st] = z[: 3 * len(st)].reshape(-1, 3)
-        fA[sl] = z[3 * len(st):, None] * v
-        return fA
 
     # ------------------------------------------------------------------ outputs
     def _result(self, p, Rm, it, res) -> ContactResult:
@@ -396,3 +469,28 @@ class Phantom:
             fnorm = np.linalg.norm(self.f, axis=1)
             pressure[fe.cand] = fnorm / fe.top_area[fe.cand]
         return SurfaceState(verts, tri, vn, pressure, fe.top_nodes)
+
+
+def _pgs_tangential(W, b, lim, t, sweeps, tol) -> int:
+    """Projected block Gauss-Seidel on 2x2 nodal blocks (numpy reference engine)."""
+    n = len(lim)
+    t2 = t.reshape(n, 2)
+    b2 = b.reshape(n, 2)
+    for s in range(sweeps):
+        maxd = 0.0
+        for i in range(n):
+            if lim[i] <= 0.0:
+                maxd = max(maxd, np.abs(t2[i]).sum())
+                t2[i] = 0.0
+                continue
+            blk = W[2 * i:2 * i + 2, 2 * i:2 * i + 2]
+            r = b2[i] - W[2 * i:2 * i + 2] @ t + blk @ t2[i]
+            xnew = np.linalg.solve(blk, r)
+            nn = np.linalg.norm(xnew)
+            if nn > lim[i]:
+                xnew *= lim[i] / nn
+            maxd = max(maxd, np.abs(xnew - t2[i]).max())
+            t2[i] = xnew
+        if maxd < tol:
+            return s + 1
+    return sweeps

@@ -2,3 +2,4 @@
 
 from . import konstantinova2017  # noqa: F401  (registers konstantinova2017_palpation)
 from . import otte2016  # noqa: F401  (registers otte2016_pose_set)
+from . import closed_loop  # noqa: F401  (registers closed_loop_indentation)

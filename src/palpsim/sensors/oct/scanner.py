@@ -31,7 +31,7 @@ from . import optics
 from .config import GELATIN_TIO2, OCTConfig, OpticalMaterial, SphereRegion
 from .raycast import SurfaceMesh, cast_rigid, cast_surface
 from .speckle import ScattererField, gaussian_table
-from .synth import synthesize, to_db, to_uint8
+from .synth import LOG2_COEFFS, NEGLIGIBLE_DB, synthesize, to_uint8
 
 __all__ = ["TissueInput", "GroundTruth", "OCTVolume", "OCTScanner", "tissue_from_surface_state", "pose_matrix"]
 
@@ -162,6 +162,46 @@ class OCTScanner:
                                            table=self._tissue_field.table)
         self._noise_table = gaussian_table(self.rng)
         self.n_scans = 0
+        self._consts: dict | None = None
+        self._mesh_key: tuple | None = None
+        self._mesh: SurfaceMesh | None = None
+
+    def _constants(self) -> dict:
+        """Per-scanner constants (depend on the config only), built on first use and
+        rebuilt if ``self.config`` is replaced."""
+        c = self.config
+        k = self._consts
+        if k is not None and k["config"] is c:
+            return k
+        dz = c.axial_opl_per_px
+        rolloff = optics.rolloff_factor(np.arange(c.n_z) * dz, c.rolloff_db_per_mm * 1e3)
+        table = self._tissue_field.table
+        sigma = math.sqrt(c.noise_floor) if c.noise else 0.0
+        self._consts = k = {
+            "config": c,
+            "ray_grid": self.ray_grid(),
+            "srolloff": np.sqrt(rolloff),
+            "noise_re": np.ascontiguousarray(self._noise_table[:, 0]),
+            "noise_im": np.ascontiguousarray(self._noise_table[:, 1]),
+            # |S| <= sqrt(8) max|table| (Cauchy-Schwarz on the renormalised trilinear sum)
+            "field_max": math.sqrt(8.0) * float(np.sqrt(np.max(np.sum(table.astype(np.float64) ** 2, axis=1)))),
+            "noise_sigma": sigma,
+            "cut": sigma * 10.0 ** (-NEGLIGIBLE_DB / 20.0),
+        }
+        return k
+
+    def _surface_mesh(self, tissue: TissueInput) -> SurfaceMesh:
+        """The binned mesh of ``tissue``, reused while its arrays hold the same values."""
+        arrs = (tissue.vertices, tissue.triangles, tissue.normals, tissue.reference)
+        key = self._mesh_key
+        if key is not None and all(
+            (a is None and b is None) or (a is not None and b is not None and np.shape(a) == b.shape
+                                          and np.array_equal(a, b)) for a, b in zip(arrs, key)):
+            return self._mesh
+        mesh = tissue.mesh()
+        self._mesh_key = tuple(None if a is None else np.array(a, copy=True) for a in arrs)
+        self._mesh = mesh
+        return mesh
 
     # ---- geometry --------------------------------------------------------------
     def scan_pose(self, model=None, data=None, scan_pose=None, tool_pose=None) -> np.ndarray:
@@ -216,7 +256,8 @@ class OCTScanner:
         na, nz = c.n_ascans, c.n_z
         dz = c.axial_opl_per_px
         lead = max(c.working_distance_mm * 1e-3 - c.focus_opl, 1e-3)
-        o_top = self.ray_grid() @ Rs.T + ts
+        K = self._constants()
+        o_top = K["ray_grid"] @ Rs.T + ts
         d_w = -Rs[:, 2]
         o_obj = o_top - lead * d_w
         zr_air = c.rayleigh_range_air
@@ -248,7 +289,7 @@ class OCTScanner:
             nod_m = np.array([materials.index(r.material) for r in tissue.regions], dtype=np.int64)
             P = np.linalg.inv(np.asarray(tissue.pose, dtype=float))
             Rp, tp = P[:3, :3], P[:3, 3]
-            mesh = tissue.mesh()
+            mesh = self._surface_mesh(tissue)
             o_p = o_obj @ Rp.T + tp
             d_p = Rp @ d_w
             hits = cast_surface(mesh, o_p, d_p)
@@ -317,7 +358,6 @@ class OCTScanner:
         mat_mu_t = np.array([m.mu_t for m in materials])
         mat_ref = np.array([m.mu_b * lc_air / m.group_index for m in materials])
         mat_ng = np.array([m.group_index for m in materials])
-        rolloff = optics.rolloff_factor(np.arange(nz) * dz, rolloff_per_m)
         zr_t = zr_air * (materials[0].phase_index if c.refraction else 1.0)
         w_px = lc_air / dz
         psf_a = 2.0 * math.log(2.0) / (w_px * w_px)
@@ -325,19 +365,19 @@ class OCTScanner:
         seed_n = int(noise_rng.integers(0, 2**63 - 1))
         tf, rf = self._tissue_field, self._rigid_field
         inv_cell_t = np.array([1.0 / tf.cell[0], 1.0 / tf.cell[1], materials[0].group_index / tf.cell[2]])
+        floor_db = -c.sensitivity_db
+        top_db = floor_db + c.dynamic_range_db
         out = np.empty((na, nz), dtype=np.float32)
         synthesize(
             out, nz, s_surf, spec_amp, spec_phase, trans2, dfocus, Xc, inv_dpc,
             s_rig, rig_amp, rig_X0, rig_d, rig_in_tissue,
             mat_mu_t, mat_ref, mat_ng, nod_c, nod_r2, nod_m,
-            rolloff, dz, zr_t, zr_air, s_f, c.rigid_mu_t_per_mm * 1e3,
+            K["srolloff"], dz, zr_t, zr_air, s_f, c.rigid_mu_t_per_mm * 1e3,
             c.rigid_mu_b_per_mm * 1e3 * lc_air / c.rigid_group_index, c.rigid_group_index,
-            math.sqrt(c.noise_floor) if c.noise else 0.0, tf.table, self._noise_table, np.uint64(tf.seed), np.uint64(rf.seed),
+            K["noise_sigma"], tf.table, K["noise_re"], K["noise_im"], np.uint64(tf.seed), np.uint64(rf.seed),
             np.uint64(seed_n), inv_cell_t, rf.inv_cell, psf_a, c.speckle, c.noise,
+            K["field_max"], K["cut"] if c.noise else 0.0, LOG2_COEFFS, top_db,
         )
-        floor_db = -c.sensitivity_db
-        top_db = floor_db + c.dynamic_range_db
-        to_db(out, top_db)
         vol = out.reshape(c.n_y, c.n_x, nz)
         if c.output == "uint8":
             vol = to_uint8(vol, floor_db, c.dynamic_range_db)

@@ -18,12 +18,15 @@ from numba import njit
 
 from .speckle import column_start, fmix, hash3
 
-__all__ = ["synthesize", "to_db", "to_uint8"]
+__all__ = ["synthesize", "to_db", "to_uint8", "LOG2_COEFFS", "NEGLIGIBLE_DB"]
 
 # fast-math without the no-NaN/no-Inf assumptions: inf marks "no hit" here
 _FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
 _NOISE_TAG = 0x5EED
 _RIGID_TAG = 0x0B1D
+# [dB] a tissue/rigid contribution whose amplitude bound lies this far below the mean
+# noise power is not computed (its effect on a voxel is < 1e-4 of the noise amplitude)
+NEGLIGIBLE_DB = 80.0
 
 
 # [lattice cells] shift making lattice coordinates positive (|X| < 2^22 cells ~ 20 m)
@@ -37,32 +40,50 @@ def synthesize(
     out, nz, s_surf, spec_amp, spec_phase, trans2, dfocus, Xc, inv_dpc,
     s_rig, rig_amp, rig_X0, rig_d, rig_in_tissue,
     mat_mu_t, mat_ref, mat_ng, nod_c, nod_r2, nod_m,
-    rolloff, dz, zr_t, zr_air, s_focus, mu_t_r, ref_r, ng_r,
-    noise_sigma, table, noise_table, seed_t, seed_r, seed_n, inv_cell_t, inv_cell_r, psf_a,
-    do_speckle, do_noise,
+    srolloff, dz, zr_t, zr_air, s_focus, mu_t_r, ref_r, ng_r,
+    noise_sigma, table, noise_re, noise_im, seed_t, seed_r, seed_n, inv_cell_t, inv_cell_r, psf_a,
+    do_speckle, do_noise, field_max, cut, log_c, top_db,
 ):
-    """Fill ``out`` (n_ascans, nz) with linear intensity re a perfect reflector.
+    """Fill ``out`` (n_ascans, nz) float32 with 10·log10 of the intensity re a perfect
+    reflector, clipped at ``top_db`` (log compression folded in, one pass per A-scan).
 
     Per A-scan a: s_surf/s_rig are optical paths in pixels (inf: none); spec_amp,
     rig_amp field amplitudes of the surface and rigid peaks; trans2 two-way Fresnel
     transmission; dfocus focus depth below the surface [m]; Xc (a, J, 3) material
     coordinates at physical path j/inv_dpc below the surface [m]. mat_* per material
     (0: matrix): μ_t [1/m], μ_b·l_c [-], n_g. nod_*: spherical regions (reference frame).
+    srolloff: √(roll-off) per depth pixel. field_max: bound on |S| of the scatterer
+    field (√8 · largest table modulus, Cauchy–Schwarz on the renormalised trilinear
+    sum). cut: amplitude below which a tissue/rigid contribution is negligible (a
+    fixed fraction of the noise amplitude; 0 disables the early exit): the walk down
+    an A-scan stops once the bound on every deeper contribution (all its factors are
+    non-increasing with depth, the confocal factor <= 1) falls below it.
     """
     na = s_surf.shape[0]
     J = Xc.shape[1]
     mask = np.uint64(table.shape[0] - 1)
     imask = table.shape[0] - 1
-    ntab = noise_table.shape[0] - 1
+    nnoise = noise_re.shape[0]
+    ntab = nnoise - 1
     nmat = mat_mu_t.shape[0]
     step = np.empty(nmat)
-    fstep = np.empty(nmat)
+    sfstep = np.empty(nmat)
+    smref = np.empty(nmat)
+    smref_max = 0.0
     for m in range(nmat):
         step[m] = dz / mat_ng[m]
-        fstep[m] = math.exp(-2.0 * mat_mu_t[m] * step[m])
+        sfstep[m] = math.exp(-mat_mu_t[m] * step[m])  # sqrt of the two-way loss per pixel
+        smref[m] = math.sqrt(mat_ref[m])
+        smref_max = max(smref_max, smref[m])
+    bound_t = smref_max * (field_max if do_speckle else 1.0)
     step_r = dz / ng_r
+    sref_r = math.sqrt(ref_r)
     bre = np.zeros(nz)
     bim = np.zeros(nz)
+    ib = np.empty(nz, dtype=np.float32)
+    ibits = ib.view(np.int32)
+    c0, c1, c2, c3, c4, c5, c6, c7 = log_c[0], log_c[1], log_c[2], log_c[3], log_c[4], log_c[5], log_c[6], log_c[7]
+    top = np.float32(top_db)
     nn = nod_c.shape[0]
     seed_t = np.uint64(seed_t)
     for a in range(na):
@@ -74,10 +95,13 @@ def synthesize(
         # noise floor: a random start in the noise table per A-scan, consecutive entries
         if do_noise:
             n0 = int(fmix(np.uint64(seed_n) ^ (np.uint64(a) * _C1)) & np.uint64(ntab))
-            for k in range(nz):
-                e = (n0 + k) & ntab
-                bre[k] = noise_sigma * noise_table[e, 0]
-                bim[k] = noise_sigma * noise_table[e, 1]
+            kk = min(nz, nnoise - n0)
+            for k in range(kk):
+                bre[k] = noise_sigma * noise_re[n0 + k]
+                bim[k] = noise_sigma * noise_im[n0 + k]
+            for k in range(kk, nz):
+                bre[k] = noise_sigma * noise_re[k - kk]
+                bim[k] = noise_sigma * noise_im[k - kk]
         else:
             bre[:] = 0.0
             bim[:] = 0.0
@@ -98,9 +122,14 @@ def synthesize(
                 bim[k] += g * sp_s
         if k_t0 < k_t1:
             tr2 = trans2[a]
+            st2 = math.sqrt(tr2)
             df = dfocus[a]
             p = (k_t0 - ss) * step[0]
-            T = math.exp(-2.0 * mat_mu_t[0] * p)
+            sT = math.exp(-mat_mu_t[0] * p)  # sqrt of the two-way attenuation
+            # below the bound: stop, or (a rigid hit deeper in the tissue needs the
+            # transmission down to it) keep only the attenuation bookkeeping
+            quiet = False
+            need_T = k_t1 < nz
             pcx = -(1 << 62)
             pcy = 0
             pcz = 0
@@ -108,82 +137,89 @@ def synthesize(
             l0r = l1r = l2r = l3r = l0i = l1i = l2i = l3i = np.float32(0.0)
             u0r = u1r = u2r = u3r = u0i = u1i = u2i = u3i = np.float32(0.0)
             for k in range(k_t0, k_t1):
-                jf = p * inv_dpc
-                j0 = int(jf)
-                if j0 > J - 2:
-                    j0 = J - 2
-                f = jf - j0
-                X0 = Xc[a, j0, 0] + f * (Xc[a, j0 + 1, 0] - Xc[a, j0, 0])
-                X1 = Xc[a, j0, 1] + f * (Xc[a, j0 + 1, 1] - Xc[a, j0, 1])
-                X2 = Xc[a, j0, 2] + f * (Xc[a, j0 + 1, 2] - Xc[a, j0, 2])
+                amp0 = sT * st2 * srolloff[k]
+                if not quiet and amp0 * bound_t < cut:
+                    if not need_T:
+                        break
+                    quiet = True
                 m = 0
-                for q in range(nn):
-                    d0 = X0 - nod_c[q, 0]
-                    d1 = X1 - nod_c[q, 1]
-                    d2 = X2 - nod_c[q, 2]
-                    if d0 * d0 + d1 * d1 + d2 * d2 < nod_r2[q]:
-                        m = nod_m[q]
-                qf = (p - df) / zr_t
-                I = mat_ref[m] * T * tr2 * rolloff[k]
-                den = 1.0 + qf * qf
-                if do_speckle:
-                    # floor via truncation of a positive-shifted value (math.floor is a libm call)
-                    gx = X0 * inv_cell_t[0] + _OFF
-                    gy = X1 * inv_cell_t[1] + _OFF
-                    gz = X2 * inv_cell_t[2] + _OFF
-                    cx = int(gx)
-                    cy = int(gy)
-                    cz = int(gz)
-                    fx0 = float(cx)
-                    fy0 = float(cy)
-                    fz0 = float(cz)
-                    # lattice values of the cell: planes cz (l*) and cz + 1 (u*), kept in
-                    # registers; walking down a column reuses one plane per step
-                    if cx != pcx or cy != pcy:
-                        k0 = column_start(seed_t, cx, cy, mask)
-                        k1 = column_start(seed_t, cx + 1, cy, mask)
-                        k2 = column_start(seed_t, cx, cy + 1, mask)
-                        k3 = column_start(seed_t, cx + 1, cy + 1, mask)
-                        pcz = cz + 1000
-                    if cz == pcz - 1:
-                        u0r, u1r, u2r, u3r = l0r, l1r, l2r, l3r
-                        u0i, u1i, u2i, u3i = l0i, l1i, l2i, l3i
-                        e0, e1, e2, e3 = (int(k0) + int(cz)) & imask, (int(k1) + int(cz)) & imask, (int(k2) + int(cz)) & imask, (int(k3) + int(cz)) & imask
-                        l0r, l1r, l2r, l3r = table[e0, 0], table[e1, 0], table[e2, 0], table[e3, 0]
-                        l0i, l1i, l2i, l3i = table[e0, 1], table[e1, 1], table[e2, 1], table[e3, 1]
-                    elif cz != pcz:
-                        e0, e1, e2, e3 = (int(k0) + int(cz)) & imask, (int(k1) + int(cz)) & imask, (int(k2) + int(cz)) & imask, (int(k3) + int(cz)) & imask
-                        l0r, l1r, l2r, l3r = table[e0, 0], table[e1, 0], table[e2, 0], table[e3, 0]
-                        l0i, l1i, l2i, l3i = table[e0, 1], table[e1, 1], table[e2, 1], table[e3, 1]
-                        e0, e1, e2, e3 = (int(e0) + 1) & imask, (int(e1) + 1) & imask, (int(e2) + 1) & imask, (int(e3) + 1) & imask
-                        u0r, u1r, u2r, u3r = table[e0, 0], table[e1, 0], table[e2, 0], table[e3, 0]
-                        u0i, u1i, u2i, u3i = table[e0, 1], table[e1, 1], table[e2, 1], table[e3, 1]
-                    pcx = cx
-                    pcy = cy
-                    pcz = cz
-                    fx = gx - fx0
-                    fy = gy - fy0
-                    fz = gz - fz0
-                    ax0 = 1.0 - fx
-                    ay0 = 1.0 - fy
-                    az0 = 1.0 - fz
-                    w00 = ax0 * ay0
-                    w10 = fx * ay0
-                    w01 = ax0 * fy
-                    w11 = fx * fy
-                    lo_re = w00 * l0r + w10 * l1r + w01 * l2r + w11 * l3r
-                    lo_im = w00 * l0i + w10 * l1i + w01 * l2i + w11 * l3i
-                    hi_re = w00 * u0r + w10 * u1r + w01 * u2r + w11 * u3r
-                    hi_im = w00 * u0i + w10 * u1i + w01 * u2i + w11 * u3i
-                    den *= (ax0 * ax0 + fx * fx) * (ay0 * ay0 + fy * fy) * (az0 * az0 + fz * fz)
-                    s = math.sqrt(I / den)
-                    bre[k] += s * (az0 * lo_re + fz * hi_re)
-                    bim[k] += s * (az0 * lo_im + fz * hi_im)
-                else:
-                    bre[k] += math.sqrt(I / den)
+                if nn > 0 or not quiet:
+                    jf = p * inv_dpc
+                    j0 = int(jf)
+                    if j0 > J - 2:
+                        j0 = J - 2
+                    f = jf - j0
+                    X0 = Xc[a, j0, 0] + f * (Xc[a, j0 + 1, 0] - Xc[a, j0, 0])
+                    X1 = Xc[a, j0, 1] + f * (Xc[a, j0 + 1, 1] - Xc[a, j0, 1])
+                    X2 = Xc[a, j0, 2] + f * (Xc[a, j0 + 1, 2] - Xc[a, j0, 2])
+                    for q in range(nn):
+                        d0 = X0 - nod_c[q, 0]
+                        d1 = X1 - nod_c[q, 1]
+                        d2 = X2 - nod_c[q, 2]
+                        if d0 * d0 + d1 * d1 + d2 * d2 < nod_r2[q]:
+                            m = nod_m[q]
+                if not quiet:
+                    qf = (p - df) / zr_t
+                    amp = smref[m] * amp0
+                    den = 1.0 + qf * qf
+                    if do_speckle:
+                        # floor via truncation of a positive-shifted value (math.floor is a libm call)
+                        gx = X0 * inv_cell_t[0] + _OFF
+                        gy = X1 * inv_cell_t[1] + _OFF
+                        gz = X2 * inv_cell_t[2] + _OFF
+                        cx = int(gx)
+                        cy = int(gy)
+                        cz = int(gz)
+                        fx0 = float(cx)
+                        fy0 = float(cy)
+                        fz0 = float(cz)
+                        # lattice values of the cell: planes cz (l*) and cz + 1 (u*), kept in
+                        # registers; walking down a column reuses one plane per step
+                        if cx != pcx or cy != pcy:
+                            k0 = column_start(seed_t, cx, cy, mask)
+                            k1 = column_start(seed_t, cx + 1, cy, mask)
+                            k2 = column_start(seed_t, cx, cy + 1, mask)
+                            k3 = column_start(seed_t, cx + 1, cy + 1, mask)
+                            pcz = cz + 1000
+                        if cz == pcz - 1:
+                            u0r, u1r, u2r, u3r = l0r, l1r, l2r, l3r
+                            u0i, u1i, u2i, u3i = l0i, l1i, l2i, l3i
+                            e0, e1, e2, e3 = (int(k0) + int(cz)) & imask, (int(k1) + int(cz)) & imask, (int(k2) + int(cz)) & imask, (int(k3) + int(cz)) & imask
+                            l0r, l1r, l2r, l3r = table[e0, 0], table[e1, 0], table[e2, 0], table[e3, 0]
+                            l0i, l1i, l2i, l3i = table[e0, 1], table[e1, 1], table[e2, 1], table[e3, 1]
+                        elif cz != pcz:
+                            e0, e1, e2, e3 = (int(k0) + int(cz)) & imask, (int(k1) + int(cz)) & imask, (int(k2) + int(cz)) & imask, (int(k3) + int(cz)) & imask
+                            l0r, l1r, l2r, l3r = table[e0, 0], table[e1, 0], table[e2, 0], table[e3, 0]
+                            l0i, l1i, l2i, l3i = table[e0, 1], table[e1, 1], table[e2, 1], table[e3, 1]
+                            e0, e1, e2, e3 = (int(e0) + 1) & imask, (int(e1) + 1) & imask, (int(e2) + 1) & imask, (int(e3) + 1) & imask
+                            u0r, u1r, u2r, u3r = table[e0, 0], table[e1, 0], table[e2, 0], table[e3, 0]
+                            u0i, u1i, u2i, u3i = table[e0, 1], table[e1, 1], table[e2, 1], table[e3, 1]
+                        pcx = cx
+                        pcy = cy
+                        pcz = cz
+                        fx = gx - fx0
+                        fy = gy - fy0
+                        fz = gz - fz0
+                        ax0 = 1.0 - fx
+                        ay0 = 1.0 - fy
+                        az0 = 1.0 - fz
+                        w00 = ax0 * ay0
+                        w10 = fx * ay0
+                        w01 = ax0 * fy
+                        w11 = fx * fy
+                        lo_re = w00 * l0r + w10 * l1r + w01 * l2r + w11 * l3r
+                        lo_im = w00 * l0i + w10 * l1i + w01 * l2i + w11 * l3i
+                        hi_re = w00 * u0r + w10 * u1r + w01 * u2r + w11 * u3r
+                        hi_im = w00 * u0i + w10 * u1i + w01 * u2i + w11 * u3i
+                        den *= (ax0 * ax0 + fx * fx) * (ay0 * ay0 + fy * fy) * (az0 * az0 + fz * fz)
+                        s = amp / math.sqrt(den)
+                        bre[k] += s * (az0 * lo_re + fz * hi_re)
+                        bim[k] += s * (az0 * lo_im + fz * hi_im)
+                    else:
+                        bre[k] += amp / math.sqrt(den)
                 p += step[m]
-                T *= fstep[m]
-            rig_T = T
+                sT *= sfstep[m]
+            rig_T = sT * sT
         if has_r:
             tfac = rig_T * trans2[a] if rig_in_tissue[a] else 1.0
             e = int(fmix(np.uint64(seed_r) ^ (np.uint64(int(math.floor(rig_X0[a, 0] * inv_cell_r[0])) & 0x1FFFFF) * _C1)
@@ -196,22 +232,34 @@ def synthesize(
                     bre[k] += g * table[e, 0]
                     bim[k] += g * table[e, 1]
             k_r0 = min(nz, max(0, int(math.ceil(sr))))
+            stf = sref_r * math.sqrt(tfac)
             for k in range(k_r0, nz):
                 pr = (k - sr) * step_r
                 att = 2.0 * mu_t_r * pr
                 if att > 70.0:
                     break
+                amp0 = stf * math.exp(-0.5 * att) * srolloff[k]
+                if amp0 * field_max < cut:  # every factor falls with depth (confocal <= 1)
+                    break
                 qa = (k * dz - s_focus) / zr_air
-                I = ref_r * tfac * math.exp(-att) * rolloff[k] / (1.0 + qa * qa)
-                amp = math.sqrt(I)
+                amp = amp0 / math.sqrt(1.0 + qa * qa)
                 gx = (rig_X0[a, 0] + pr * rig_d[a, 0]) * inv_cell_r[0]
                 gy = (rig_X0[a, 1] + pr * rig_d[a, 1]) * inv_cell_r[1]
                 gz = (rig_X0[a, 2] + pr * rig_d[a, 2]) * inv_cell_r[2]
                 e2 = int(hash3(seed_r, int(math.floor(gx)), int(math.floor(gy)), int(math.floor(gz))) & mask)
                 bre[k] += amp * table[e2, 0]
                 bim[k] += amp * table[e2, 1]
+        # detection: |field|^2 (float32), then 10 log10 via the IEEE-754 exponent and a
+        # degree-7 polynomial log2 of the mantissa, clipped at the saturation level
         for k in range(nz):
-            out[a, k] = bre[k] * bre[k] + bim[k] * bim[k]
+            ib[k] = bre[k] * bre[k] + bim[k] * bim[k]
+        for k in range(nz):
+            b = ibits[k]
+            ex = np.float32(((b >> 23) & 0xFF) - 127)
+            t = np.float32(b & 0x7FFFFF) * np.float32(1.0 / 8388608.0)
+            l2 = ((((((c0 * t + c1) * t + c2) * t + c3) * t + c4) * t + c5) * t + c6) * t + c7
+            v = np.float32(3.010299956639812) * (ex + l2)
+            out[a, k] = min(v, top)
 
 
 def _log2_mantissa_coeffs(degree: int = 7) -> np.ndarray:
@@ -222,6 +270,7 @@ def _log2_mantissa_coeffs(degree: int = 7) -> np.ndarray:
 
 
 _LOG2_COEFFS = _log2_mantissa_coeffs()
+LOG2_COEFFS = _LOG2_COEFFS.astype(np.float32)  # float32 coefficients used by the kernels
 
 
 @njit(cache=True, fastmath=_FAST)

@@ -1,0 +1,381 @@
+"""Compiled (numba) contact step: the same algorithm as ``Phantom._solve_numpy``.
+
+Kept separate so the numpy implementation stays the readable reference; a test checks
+that both give the same forces. See phantom.py for the formulation.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["contact_step"]
+
+INF = np.inf
+
+
+@njit(cache=True)
+def _gap(kind, radius, half, p, Rm, X, x, phi, cpz):
+    """Vertical gap at each node's reference (x, y); phi = h - z (inf: ray misses)."""
+    n = X.shape[0]
+    d0 = Rm[2, 0]
+    d1 = Rm[2, 1]
+    d2 = Rm[2, 2]
+    for i in range(n):
+        wz = p[2] - 1.0
+        a0 = X[i, 0] - p[0]
+        a1 = X[i, 1] - p[1]
+        a2 = wz - p[2]
+        # probe-frame origin of the upward ray
+        o0 = a0 * Rm[0, 0] + a1 * Rm[1, 0] + a2 * Rm[2, 0]
+        o1 = a0 * Rm[0, 1] + a1 * Rm[1, 1] + a2 * Rm[2, 1]
+        o2 = a0 * Rm[0, 2] + a1 * Rm[1, 2] + a2 * Rm[2, 2]
+        tb = INF
+        ncap = 2 if kind == 1 else 1
+        for c in range(ncap):
+            cz = 0.0 if kind == 0 else (-half if c == 0 else half)
+            q2 = o2 - cz
+            b = o0 * d0 + o1 * d1 + q2 * d2
+            cc = o0 * o0 + o1 * o1 + q2 * q2 - radius * radius
+            disc = b * b - cc
+            if disc >= 0.0:
+                t = -b - np.sqrt(disc)
+                if t < tb:
+                    tb = t
+        if kind == 1:
+            a = d0 * d0 + d1 * d1
+            if a > 1e-14:
+                b = o0 * d0 + o1 * d1
+                cc = o0 * o0 + o1 * o1 - radius * radius
+                disc = b * b - a * cc
+                if disc >= 0.0:
+                    t = (-b - np.sqrt(disc)) / a
+                    zl = o2 + t * d2
+                    if abs(zl) <= half and t < tb:
+                        tb = t
+        hz = wz + tb
+        phi[i] = hz - x[i, 2]
+        cpz[i] = hz if tb < INF else x[i, 2]
+
+
+@njit(cache=True)
+def _disp(Ce, u0, f, u):
+    """u = u0 + Ce f, skipping unloaded nodes (most of the working set)."""
+    n = f.shape[0]
+    m = 3 * n
+    for r in range(m):
+        u[r // 3, r % 3] = u0[r]
+    for j in range(n):
+        f0 = f[j, 0]
+        f1 = f[j, 1]
+        f2 = f[j, 2]
+        if f0 == 0.0 and f1 == 0.0 and f2 == 0.0:
+            continue
+        c0 = 3 * j
+        for r in range(m):
+            u[r // 3, r % 3] += Ce[r, c0] * f0 + Ce[r, c0 + 1] * f1 + Ce[r, c0 + 2] * f2
+
+
+@njit(cache=True)
+def _pgs(Ce, b, lim, t, sweeps, tol, omega):
+    """Projected block SOR (relaxation omega) on the tangential 2x2 blocks of Ce (t: (n, 2))."""
+    n = lim.shape[0]
+    done = 0
+    for s in range(sweeps):
+        maxd = 0.0
+        for i in range(n):
+            if lim[i] <= 0.0:
+                if t[i, 0] != 0.0 or t[i, 1] != 0.0:
+                    maxd = max(maxd, abs(t[i, 0]) + abs(t[i, 1]))
+                    t[i, 0] = 0.0
+                    t[i, 1] = 0.0
+                continue
+            r0 = b[i, 0]
+            r1 = b[i, 1]
+            ix = 3 * i
+            iy = 3 * i + 1
+            for j in range(n):
+                r0 -= Ce[ix, 3 * j] * t[j, 0] + Ce[ix, 3 * j + 1] * t[j, 1]
+                r1 -= Ce[iy, 3 * j] * t[j, 0] + Ce[iy, 3 * j + 1] * t[j, 1]
+            a00 = Ce[ix, ix]
+            a01 = Ce[ix, iy]
+            a10 = Ce[iy, ix]
+            a11 = Ce[iy, iy]
+            r0 += a00 * t[i, 0] + a01 * t[i, 1]
+            r1 += a10 * t[i, 0] + a11 * t[i, 1]
+            det = a00 * a11 - a01 * a10
+            x0 = (a11 * r0 - a01 * r1) / det
+            x1 = (a00 * r1 - a10 * r0) / det
+            x0 = t[i, 0] + omega * (x0 - t[i, 0])
+            x1 = t[i, 1] + omega * (x1 - t[i, 1])
+            nn = np.sqrt(x0 * x0 + x1 * x1)
+            if nn > lim[i]:
+                sc = lim[i] / nn
+                x0 *= sc
+                x1 *= sc
+            d = max(abs(x0 - t[i, 0]), abs(x1 - t[i, 1]))
+            if d > maxd:
+                maxd = d
+            t[i, 0] = x0
+            t[i, 1] = x1
+        done = s + 1
+        if maxd < tol:
+            break
+    return done
+
+
+@njit(cache=True)
+def _tresca(Ce, b, lim, t, active):
+    """Tangential forces for fixed normal forces (Tresca discs |t_i| <= lim_i).
+
+    Stick trial for every loaded node (exact solve), then radial return: nodes over
+    their disc slide with |t| = lim in the trial direction and the rest are re-solved
+    with them as loads. The sliding set only grows within a call, so it terminates in
+    at most n rounds (usually 1-3). Returns the number of linear solves.
+    """
+    n = lim.shape[0]
+    slide = np.zeros(n, dtype=np.bool_)
+    solves = 0
+    for i in range(n):
+        if not active[i] or lim[i] <= 0.0:
+            t[i, 0] = 0.0
+            t[i, 1] = 0.0
+    for _ in range(n + 1):
+        ns = 0
+        for i in range(n):
+            if active[i] and lim[i] > 0.0 and not slide[i]:
+                ns += 1
+        if ns == 0:
+            break
+        S = np.empty(ns, dtype=np.int64)
+        k = 0
+        for i in range(n):
+            if active[i] and lim[i] > 0.0 and not slide[i]:
+                S[k] = i
+                k += 1
+        M = np.empty((2 * ns, 2 * ns))
+        r = np.empty(2 * ns)
+        for a in range(ns):
+            i = S[a]
+            for c in range(2):
+                row = 3 * i + c
+                acc = b[i, c]
+                for j in range(n):
+                    if slide[j]:
+                        acc -= Ce[row, 3 * j] * t[j, 0] + Ce[row, 3 * j + 1] * t[j, 1]
+                r[2 * a + c] = acc
+                for bb in range(ns):
+                    j = S[bb]
+                    M[2 * a + c, 2 * bb] = Ce[row, 3 * j]
+                    M[2 * a + c, 2 * bb + 1] = Ce[row, 3 * j + 1]
+        z = np.linalg.solve(M, r)
+        solves += 1
+        over = False
+        for a in range(ns):
+            i = S[a]
+            x0 = z[2 * a]
+            x1 = z[2 * a + 1]
+            nn = np.sqrt(x0 * x0 + x1 * x1)
+            if nn > lim[i] * (1.0 + 1e-9):
+                over = True
+                slide[i] = True
+                x0 *= lim[i] / nn
+                x1 *= lim[i] / nn
+            t[i, 0] = x0
+            t[i, 1] = x1
+        if not over:
+            break
+    return solves
+
+
+@njit(cache=True)
+def contact_step(kind, radius, half, p, Rm, X, Ce, u0, active, xi, f, mu, tol, max_pen,
+                 max_it, friction_passes, pgs_sweeps, force_tol, sor):
+    """One quasi-static contact solve on the working set (arrays modified in place).
+
+    Returns (status, passes, residual, sweeps): status 0 ok, 1 not converged, 2 residual.
+    u (n, 3) displacement, phi (n,) gaps are returned through the trailing outputs.
+    """
+    n = X.shape[0]
+    u = np.zeros((n, 3))
+    x = np.empty((n, 3))
+    phi = np.empty(n)
+    cpz = np.empty(n)
+    released = np.zeros(n, dtype=np.bool_)
+    slide = np.zeros(n, dtype=np.bool_)
+    tau = np.zeros((n, 2))
+    for i in range(n):
+        if not active[i]:
+            f[i, 0] = 0.0
+            f[i, 1] = 0.0
+            f[i, 2] = 0.0
+    _disp(Ce, u0, f, u)
+    for i in range(n):
+        for c in range(3):
+            x[i, c] = X[i, c] + u[i, c]
+    _gap(kind, radius, half, p, Rm, X, x, phi, cpz)
+    passes = 0
+    sweeps = 0
+    final = False
+    final_done = False
+    converged = False
+    for outer in range(max_it):
+        final_done = final
+        # sliding nodes (on the cone) and their directions; sticking nodes' t is held
+        for i in range(n):
+            slide[i] = False
+            if mu > 0.0 and active[i]:
+                tn = np.sqrt(f[i, 0] ** 2 + f[i, 1] ** 2)
+                lim = mu * max(-f[i, 2], 0.0)
+                if tn > 0.0 and tn >= lim * (1.0 - 1e-6):
+                    slide[i] = True
+                    tau[i, 0] = f[i, 0] / tn
+                    tau[i, 1] = f[i, 1] / tn
+        normal_ok = False
+        for _ in range(max_it):
+            passes += 1
+            for i in range(n):
+                thr = -0.5 * max_pen if released[i] else -tol
+                if (not active[i]) and phi[i] < thr:
+                    active[i] = True
+                    slide[i] = False
+                    f[i, 0] = 0.0
+                    f[i, 1] = 0.0
+                    # attachment point on the probe, probe frame: (x, y, h) - p rotated
+                    c0 = x[i, 0] - p[0]
+                    c1 = x[i, 1] - p[1]
+                    c2 = cpz[i] - p[2]
+                    for k in range(3):
+                        xi[i, k] = c0 * Rm[0, k] + c1 * Rm[1, k] + c2 * Rm[2, k]
+            na = 0
+            for i in range(n):
+                if active[i]:
+                    na += 1
+            if na == 0:
+                for i in range(n):
+                    f[i, 0] = 0.0
+                    f[i, 1] = 0.0
+                    f[i, 2] = 0.0
+                normal_ok = True
+                break
+            A = np.empty(na, dtype=np.int64)
+            k = 0
+            for i in range(n):
+                if active[i]:
+                    A[k] = i
+                    k += 1
+            M = np.empty((na, na))
+            rhs = np.empty(na)
+            for a in range(na):
+                i = A[a]
+                zi = 3 * i + 2
+                acc = cpz[i] - X[i, 2] - u0[zi]
+                # held tangential forces of sticking nodes (all active, non-sliding)
+                for b in range(na):
+                    j = A[b]
+                    if not slide[j]:
+                        acc -= Ce[zi, 3 * j] * f[j, 0] + Ce[zi, 3 * j + 1] * f[j, 1]
+                    val = -Ce[zi, 3 * j + 2]
+                    if slide[j]:
+                        val += mu * (Ce[zi, 3 * j] * tau[j, 0] + Ce[zi, 3 * j + 1] * tau[j, 1])
+                    M[a, b] = val
+                rhs[a] = acc
+            lam = np.linalg.solve(M, rhs)
+            for i in range(n):
+                f[i, 2] = 0.0
+            lmax = 1.0
+            for a in range(na):
+                lmax = max(lmax, abs(lam[a]))
+            for a in range(na):
+                i = A[a]
+                f[i, 2] = -lam[a]
+                if slide[i]:
+                    lim = mu * max(lam[a], 0.0)
+                    f[i, 0] = lim * tau[i, 0]
+                    f[i, 1] = lim * tau[i, 1]
+            _disp(Ce, u0, f, u)
+            for i in range(n):
+                for c in range(3):
+                    x[i, c] = X[i, c] + u[i, c]
+            _gap(kind, radius, half, p, Rm, X, x, phi, cpz)
+            any_rel = False
+            for a in range(na):
+                if lam[a] < -1e-12 * lmax:
+                    i = A[a]
+                    any_rel = True
+                    released[i] = True
+                    active[i] = False
+                    slide[i] = False
+                    f[i, 0] = 0.0
+                    f[i, 1] = 0.0
+                    f[i, 2] = 0.0
+            if any_rel:
+                continue
+            pend = False
+            for i in range(n):
+                thr = -0.5 * max_pen if released[i] else -tol
+                if (not active[i]) and phi[i] < thr:
+                    pend = True
+                    break
+            if not pend:
+                normal_ok = True
+                break
+        if not normal_ok:
+            return 1, passes, 0.0, sweeps, u, phi
+        if mu <= 0.0 or final_done:
+            converged = True
+            break
+        # tangential Coulomb problem with the normal forces held
+        lim = np.zeros(n)
+        b = np.empty((n, 2))
+        t = np.empty((n, 2))
+        limmax = 0.0
+        for i in range(n):
+            if active[i]:
+                lim[i] = mu * max(-f[i, 2], 0.0)
+                limmax = max(limmax, lim[i])
+            # stick target minus the normal forces' contribution
+            for c in range(2):
+                tg = p[c] + Rm[c, 0] * xi[i, 0] + Rm[c, 1] * xi[i, 1] + Rm[c, 2] * xi[i, 2] - X[i, c] - u0[3 * i + c]
+                r = 3 * i + c
+                for j in range(n):
+                    tg -= Ce[r, 3 * j + 2] * f[j, 2]
+                b[i, c] = tg
+            t[i, 0] = f[i, 0]
+            t[i, 1] = f[i, 1]
+        sweeps += _tresca(Ce, b, lim, t, active)
+        dz = 0.0
+        fmax = 1e-12
+        for i in range(n):
+            dz = max(dz, abs(t[i, 0] - f[i, 0]), abs(t[i, 1] - f[i, 1]))
+            fmax = max(fmax, abs(f[i, 2]))
+            f[i, 0] = t[i, 0]
+            f[i, 1] = t[i, 1]
+        _disp(Ce, u0, f, u)
+        for i in range(n):
+            for c in range(3):
+                x[i, c] = X[i, c] + u[i, c]
+        _gap(kind, radius, half, p, Rm, X, x, phi, cpz)
+        if dz <= force_tol * fmax or outer + 1 >= friction_passes:
+            final = True
+    if not converged:
+        return 1, passes, 0.0, sweeps, u, phi
+    res = 0.0
+    for i in range(n):
+        if active[i]:
+            res = max(res, abs(phi[i]))
+        elif phi[i] < 0.0:
+            res = max(res, -phi[i])
+    if mu > 0.0:
+        # sliding nodes re-attach where they now are
+        for i in range(n):
+            if active[i]:
+                tn = np.sqrt(f[i, 0] ** 2 + f[i, 1] ** 2)
+                if tn >= mu * max(-f[i, 2], 0.0) * (1.0 - 1e-6) and tn > 0.0:
+                    c0 = x[i, 0] - p[0]
+                    c1 = x[i, 1] - p[1]
+                    c2 = cpz[i] - p[2]
+                    for k in range(3):
+                        xi[i, k] = c0 * Rm[0, k] + c1 * Rm[1, k] + c2 * Rm[2, k]
+    status = 2 if res > max_pen else 0
+    return status, passes, res, sweeps, u, phi

@@ -1,0 +1,72 @@
+"""closed_loop_indentation: parameter checks, the estimator's contract, the report on a stored trial."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from palpsim.campaign.trials import TrialResult, get_trial_kind
+from palpsim.errors import ConfigError
+from palpsim.trials.closed_loop import ClosedLoopParams, OCTForceEstimator
+
+
+def test_kind_registered_and_fields_checked(tmp_path):
+    kind = get_trial_kind("closed_loop_indentation")
+    assert kind.params_model is ClosedLoopParams
+    f = tmp_path / "manifest.json"
+    f.write_text("{}")
+    ctx = {"base_dir": str(tmp_path)}
+    p = ClosedLoopParams.model_validate({"training": "manifest.json"}, context=ctx)
+    assert p.target_force_mN == 10.0 and p.period_ms == 120.0 and p.oct == "fast64"
+    with pytest.raises(ValidationError, match="training"):
+        ClosedLoopParams.model_validate({"training": "missing.json"}, context=ctx)
+    with pytest.raises(ValidationError, match="oct"):  # telesto (216 ms per volume) does not fit 120 ms
+        ClosedLoopParams.model_validate({"training": "manifest.json", "oct": "telesto"}, context=ctx)
+    with pytest.raises(ValidationError, match="target_force_mN"):
+        ClosedLoopParams.model_validate({"training": "manifest.json", "target_force_mN": -1.0}, context=ctx)
+
+
+def test_estimator_needs_reference_and_interpolates():
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(20, 108))
+    y = np.linspace(0.0, 0.02, 20)
+    est = OCTForceEstimator(X, y, (128e-6, 128e-6, 5e-6), spread=1.0)
+    with pytest.raises(ConfigError, match="reference"):
+        est.estimate(np.zeros((64, 64, 32)))
+    # the GRNN part: a training pattern maps near its own label, inside the label range
+    pred = est.model.predict(X[[3, 17]])
+    assert np.all((pred >= y.min()) & (pred <= y.max()))
+    assert abs(pred[1] - y[17]) < abs(pred[1] - y[3])
+
+
+def test_report_on_stored_trial(tmp_path):
+    from palpsim.campaign.store import write_trial
+    from palpsim.report.closed_loop import write_report
+
+    t = np.arange(1, 11) * 0.12
+    F = 0.01 * (1 - np.exp(-t / 0.3))
+    res = TrialResult()
+    res.attrs["stop_reason"] = "complete"
+    res.add("estimator/time", t, "s")
+    res.add("estimator/force", F + 5e-4, "N")
+    res.add("estimator/nano43_force", F, "N")
+    res.add("estimator/true_force", F - 5e-4, "N")
+    res.add("ground_truth/time", t, "s")
+    res.add("ground_truth/force_magnitude", F, "N")
+    res.add("controller/time", t, "s")
+    res.add("controller/depth", 1e-4 * np.arange(10), "m")
+    for k, v in {"target_force": 0.01, "rmse_oct_vs_nano43": 5e-4, "rmse_oct_vs_true": 1e-3,
+                 "hold_mean_true_force": 0.0095, "hold_error_true": -5e-4, "max_true_force": 0.0099}.items():
+        res.add_scalar(k, v, "N")
+    (tmp_path / "trials").mkdir()
+    meta = {"trial_id": "t0", "index": 0, "campaign": "c", "kind": "closed_loop_indentation", "seed": 1,
+            "repetition": 0, "status": "ok", "reason": "", "failure_type": "", "traceback": "", "params": {},
+            "point": {}, "identity": {}, "wall_s": 1.0, "started_utc": "", "finished_utc": "",
+            "palpsim_version": "0", "pid": 0}
+    write_trial(tmp_path / "trials" / "t0.h5", meta, res)
+    s = write_report(tmp_path, tmp_path / "report")
+    assert s["n_trials_ok"] == 1
+    assert s["rmse_oct_vs_nano43_mN"] == pytest.approx(0.5)
+    assert (tmp_path / "report" / "closed_loop_0.png").is_file()
+    assert "RMSE OCT vs Nano43" in (tmp_path / "report" / "report.md").read_text()

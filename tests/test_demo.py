@@ -1,0 +1,78 @@
+"""`palpsim demo --size small`: the end-to-end run writes datasets, reports, recordings and a summary."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+
+import h5py
+import pytest
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo") / "out"
+    env = dict(os.environ)
+    p = subprocess.run([sys.executable, "-m", "palpsim.cli", "demo", "--size", "small", "--out", str(out),
+                        "--no-progress"], capture_output=True, text=True, env=env, timeout=1200)
+    return out, p
+
+
+def test_demo_exits_ok_and_prints_table(demo):
+    out, p = demo
+    assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
+    for name in ("demo_otte2016", "demo_konstantinova2017", "demo_closed_loop"):
+        assert name in p.stdout
+    assert "RMSE OCT vs Nano43" in p.stdout and "total wall time" in p.stdout
+
+
+def test_demo_dataset_and_reports(demo):
+    out, _ = demo
+    s = json.loads((out / "summary.json").read_text())
+    for name, n in (("demo_otte2016", 4), ("demo_konstantinova2017", 4), ("demo_closed_loop", 1)):
+        rows = list(csv.DictReader(open(out / name / "index.csv")))
+        assert len(rows) == n and all(r["status"] == "ok" for r in rows), rows
+        assert s["campaigns"][name]["ok"] == n
+        rep = out / name / "report"
+        assert (rep / "report.md").is_file() and (rep / "summary.json").is_file()
+        assert list(rep.glob("*.png")), f"no figures in {rep}"
+        with h5py.File(out / name / rows[0]["file"]) as f:
+            assert f.attrs["complete"] == 1 and f.attrs["status"] == "ok"
+
+
+def test_closed_loop_holds_target_within_safety(demo):
+    out, _ = demo
+    cl = json.loads((out / "demo_closed_loop" / "report" / "summary.json").read_text())
+    t = cl["trials"][0]
+    assert t["stop_reason"] == "complete"  # never hit the safety force limit
+    assert t["max_true_mN"] < 40.0
+    assert abs(t["hold_mean_true_mN"] - 10.0) < 5.0  # reached and held the 10 mN target (true force)
+    assert 0 < t["rmse_oct_vs_nano43_mN"] < 5.0
+    md = (out / "demo_closed_loop" / "report" / "report.md").read_text()
+    assert "RMSE OCT vs Nano43" in md
+
+
+def test_rerun_recordings(demo):
+    out, _ = demo
+    rrd = list((out / "rerun").rglob("*.rrd"))
+    assert len(rrd) >= 9  # one per trial
+    assert (out / "demo.rrd").is_file() and (out / "demo.rrd").stat().st_size > 10_000
+    from rerun import chunk as rrchunk
+
+    reader = rrchunk.RrdReader(out / "demo.rrd")
+    paths = {c.entity_path for c in reader.stream()}
+    assert any(p.startswith("/estimator/demo_closed_loop") for p in paths), sorted(paths)[:20]
+    assert any(p.startswith("/sensors/ft/demo_konstantinova2017") for p in paths)
+    assert reader.blueprints(), "the default blueprint is stored with the recording"
+    cl = list((out / "rerun" / "demo_closed_loop").glob("*.rrd"))
+    assert len(cl) == 1 and "/estimator/force_oct" in {c.entity_path for c in rrchunk.RrdReader(cl[0]).stream()}
+
+
+def test_demo_refuses_finished_out(demo):
+    out, _ = demo
+    p = subprocess.run([sys.executable, "-m", "palpsim.cli", "demo", "--size", "small", "--out", str(out)],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2 and "--out" in p.stderr
