@@ -142,3 +142,17 @@ def test_mujoco_coupling_sensor_reads_contact_force():
     np.testing.assert_allclose(F_sensor, r.force_on_probe[2], rtol=5e-3)
     p, _ = sim.probe_pose()
     assert abs((R - p[2]) - 1.0e-3) < 0.05e-3  # the stiff carriage servo holds the depth
+
+
+@pytest.mark.parametrize("mu", [0.0, 0.5])
+def test_numba_engine_matches_numpy_reference(mu):
+    spec = otte2016_phantom(38.0)
+    fast = Phantom(spec, SphereProbe(R), COARSE, ContactOptions(friction=mu))
+    ref = Phantom(spec, SphereProbe(R), COARSE, ContactOptions(friction=mu, engine="numpy"))
+    for ph in (fast, ref):
+        indent(ph, 1.0e-3)
+    for k in range(1, 16):
+        pos = [0.4e-3 * np.sin(0.4 * k), 0.0, R - 1.0e-3]
+        a, b = fast.step(pos), ref.step(pos)
+        np.testing.assert_allclose(a.force_on_probe, b.force_on_probe, rtol=1e-6, atol=1e-9)
+        assert a.n_active == b.n_active

@@ -74,7 +74,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"usage: palpsim {group} {{{','.join(cmds)}}} ...\n")
             for n, (_, h) in cmds.items():
                 print(f"  {n:<12} {h}")
-            return 0 if rest else 2
+            return 0
         name, rest = rest[0], rest[1:]
         if name not in cmds:
             print(f"palpsim {group}: unknown command {name!r}; choose from {', '.join(cmds)}", file=sys.stderr)

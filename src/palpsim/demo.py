@@ -41,6 +41,34 @@ SIZES: dict[str, dict] = {
              "palp_duration_s": 6.0, "palp_friction": 0.5, "cl_duration_s": 3.6, "report_repeats": 200},
 }
 SEED = 8  # GitHub issue 8
+# A combined-AR trial calls "nodule" when its mean stiffness exceeds the nodule-free site's
+# static-baseline stiffness by this factor (assumed; the paper's classifier needs >= 2
+# repetitions per site, which the demo does not run).
+DETECT_RATIO = 1.15
+
+
+def detection(campaign_dir: Path) -> dict:
+    """Nodule detection of the palpation demo with the F/T force: sensitivity, specificity."""
+    from .campaign.store import read_trial
+
+    rows = []
+    for f in sorted((campaign_dir / "trials").glob("*.h5")):
+        td = read_trial(f)
+        if td.status == "ok":
+            rows.append((td.params["location"], td.params["strategy"], {k: v[0] for k, v in td.summary.items()}))
+    base = [s["E_static"] for loc, st, s in rows if loc == "none" and st == "static"]
+    if not base:
+        return {"sensitivity": None, "specificity": None, "rule": "no nodule-free static baseline"}
+    e0 = float(base[0])
+    calls = [(loc != "none", float(s.get("E_mean", float("nan"))) > DETECT_RATIO * e0, loc)
+             for loc, st, s in rows if st == "combined"]
+    pos = [c for truth, c, _ in calls if truth]
+    neg = [c for truth, c, _ in calls if not truth]
+    return {"sensitivity": float(sum(pos) / len(pos)) if pos else None,
+            "specificity": float(sum(not c for c in neg) / len(neg)) if neg else None,
+            "calls": {loc: bool(c) for _, c, loc in calls}, "E_baseline_none": e0,
+            "rule": f"combined E_mean > {DETECT_RATIO} x static E at the nodule-free site", "force_source": "Nano17 (F/T)",
+            "oct_force": "not run: the arm rig carries no OCT (closed-loop palpation on OCT force is open work)"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -179,6 +207,8 @@ def run(args) -> int:
         except Exception as exc:  # a report that cannot be made is a demo failure, said in the table
             entry["report_error"] = f"{type(exc).__name__}: {exc}"
             rc = 1
+        if name == "demo_konstantinova2017":
+            entry["detection"] = detection(out / name)
         entry["wall_s"] = time.perf_counter() - t1
         summary["campaigns"][name] = entry
         del rep
@@ -218,8 +248,8 @@ def format_table(summary: dict) -> str:
                  f"GRNN RMSE (RRSV median) A {_g(o, 'report', 'rmse_mN', 'A')} / B {_g(o, 'report', 'rmse_mN', 'B')} / "
                  f"C {_g(o, 'report', 'rmse_mN', 'C')} mN, spread {_g(o, 'report', 'best_spread')}"))
     rows.append(("demo_konstantinova2017", f"{k.get('ok', 0)}/{k.get('trials', 0)}", f"{k.get('wall_s', 0):.0f}",
-                 f"F/T: sensitivity {_g(k, 'report', 'sensitivity')} specificity {_g(k, 'report', 'specificity')}; "
-                 f"stops {_g(k, 'report', 'stop_reasons', fmt='{}')}"))
+                 f"nodule detection with F/T: sensitivity {_g(k, 'detection', 'sensitivity')} specificity "
+                 f"{_g(k, 'detection', 'specificity')}; with OCT force: not run"))
     t = (cl.get("report") or {}).get("trials") or [{}]
     rows.append(("demo_closed_loop", f"{cl.get('ok', 0)}/{cl.get('trials', 0)}", f"{cl.get('wall_s', 0):.0f}",
                  f"target {_g(t[0], 'target_mN', fmt='{:.1f}')} mN, hold FE {_g(t[0], 'hold_mean_true_mN')} mN, "

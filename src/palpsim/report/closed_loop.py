@@ -27,7 +27,7 @@ def collect(campaign_dir: str | Path) -> list[dict]:
             continue
         a = td.arrays
         rows.append({
-            "trial_id": str(td.attrs.get("trial_id", f.stem)), "stop_reason": str(td.attrs.get("stop_reason", "")),
+            "trial_id": str(td.attrs.get("trial_id", f.stem)), "stop_reason": str(td.attrs.get("result.stop_reason", td.attrs.get("stop_reason", ""))),
             "t": np.asarray(a["estimator/time"], float), "oct": np.asarray(a["estimator/force"], float),
             "nano43": np.asarray(a["estimator/nano43_force"], float), "true": np.asarray(a["estimator/true_force"], float),
             "gt_t": np.asarray(a["ground_truth/time"], float), "gt_F": np.asarray(a["ground_truth/force_magnitude"], float),

@@ -317,9 +317,6 @@ class Phantom:
                 slide = active & (tn >= mu * np.maximum(-f[:, 2], 0.0) * (1 - 1e-6)) & (tn > 0)
                 tau = np.zeros((nw, 2))
                 tau[slide] = f[slide, :2] / tn[slide, None]
-                t_hold = f[:, :2].copy()
-                t_hold[slide] = 0.0
-                t_load = Wzt @ t_hold.ravel()
             for _ in range(opt.max_iterations):
                 it += 1
                 new = (~active) & (phi < np.where(released, -0.5 * opt.max_penetration, -tol))
@@ -337,7 +334,8 @@ class Phantom:
                 rhs = cp[A, 2] - X[A, 2] - u0[A, 2]
                 M = -Wzz[np.ix_(A, A)]
                 if mu > 0:
-                    rhs = rhs - t_load[A]
+                    t_hold = np.where((active & ~slide)[:, None], f[:, :2], 0.0)
+                    rhs = rhs - (Wzt[A] @ t_hold.ravel())
                     S = A[slide[A]]
                     if len(S):
                         cols = np.nonzero(slide[A])[0]
@@ -368,7 +366,7 @@ class Phantom:
             b = (target - (Wtz @ f[:, 2]).reshape(-1, 2)).ravel()
             t_old = f[:, :2].copy()
             t = np.ascontiguousarray(f[:, :2].ravel())
-            sweeps += _pgs_tangential(Wtt, b, lim, t, opt.pgs_sweeps, 0.1 * opt.force_tol * max(lim.max(initial=0.0), 1e-12))
+            sweeps += _tresca_numpy(Wtt, b, lim, t, active)
             f[:, :2] = t.reshape(-1, 2)
             u = self._displacement_w(Ce, np.arange(nw), f)
             phi, _, cp = self._gap(p, Rm, X, X + u)
@@ -471,26 +469,31 @@ class Phantom:
         return SurfaceState(verts, tri, vn, pressure, fe.top_nodes)
 
 
-def _pgs_tangential(W, b, lim, t, sweeps, tol) -> int:
-    """Projected block Gauss-Seidel on 2x2 nodal blocks (numpy reference engine)."""
+def _tresca_numpy(W, b, lim, t, active) -> int:
+    """Tangential forces for fixed normal forces (numpy reference of _kernel._tresca):
+    stick trial by an exact solve, then radial return of the nodes over their disc."""
     n = len(lim)
     t2 = t.reshape(n, 2)
     b2 = b.reshape(n, 2)
-    for s in range(sweeps):
-        maxd = 0.0
-        for i in range(n):
-            if lim[i] <= 0.0:
-                maxd = max(maxd, np.abs(t2[i]).sum())
-                t2[i] = 0.0
-                continue
-            blk = W[2 * i:2 * i + 2, 2 * i:2 * i + 2]
-            r = b2[i] - W[2 * i:2 * i + 2] @ t + blk @ t2[i]
-            xnew = np.linalg.solve(blk, r)
-            nn = np.linalg.norm(xnew)
-            if nn > lim[i]:
-                xnew *= lim[i] / nn
-            maxd = max(maxd, np.abs(xnew - t2[i]).max())
-            t2[i] = xnew
-        if maxd < tol:
-            return s + 1
-    return sweeps
+    loaded = active & (lim > 0)
+    t2[~loaded] = 0.0
+    slide = np.zeros(n, dtype=bool)
+    solves = 0
+    for _ in range(n + 1):
+        S = np.nonzero(loaded & ~slide)[0]
+        if len(S) == 0:
+            break
+        sd = np.stack([2 * S, 2 * S + 1], axis=1).ravel()
+        L = np.nonzero(slide)[0]
+        ld = np.stack([2 * L, 2 * L + 1], axis=1).ravel()
+        r = b2[S].ravel() - (W[np.ix_(sd, ld)] @ t2[L].ravel() if len(L) else 0.0)
+        z = np.linalg.solve(W[np.ix_(sd, sd)], r).reshape(-1, 2)
+        solves += 1
+        nn = np.linalg.norm(z, axis=1)
+        over = nn > lim[S] * (1 + 1e-9)
+        z[over] *= (lim[S][over] / nn[over])[:, None]
+        t2[S] = z
+        if not over.any():
+            break
+        slide[S[over]] = True
+    return solves

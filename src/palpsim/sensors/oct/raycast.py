@@ -111,14 +111,24 @@ class SurfaceMesh:
 
     @classmethod
     def build(cls, vertices, triangles, normals=None, reference=None, cell=None) -> "SurfaceMesh":
-        """Bin the triangles; ``cell`` [m] defaults to twice the mean x-y triangle size."""
+        """Bin the triangles; ``cell`` [m] defaults to twice the x-y size of the smaller
+        triangles (10 % quantile of the areas, at most twice the mean size, at least
+        1/1024 of the extent)."""
         v = np.ascontiguousarray(vertices, dtype=np.float64)
         t = np.ascontiguousarray(triangles, dtype=np.int64)
         n = vertex_normals(v, t) if normals is None else np.ascontiguousarray(normals, dtype=np.float64)
         lo, hi = v.min(axis=0), v.max(axis=0)
         if cell is None:
+            # twice the size of the small triangles (10 % quantile of the x-y areas): a mesh
+            # graded towards a contact site (FE phantom) keeps few triangles per cell there
             area = max((hi[0] - lo[0]) * (hi[1] - lo[1]), 1e-18)
             cell = 2.0 * np.sqrt(2.0 * area / max(len(t), 1))
+            if len(t):
+                a = 0.5 * np.abs(np.cross(v[t[:, 1], :2] - v[t[:, 0], :2], v[t[:, 2], :2] - v[t[:, 0], :2]))
+                a = a[a > 0]
+                if a.size:
+                    cell = min(cell, 2.0 * np.sqrt(2.0 * float(np.quantile(a, 0.1))))
+            cell = max(cell, max(hi[0] - lo[0], hi[1] - lo[1]) / 1024.0)
         ncx = max(1, min(4096, int(np.ceil((hi[0] - lo[0]) / cell)) + 1))
         ncy = max(1, min(4096, int(np.ceil((hi[1] - lo[1]) / cell)) + 1))
         cell = max(cell, (hi[0] - lo[0]) / max(ncx - 1, 1), (hi[1] - lo[1]) / max(ncy - 1, 1), 1e-12)

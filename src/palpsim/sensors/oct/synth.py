@@ -197,12 +197,13 @@ def synthesize(
                         pcx = cx
                         pcy = cy
                         pcz = cz
-                        fx = gx - fx0
-                        fy = gy - fy0
-                        fz = gz - fz0
-                        ax0 = 1.0 - fx
-                        ay0 = 1.0 - fy
-                        az0 = 1.0 - fz
+                        # interpolation in float32 (the table's precision)
+                        fx = np.float32(gx - fx0)
+                        fy = np.float32(gy - fy0)
+                        fz = np.float32(gz - fz0)
+                        ax0 = np.float32(1.0) - fx
+                        ay0 = np.float32(1.0) - fy
+                        az0 = np.float32(1.0) - fz
                         w00 = ax0 * ay0
                         w10 = fx * ay0
                         w01 = ax0 * fy
@@ -211,8 +212,8 @@ def synthesize(
                         lo_im = w00 * l0i + w10 * l1i + w01 * l2i + w11 * l3i
                         hi_re = w00 * u0r + w10 * u1r + w01 * u2r + w11 * u3r
                         hi_im = w00 * u0i + w10 * u1i + w01 * u2i + w11 * u3i
-                        den *= (ax0 * ax0 + fx * fx) * (ay0 * ay0 + fy * fy) * (az0 * az0 + fz * fz)
-                        s = amp / math.sqrt(den)
+                        nrm = (ax0 * ax0 + fx * fx) * (ay0 * ay0 + fy * fy) * (az0 * az0 + fz * fz)
+                        s = np.float32(amp / math.sqrt(den)) / math.sqrt(nrm)
                         bre[k] += s * (az0 * lo_re + fz * hi_re)
                         bim[k] += s * (az0 * lo_im + fz * hi_im)
                     else:
