@@ -235,3 +235,56 @@ def test_nodule_changes_signal():
     n0 = cfg.noise_floor
     # the clear nodule is dark: its signal above the noise floor is a fraction of the matrix's
     assert I[14:18, 14:18].mean() - n0 < 0.25 * (I[:6, :6].mean() - n0)
+
+
+def test_mesh_cache_follows_the_state():
+    # the scanner reuses its binned mesh while the arrays hold the same values and
+    # rebuilds it when they change (in place or new arrays)
+    cfg = _cfg(n_x=16, n_y=16)
+    v, t = plane_mesh(0.006, 48)
+    pose = pose_matrix((0, 0, TOP))
+    sc = OCTScanner(cfg, 4)
+    a = sc.scan(TissueInput(v, t), scan_pose=pose, rng=np.random.default_rng(1))
+    b = sc.scan(TissueInput(v.copy(), t.copy()), scan_pose=pose, rng=np.random.default_rng(1))
+    assert np.array_equal(a.data, b.data)
+    v2 = v.copy()
+    v2[:, 2] -= 0.1e-3  # surface 0.1 mm deeper
+    c = sc.scan(TissueInput(v2, t), scan_pose=pose, rng=np.random.default_rng(1))
+    dz = cfg.axial_opl_per_px
+    assert np.nanmean(c.truth.surface_depth_px - a.truth.surface_depth_px) * dz == pytest.approx(0.1e-3, rel=1e-6)
+    v[:, 2] -= 0.2e-3  # in place
+    d = sc.scan(TissueInput(v, t), scan_pose=pose, rng=np.random.default_rng(1))
+    assert np.nanmean(d.truth.surface_depth_px - a.truth.surface_depth_px) * dz == pytest.approx(0.2e-3, rel=1e-6)
+
+
+def test_displacement_evaluated_only_where_used():
+    # shadowed A-scans and samples below the image bottom are not passed to u(X); the
+    # volume is the same as with a displacement that is zero everywhere
+    cfg = _cfg()
+    model, data, tissue, pose = bench_scene(instrument=True)
+    n_pts = []
+
+    def zero(X):
+        n_pts.append(len(X))
+        return np.zeros_like(X)
+
+    a = OCTScanner(cfg, 9).scan(tissue, model, data, scan_pose=pose)
+    moved = TissueInput(tissue.vertices, tissue.triangles, displacement=zero)
+    b = OCTScanner(cfg, 9).scan(moved, model, data, scan_pose=pose)
+    assert np.array_equal(a.data, b.data)
+    full = cfg.n_ascans * cfg.displacement_samples
+    assert len(n_pts) == cfg.displacement_iterations and 0 < n_pts[0] < full
+
+
+def test_high_attenuation_stops_early_without_artefacts():
+    # a very opaque material: the walk stops once the tissue signal is negligible; the
+    # deep voxels are the noise floor (mean power 10^(-S/10))
+    from palpsim.sensors.oct import OpticalMaterial
+
+    cfg = _cfg(n_x=32, n_y=32)
+    v, t = plane_mesh(0.006, 64)
+    opaque = OpticalMaterial("opaque", mu_t_per_mm=200.0, mu_b_per_mm=2e-3)
+    vol = OCTScanner(cfg, 2).scan(TissueInput(v, t, matrix=opaque), scan_pose=pose_matrix((0, 0, TOP)))
+    I = vol.intensity()[..., 300:]
+    assert np.isfinite(vol.data).all()
+    assert I.mean() == pytest.approx(cfg.noise_floor, rel=0.05)

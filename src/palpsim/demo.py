@@ -97,7 +97,7 @@ def _toml_value(v) -> str:
 
 
 def _toml(name: str, trial: str, description: str, base: dict, sweep: dict, record: dict) -> str:
-    lines = [f"# written by `palpsim demo`", f"name = {_toml_value(name)}", f"seed = {SEED}",
+    lines = ["# written by `palpsim demo`", f"name = {_toml_value(name)}", f"seed = {SEED}",
              f"trial = {_toml_value(trial)}", f"description = {_toml_value(description)}", "", "[base]"]
     lines += [f"{k} = {_toml_value(v)}" for k, v in base.items()]
     lines += ["", "[sweep]"] + [f"{k} = {_toml_value(v)}" for k, v in sweep.items()]

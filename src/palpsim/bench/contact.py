@@ -5,6 +5,8 @@ The minimal scene's carriage indents the seed 001 silicone (RTV6166, viscoelasti
 friction mu) and then, holding the depth, moves laterally as x(t) = A sin(2 pi f t)
 (2 mm range at 22.3 Hz: Konstantinova et al. 2017). Reported: median / p90 step time,
 mean active contact nodes, contact-solver passes, lateral force range and the mesh used.
+Wall time counts waiting for a busy CPU; the thread CPU time per step does not, so it is
+the figure to compare between machines.
 """
 
 from __future__ import annotations
@@ -51,19 +53,21 @@ def run(args) -> int:
         sim.data.ctrl[zi] = -d * (k + 1) / 200
         sim.step()
     sim.step(50)
-    times, nact, passes, fx = [], [], [], []
+    times, cpu, nact, passes, fx = [], [], [], [], []
     t0 = sim.time
     for _ in range(n):
         sim.data.ctrl[xi] = A * np.sin(2 * np.pi * fr * (sim.time - t0))
-        s = time.perf_counter()
+        s, c = time.perf_counter(), time.thread_time()
         r = sim.step()
         times.append(time.perf_counter() - s)
+        cpu.append(time.thread_time() - c)
         nact.append(r.n_active)
         passes.append(r.iterations)
         fx.append(r.force_on_probe[0])
     t = np.array(times)
     out = {
         "median_step_s": float(np.median(t)), "p90_step_s": float(np.percentile(t, 90)),
+        "median_step_cpu_s": float(np.median(cpu)), "load_avg_1min": _loadavg(),
         "realtime_factor": float(sim.dt / np.median(t)), "physics_dt_s": sim.dt, "steps": n,
         "mesh_size_m": h, "n_contact_nodes": int(sim.phantom.nc), "mean_active_nodes": float(np.mean(nact)),
         "mean_passes": float(np.mean(passes)), "depth_m": d, "friction": mu,
@@ -72,7 +76,8 @@ def run(args) -> int:
 
     def table(o):
         print_table(["quantity", "value"], [
-            ["median step ms", o["median_step_s"] * 1e3], ["p90 step ms", o["p90_step_s"] * 1e3],
+            ["median step ms (wall)", o["median_step_s"] * 1e3], ["p90 step ms (wall)", o["p90_step_s"] * 1e3],
+            ["median step ms (thread CPU)", o["median_step_cpu_s"] * 1e3], ["load average 1 min", o["load_avg_1min"]],
             ["real-time factor", o["realtime_factor"]], ["mesh size mm", o["mesh_size_m"] * 1e3],
             ["contact nodes", o["n_contact_nodes"]], ["mean active nodes", o["mean_active_nodes"]],
             ["mean solver passes", o["mean_passes"]], ["held depth mm", o["depth_m"] * 1e3],
@@ -82,3 +87,13 @@ def run(args) -> int:
 
     emit(out, args.json, table)
     return 0
+
+
+def _loadavg() -> float:
+    """1-minute load average (wall times on a loaded machine are inflated; see CPU time)."""
+    try:
+        import os
+
+        return float(os.getloadavg()[0])
+    except (OSError, AttributeError):
+        return float("nan")

@@ -60,11 +60,12 @@ def _gap(kind, radius, half, p, Rm, X, x, phi, cpz):
 
 @njit(cache=True)
 def _disp(Ce, u0, f, u):
-    """u = u0 + Ce f, skipping unloaded nodes (most of the working set)."""
+    """u = u0 + Ce f, skipping unloaded nodes (most of the working set); Ce symmetric."""
     n = f.shape[0]
     m = 3 * n
+    uf = u.reshape(m)
     for r in range(m):
-        u[r // 3, r % 3] = u0[r]
+        uf[r] = u0[r]
     for j in range(n):
         f0 = f[j, 0]
         f1 = f[j, 1]
@@ -72,8 +73,9 @@ def _disp(Ce, u0, f, u):
         if f0 == 0.0 and f1 == 0.0 and f2 == 0.0:
             continue
         c0 = 3 * j
+        # Ce is symmetric (a principal block of the symmetric compliance): read rows
         for r in range(m):
-            u[r // 3, r % 3] += Ce[r, c0] * f0 + Ce[r, c0 + 1] * f1 + Ce[r, c0 + 2] * f2
+            uf[r] += Ce[c0, r] * f0 + Ce[c0 + 1, r] * f1 + Ce[c0 + 2, r] * f2
 
 
 @njit(cache=True)

@@ -76,12 +76,12 @@ class ContactOptions:
     max_iterations: int = 60
     max_penetration: float = 1e-5
     work_margin: float = 0.5e-3
-    work_reuse: float = 1.5e-3
+    work_reuse: float = 1.0e-3
     engine: str = "numba"
     sor: float = 1.5
     pgs_sweeps: int = 200
     force_tol: float = 1e-4
-    friction_passes: int = 2
+    friction_passes: int = 1
 
     def __post_init__(self) -> None:
         check_range("contact.friction", self.friction, 0.0, 5.0)
@@ -164,22 +164,21 @@ class Phantom:
         alpha, b = self._visco_terms(dt)
         widx = self._working_set(p, Rm)
         wd = (3 * widx[:, None] + np.arange(3)).ravel()
-        Cw = self._block(widx, None) / alpha
+        Cw = self._block(widx, None, 1.0 / alpha)
         u0w = np.zeros(len(wd))
         if b is not None:
             sidx = np.nonzero(self._touched)[0]
             if len(sidx):
                 sd = (3 * sidx[:, None] + np.arange(3)).ravel()
-                u0w = -(self._block(widx, sidx) @ b[sd]) / alpha
+                u0w = -(self._block(widx, sidx, 1.0 / alpha) @ b[sd])
         f, it, res = self._solve(p, Rm, widx, Cw, u0w)
         self._touched |= self.active
         # viscoelastic memory update
         f_el_new = (f.ravel() - (b if b is not None else 0.0)) / alpha
         if self.prony:
-            for k, (g, tau) in enumerate(self.prony):
-                e = math.exp(-dt / tau)
-                gam = tau / dt * (1.0 - e)
-                self.h[k] = e * self.h[k] + gam * (f_el_new - self.f_el)
+            _, e, gam, _ = self._visco_constants(dt)
+            self.h *= e[:, None]
+            self.h += gam[:, None] * (f_el_new - self.f_el)
         self.f_el = f_el_new
         self.f = f
         self.time += dt
@@ -187,28 +186,35 @@ class Phantom:
         self.last = self._result(p, Rm, it, res)
         return self.last
 
+    def _visco_constants(self, dt: float):
+        """(alpha, e_k, gamma_k) of the recursive Prony convolution for step dt (cached)."""
+        if getattr(self, "_vc_dt", None) != dt:
+            e = np.array([math.exp(-dt / tau) for _, tau in self.prony])
+            gam = np.array([tau / dt * (1.0 - ek) for (_, tau), ek in zip(self.prony, e)])
+            g = np.array([g for g, _ in self.prony])
+            self._vc = (1.0 + float(g @ gam), e, gam, g)
+            self._vc_dt = dt
+        return self._vc
+
     def _visco_terms(self, dt: float):
         if not self.prony:
             return 1.0, None
-        alpha = 1.0
-        b = np.zeros(3 * self.nc)
-        for k, (g, tau) in enumerate(self.prony):
-            e = math.exp(-dt / tau)
-            gam = tau / dt * (1.0 - e)
-            alpha += g * gam
-            b += g * (e * self.h[k] - gam * self.f_el)
+        alpha, e, gam, g = self._visco_constants(dt)
+        b = (g * e) @ self.h - float(g @ gam) * self.f_el
         return alpha, b
 
-    def _block(self, rows: np.ndarray, cols: np.ndarray | None) -> np.ndarray:
+    def _block(self, rows: np.ndarray, cols: np.ndarray | None, scale: float = 1.0) -> np.ndarray:
         """C[rows, cols] on node index sets (3 DOFs each), from a small LRU cache: a
         periodic motion revisits the same working sets, and extraction costs more than
         the contact solve itself."""
-        key = (rows.tobytes(), None if cols is None else cols.tobytes())
+        key = (rows.tobytes(), None if cols is None else cols.tobytes(), scale)
         hit = self._blocks.get(key)
         if hit is None:
             rd = (3 * rows[:, None] + np.arange(3)).ravel()
             cd = rd if cols is None else (3 * cols[:, None] + np.arange(3)).ravel()
             hit = np.ascontiguousarray(self.fe.C.take(rd, axis=0).take(cd, axis=1))
+            if scale != 1.0:
+                hit *= scale
             if len(self._blocks) >= 64:
                 self._blocks.pop(next(iter(self._blocks)))
             self._blocks[key] = hit
@@ -231,7 +237,18 @@ class Phantom:
         self._work_idx = np.nonzero(wide)[0]
         return self._work_idx
 
+    def _R_block(self, w: np.ndarray) -> np.ndarray:
+        """Base-reaction operator columns of the working set (cached with the set)."""
+        if getattr(self, "_R_key", None) is not w:
+            wd = (3 * w[:, None] + np.arange(3)).ravel()
+            self._R_w = np.ascontiguousarray(self.fe.R[:, wd])
+            self._R_key = w
+        return self._R_w
+
     def _under_footprint(self, p, Rm, margin: float) -> np.ndarray:
+        if isinstance(self.probe, SphereProbe):  # the footprint of a sphere is a disc
+            d2 = (self.X[:, 0] - p[0]) ** 2 + (self.X[:, 1] - p[1]) ** 2
+            return d2 < (self.probe.radius + margin) ** 2
         from dataclasses import replace
 
         wide = replace(self.probe, radius=self.probe.radius + margin)
@@ -246,7 +263,10 @@ class Phantom:
         from ._kernel import contact_step
 
         opt = self.options
-        X = np.ascontiguousarray(self.X[widx])
+        if getattr(self, "_X_key", None) is not widx:
+            self._Xw = np.ascontiguousarray(self.X[widx])
+            self._X_key = widx
+        X = self._Xw
         active = self.active[widx].copy()
         xi = np.ascontiguousarray(self.xi[widx])
         f = np.ascontiguousarray(self.f[widx])
@@ -427,9 +447,15 @@ class Phantom:
         f = self.f[w]
         x = self.X[w] + self._uw
         F_probe = -f.sum(axis=0)
-        T_probe = np.cross(x - p, -f).sum(axis=0)
-        wd = (3 * w[:, None] + np.arange(3)).ravel()
-        base = self.fe.R[:, wd] @ f.ravel()
+        # torque of the nodal forces -f at x about p (sum of r x F, written out: np.cross
+        # costs more than the rest of this function)
+        r = x - p
+        T_probe = -np.array([
+            r[:, 1] @ f[:, 2] - r[:, 2] @ f[:, 1],
+            r[:, 2] @ f[:, 0] - r[:, 0] @ f[:, 2],
+            r[:, 0] @ f[:, 1] - r[:, 1] @ f[:, 0],
+        ])
+        base = self._R_block(w) @ f.ravel()
         depth = max(0.0, -probe_lowest_z(self.probe, p, Rm))
         return ContactResult(F_probe, T_probe, base[:3], base[3:], depth, int(self.active.sum()), it, res)
 

@@ -124,7 +124,8 @@ class SurfaceMesh:
             area = max((hi[0] - lo[0]) * (hi[1] - lo[1]), 1e-18)
             cell = 2.0 * np.sqrt(2.0 * area / max(len(t), 1))
             if len(t):
-                a = 0.5 * np.abs(np.cross(v[t[:, 1], :2] - v[t[:, 0], :2], v[t[:, 2], :2] - v[t[:, 0], :2]))
+                e1, e2 = v[t[:, 1], :2] - v[t[:, 0], :2], v[t[:, 2], :2] - v[t[:, 0], :2]
+                a = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
                 a = a[a > 0]
                 if a.size:
                     cell = min(cell, 2.0 * np.sqrt(2.0 * float(np.quantile(a, 0.1))))

@@ -313,7 +313,7 @@ class OCTScanner:
             x_hit = hits.point[hit]
             pj = np.arange(J) * dpc
             xs = x_hit[:, None, :] + pj[None, :, None] * d_t[:, None, :]
-            Xc[hit] = self._material_coords(xs, x_hit, hits, hit, mesh, tissue.displacement)
+            ng_min = min(m.group_index for m in materials)
             surf_pt[hit] = (hits.point[hit] - tp) @ Rp  # back to world
             surf_n[hit] = n_hit @ Rp
         else:
@@ -352,6 +352,16 @@ class OCTScanner:
             gR = data.geom_xmat[gid].reshape(-1, 3, 3)
             rig_X0[rhit] = np.einsum("nji,nj->ni", gR, pw - gx)
             rig_d[rhit] = np.einsum("nji,j->ni", gR, d_w)
+
+        # material coordinates, only where the kernel reads them: A-scans that reach the
+        # tissue (not shadowed) and samples down to the image bottom (the kernel
+        # interpolates between samples j0 and j0 + 1 with j0 = int(path / dpc))
+        if tissue is not None and hit.any():
+            used = ~(np.isfinite(s_rig[hit]) & (s_rig[hit] < s_surf[hit]))
+            path_max = np.maximum(nz - s_surf[hit], 0.0) * dz / ng_min
+            j_need = np.minimum(J - 1, (path_max / dpc).astype(np.int64) + 2)
+            valid = used[:, None] & (np.arange(J)[None, :] <= j_need[:, None])
+            Xc[hit] = self._material_coords(xs, x_hit, hits, hit, mesh, tissue.displacement, valid)
 
         # synthesis
         lc_air = c.axial_resolution_air
@@ -419,13 +429,15 @@ class OCTScanner:
         }
         return OCTVolume(vol, meta, truth)
 
-    def _material_coords(self, xs, x_hit, hits, hit, mesh: SurfaceMesh, displacement) -> np.ndarray:
+    def _material_coords(self, xs, x_hit, hits, hit, mesh: SurfaceMesh, displacement, valid=None) -> np.ndarray:
         """Reference coordinates of the points ``xs`` (n, J, 3) along the refracted rays.
 
         The surface point's reference position comes from the mesh's reference vertices
         (exact, barycentric); below it X solves x = X + u(X) by fixed-point iteration
         X ← x − u(X) started from the surface displacement (exact for a rigid shift,
-        first order in the displacement gradient otherwise).
+        first order in the displacement gradient otherwise). ``valid`` (n, J): the samples
+        the iteration runs on (the others keep the surface shift; the kernel never reads
+        them); None: all.
         """
         if mesh.reference is not None:
             tri = mesh.triangles[hits.triangle[hit]]
@@ -436,9 +448,12 @@ class OCTScanner:
             u_surf = np.zeros_like(x_hit)
         X = xs - u_surf[:, None, :]
         if displacement is not None:
-            flat_x = xs.reshape(-1, 3)
-            Xf = X.reshape(-1, 3)
-            for _ in range(self.config.displacement_iterations):
-                Xf = flat_x - np.asarray(displacement(Xf), dtype=float).reshape(-1, 3)
-            X = Xf.reshape(xs.shape)
+            if valid is None:
+                valid = np.ones(xs.shape[:2], dtype=bool)
+            flat_x = xs[valid]
+            Xf = X[valid]
+            if len(Xf):
+                for _ in range(self.config.displacement_iterations):
+                    Xf = flat_x - np.asarray(displacement(Xf), dtype=float).reshape(-1, 3)
+                X[valid] = Xf
         return X

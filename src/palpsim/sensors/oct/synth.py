@@ -1,12 +1,17 @@
-"""Per-voxel A-scan synthesis (numba, one core): complex field -> intensity -> dB / 8 bit.
+"""Per-voxel A-scan synthesis (numba, one core): complex field -> intensity -> dB.
 
 The scanner (``scanner.py``) reduces the geometry to per-A-scan numbers (surface and
 rigid-hit optical paths, Fresnel terms, focus depth, material coordinates sampled
 along the refracted ray); this kernel walks each A-scan once, adding in the complex
 domain the specular surface peak, the single-scattering tissue signal times the
 material-attached speckle field, the rigid-geom reflection and its subsurface tail,
-and the complex Gaussian noise floor. Only tissue/rigid voxels evaluate the speckle
-lattice, and neighbouring voxels reuse the lattice planes they share.
+and the complex Gaussian noise floor, and writes 10·log10 of the intensity (the log
+compression runs on the A-scan while it is in cache). The tissue walk has two
+passes: the attenuation/confocal/material-coordinate recurrence, then the speckle
+lattice sampled per run of constant lattice column (four column hashes per run, the
+nodes down a column are consecutive table entries). Contributions bounded below
+``NEGLIGIBLE_DB`` under the noise amplitude are not computed (early exit).
+``to_db`` / ``to_uint8`` convert whole arrays (uint8 output, external use).
 """
 
 from __future__ import annotations
@@ -81,6 +86,12 @@ def synthesize(
     bre = np.zeros(nz)
     bim = np.zeros(nz)
     ib = np.empty(nz, dtype=np.float32)
+    sa = np.zeros(nz)
+    sd = np.ones(nz)
+    sgx = np.zeros(nz)
+    sgy = np.zeros(nz)
+    sgz = np.zeros(nz)
+    one = np.uint64(1)
     ibits = ib.view(np.int32)
     c0, c1, c2, c3, c4, c5, c6, c7 = log_c[0], log_c[1], log_c[2], log_c[3], log_c[4], log_c[5], log_c[6], log_c[7]
     top = np.float32(top_db)
@@ -130,12 +141,7 @@ def synthesize(
             # transmission down to it) keep only the attenuation bookkeeping
             quiet = False
             need_T = k_t1 < nz
-            pcx = -(1 << 62)
-            pcy = 0
-            pcz = 0
-            k0 = k1 = k2 = k3 = 0
-            l0r = l1r = l2r = l3r = l0i = l1i = l2i = l3i = np.float32(0.0)
-            u0r = u1r = u2r = u3r = u0i = u1i = u2i = u3i = np.float32(0.0)
+            k_end = k_t0
             for k in range(k_t0, k_t1):
                 amp0 = sT * st2 * srolloff[k]
                 if not quiet and amp0 * bound_t < cut:
@@ -163,64 +169,66 @@ def synthesize(
                     amp = smref[m] * amp0
                     den = 1.0 + qf * qf
                     if do_speckle:
-                        # floor via truncation of a positive-shifted value (math.floor is a libm call)
-                        gx = X0 * inv_cell_t[0] + _OFF
-                        gy = X1 * inv_cell_t[1] + _OFF
-                        gz = X2 * inv_cell_t[2] + _OFF
-                        cx = int(gx)
-                        cy = int(gy)
-                        cz = int(gz)
-                        fx0 = float(cx)
-                        fy0 = float(cy)
-                        fz0 = float(cz)
-                        # lattice values of the cell: planes cz (l*) and cz + 1 (u*), kept in
-                        # registers; walking down a column reuses one plane per step
-                        if cx != pcx or cy != pcy:
-                            k0 = column_start(seed_t, cx, cy, mask)
-                            k1 = column_start(seed_t, cx + 1, cy, mask)
-                            k2 = column_start(seed_t, cx, cy + 1, mask)
-                            k3 = column_start(seed_t, cx + 1, cy + 1, mask)
-                            pcz = cz + 1000
-                        if cz == pcz - 1:
-                            u0r, u1r, u2r, u3r = l0r, l1r, l2r, l3r
-                            u0i, u1i, u2i, u3i = l0i, l1i, l2i, l3i
-                            e0, e1, e2, e3 = (int(k0) + int(cz)) & imask, (int(k1) + int(cz)) & imask, (int(k2) + int(cz)) & imask, (int(k3) + int(cz)) & imask
-                            l0r, l1r, l2r, l3r = table[e0, 0], table[e1, 0], table[e2, 0], table[e3, 0]
-                            l0i, l1i, l2i, l3i = table[e0, 1], table[e1, 1], table[e2, 1], table[e3, 1]
-                        elif cz != pcz:
-                            e0, e1, e2, e3 = (int(k0) + int(cz)) & imask, (int(k1) + int(cz)) & imask, (int(k2) + int(cz)) & imask, (int(k3) + int(cz)) & imask
-                            l0r, l1r, l2r, l3r = table[e0, 0], table[e1, 0], table[e2, 0], table[e3, 0]
-                            l0i, l1i, l2i, l3i = table[e0, 1], table[e1, 1], table[e2, 1], table[e3, 1]
-                            e0, e1, e2, e3 = (int(e0) + 1) & imask, (int(e1) + 1) & imask, (int(e2) + 1) & imask, (int(e3) + 1) & imask
-                            u0r, u1r, u2r, u3r = table[e0, 0], table[e1, 0], table[e2, 0], table[e3, 0]
-                            u0i, u1i, u2i, u3i = table[e0, 1], table[e1, 1], table[e2, 1], table[e3, 1]
-                        pcx = cx
-                        pcy = cy
-                        pcz = cz
-                        # interpolation in float32 (the table's precision)
-                        fx = np.float32(gx - fx0)
-                        fy = np.float32(gy - fy0)
-                        fz = np.float32(gz - fz0)
-                        ax0 = np.float32(1.0) - fx
-                        ay0 = np.float32(1.0) - fy
-                        az0 = np.float32(1.0) - fz
-                        w00 = ax0 * ay0
-                        w10 = fx * ay0
-                        w01 = ax0 * fy
-                        w11 = fx * fy
-                        lo_re = w00 * l0r + w10 * l1r + w01 * l2r + w11 * l3r
-                        lo_im = w00 * l0i + w10 * l1i + w01 * l2i + w11 * l3i
-                        hi_re = w00 * u0r + w10 * u1r + w01 * u2r + w11 * u3r
-                        hi_im = w00 * u0i + w10 * u1i + w01 * u2i + w11 * u3i
-                        nrm = (ax0 * ax0 + fx * fx) * (ay0 * ay0 + fy * fy) * (az0 * az0 + fz * fz)
-                        s = np.float32(amp / math.sqrt(den)) / math.sqrt(nrm)
-                        bre[k] += s * (az0 * lo_re + fz * hi_re)
-                        bim[k] += s * (az0 * lo_im + fz * hi_im)
+                        # pass 1 stores the voxel's amplitude, confocal term and lattice
+                        # coordinates (shifted positive: truncation = floor); pass 2 below
+                        # samples the scatterer field per run of constant lattice column
+                        sa[k] = amp
+                        sd[k] = den
+                        sgx[k] = X0 * inv_cell_t[0] + _OFF
+                        sgy[k] = X1 * inv_cell_t[1] + _OFF
+                        sgz[k] = X2 * inv_cell_t[2] + _OFF
+                        k_end = k + 1
                     else:
                         bre[k] += amp / math.sqrt(den)
                 p += step[m]
                 sT *= sfstep[m]
             rig_T = sT * sT
+            # pass 2: trilinear CN(0,1) field, renormalised by sqrt(sum w^2); the four
+            # lattice columns of a run are hashed once, their nodes are consecutive entries
+            kq = k_t0
+            while kq < k_end:
+                cx = int(sgx[kq])
+                cy = int(sgy[kq])
+                r = kq + 1
+                while r < k_end and int(sgx[r]) == cx and int(sgy[r]) == cy:
+                    r += 1
+                q0 = np.uint64(column_start(seed_t, cx, cy, mask))
+                q1 = np.uint64(column_start(seed_t, cx + 1, cy, mask))
+                q2 = np.uint64(column_start(seed_t, cx, cy + 1, mask))
+                q3 = np.uint64(column_start(seed_t, cx + 1, cy + 1, mask))
+                fx0 = float(cx)
+                fy0 = float(cy)
+                for k in range(kq, r):
+                    gz = sgz[k]
+                    cz = int(gz)
+                    ucz = np.uint64(cz)
+                    e0 = (q0 + ucz) & mask
+                    e1 = (q1 + ucz) & mask
+                    e2 = (q2 + ucz) & mask
+                    e3 = (q3 + ucz) & mask
+                    h0 = (e0 + one) & mask
+                    h1 = (e1 + one) & mask
+                    h2 = (e2 + one) & mask
+                    h3 = (e3 + one) & mask
+                    fx = sgx[k] - fx0
+                    fy = sgy[k] - fy0
+                    fz = gz - float(cz)
+                    ax0 = 1.0 - fx
+                    ay0 = 1.0 - fy
+                    az0 = 1.0 - fz
+                    w00 = ax0 * ay0
+                    w10 = fx * ay0
+                    w01 = ax0 * fy
+                    w11 = fx * fy
+                    lo_re = w00 * table[e0, 0] + w10 * table[e1, 0] + w01 * table[e2, 0] + w11 * table[e3, 0]
+                    lo_im = w00 * table[e0, 1] + w10 * table[e1, 1] + w01 * table[e2, 1] + w11 * table[e3, 1]
+                    hi_re = w00 * table[h0, 0] + w10 * table[h1, 0] + w01 * table[h2, 0] + w11 * table[h3, 0]
+                    hi_im = w00 * table[h0, 1] + w10 * table[h1, 1] + w01 * table[h2, 1] + w11 * table[h3, 1]
+                    den = sd[k] * ((ax0 * ax0 + fx * fx) * (ay0 * ay0 + fy * fy) * (az0 * az0 + fz * fz))
+                    sv = sa[k] / math.sqrt(den)
+                    bre[k] += sv * (az0 * lo_re + fz * hi_re)
+                    bim[k] += sv * (az0 * lo_im + fz * hi_im)
+                kq = r
         if has_r:
             tfac = rig_T * trans2[a] if rig_in_tissue[a] else 1.0
             e = int(fmix(np.uint64(seed_r) ^ (np.uint64(int(math.floor(rig_X0[a, 0] * inv_cell_r[0])) & 0x1FFFFF) * _C1)
