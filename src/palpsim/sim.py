@@ -116,12 +116,12 @@ class Simulation:
         T = Rph @ res.torque_on_probe
         ps = d.site_xpos[self._pr_site]
         d.xfrc_applied[self._pr_body, :3] = F
-        d.xfrc_applied[self._pr_body, 3:] = T + np.cross(ps - d.xipos[self._pr_body], F)
+        d.xfrc_applied[self._pr_body, 3:] = T + _cross(ps - d.xipos[self._pr_body], F)
         # phantom base: the FE reaction wrench (about the phantom origin) -> about its COM
         Fb = Rph @ res.base_force
         Tb = Rph @ res.base_torque
         d.xfrc_applied[self._ph_body, :3] = Fb
-        d.xfrc_applied[self._ph_body, 3:] = Tb + np.cross(d.xpos[self._ph_body] - d.xipos[self._ph_body], Fb)
+        d.xfrc_applied[self._ph_body, 3:] = Tb + _cross(d.xpos[self._ph_body] - d.xipos[self._ph_body], Fb)
 
     def _check(self) -> None:
         d = self.data
@@ -144,3 +144,8 @@ class Simulation:
             s = SurfaceState(self.phantom_to_world(s.vertices), s.triangles, s.normals @ R.T, s.pressure,
                              self.phantom_to_world(s.reference))
         return s
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """3-vector cross product (np.cross costs ~10x more for single vectors)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])

@@ -147,6 +147,36 @@ def _time_volumes(scan, n_volumes: int):
     return vol, float(np.median(wall)), float(np.median(cpu))
 
 
+def single_thread_blas() -> list[str]:
+    """Limit the OpenBLAS libraries loaded in this process to one thread (the FE surface
+    and the displacement field use BLAS; the bench times one core). Returns the
+    libraries limited (the ``threadpoolctl`` approach without the dependency)."""
+    import ctypes
+    import re
+
+    import scipy.linalg  # noqa: F401  (load scipy's BLAS too, so both are limited)
+
+    done = []
+    try:
+        with open("/proc/self/maps") as f:
+            libs = sorted(set(re.findall(r"(/\S*openblas\S*\.so\S*)", f.read())))
+    except OSError:
+        libs = []
+    for path in libs:
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for sym in ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads",
+                    "openblas_set_num_threads64_", "openblas_set_num_threads"):
+            fn = getattr(lib, sym, None)
+            if fn is not None:
+                fn(1)
+                done.append(path.rsplit("/", 1)[-1])
+                break
+    return done
+
+
 def _loadavg() -> str:
     try:
         with open("/proc/loadavg") as f:
@@ -249,6 +279,7 @@ def run(args) -> int:
     from ._table import emit, print_table
 
     os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+    blas = single_thread_blas()
     res = measure(args.volumes, args.seed, indentation=not getattr(args, "flat_only", False))
 
     def table(d):
@@ -269,6 +300,7 @@ def run(args) -> int:
         rows += [
             ["A-scans/s (1 core, 128x128x512)", "flat", d["flat_ascans_per_s"], ">= 76000"],
             ["volume time [s] (median wall)", "flat", d["flat_volume_s"], "< 0.216"],
+            ["volume CPU time [s] (median)", "flat", d["flat_volume_cpu_s"], ""],
             ["load average (1, 5, 15 min)", "flat", d["loadavg_flat"], ""],
             ["surface RMS error [px]", "flat", d["surface_rms_px"], "<= 1"],
             [f"normal error, {TILT_DEG:g} deg plane [deg]", "tilted", d["normal_err_deg"], "<= 0.5"],
@@ -277,6 +309,7 @@ def run(args) -> int:
         ]
         print_table(["check", "scene", "value", "target"], rows)
 
+    res["blas_single_thread"] = blas
     keys = ("ascans_per_s", "volume_s", "surface_rms_px", "normal_err_deg", "speckle_contrast", "attenuation_rel_err",
             "timed_scene", "flat_ascans_per_s")
     emit({k: res[k] for k in keys} if args.json else res, args.json, table)

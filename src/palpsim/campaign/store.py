@@ -234,6 +234,10 @@ def read_trial(path: str | Path) -> TrialData:
     with h5py.File(path, "r") as f:
         attrs = {k: _py(v) for k, v in f.attrs.items()}
         params = json.loads(attrs["params"]) if attrs.get("params") else {}
+        # a sweep axis `case = {a = .., b = ..}` varies several parameters together: expose
+        # them as ordinary parameters (the kinds' validators merge them the same way)
+        if isinstance(params.get("case"), dict):
+            params = {**{k: v for k, v in params.items() if k != "case"}, **params["case"]}
         td = TrialData(attrs, params)
 
         def visit(name, obj):

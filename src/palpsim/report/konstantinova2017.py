@@ -42,7 +42,7 @@ def collect(campaign_dir: str | Path) -> list[dict]:
         p = td.params
         rows.append({
             "location": p["location"], "strategy": p.get("strategy", "combined"),
-            "repetition": int(td.attrs.get("repetition", 0)), "stop_reason": td.attrs.get("stop_reason", ""),
+            "repetition": int(td.attrs.get("repetition", 0)), "stop_reason": td.attrs.get("result.stop_reason", ""),
             "t": td.arrays.get("controller/iterations/time", np.zeros(0)),
             "E": td.arrays.get("controller/iterations/E", np.zeros(0)),
             "E_static": td.summary.get("E_static", (math.nan, ""))[0],

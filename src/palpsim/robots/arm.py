@@ -218,7 +218,10 @@ class ArmKinematics:
             j_local = pin.getFrameJacobian(self.model, self.data, self.tool0, pin.ReferenceFrame.LOCAL)
             j_tcp = self.tcp.inverse().toActionMatrix() @ j_local
             j = -pin.Jlog6(err_se3.inverse()) @ j_tcp
-            sigma_min = float(np.linalg.svd(j, compute_uv=False)[-1])
+            # the singular values are only needed when convergence is slow (near a
+            # singularity, where extra damping helps) and for the error message
+            if it >= 3:
+                sigma_min = float(np.linalg.svd(j, compute_uv=False)[-1])
             lam = damp + (1e-3 if sigma_min < 1e-2 else 0.0)
             dq = -j.T @ np.linalg.solve(j @ j.T + lam * np.eye(6), err)
             step = min(1.0, 0.5 / max(np.max(np.abs(dq)), 1e-12))

@@ -146,6 +146,7 @@ class Phantom:
         self.xi = np.zeros((nc, 3))  # probe-frame attachment point of each active node [m]
         self.f_el = np.zeros(3 * nc)
         self.h = np.zeros((len(self.prony), 3 * nc))
+        self._version = getattr(self, "_version", 0) + 1  # state counter for output caches
         self._touched = np.zeros(nc, dtype=bool)  # nodes carrying viscoelastic memory
         self._blocks: dict = {}
         self._work = None
@@ -182,6 +183,7 @@ class Phantom:
         self.f_el = f_el_new
         self.f = f
         self.time += dt
+        self._version += 1
         self._pose = (p, Rm)
         self.last = self._result(p, Rm, it, res)
         return self.last
@@ -466,18 +468,26 @@ class Phantom:
         from scipy.interpolate import LinearNDInterpolator
 
         pts = np.asarray(points_ref, dtype=float).reshape(-1, 3)
-        s = self.surface()
-        u = s.vertices - s.reference
-        key = id(self.fe)
-        if getattr(self, "_interp_key", None) != key:
+        if getattr(self, "_tri", None) is None:
             from scipy.spatial import Delaunay
 
             self._tri = Delaunay(self.fe.top_nodes[:, :2])
-            self._interp_key = key
-        return np.nan_to_num(LinearNDInterpolator(self._tri, u, fill_value=0.0)(pts[:, :2]))
+        if getattr(self, "_interp_version", None) != self._version:  # one per state
+            s = self.surface()
+            self._interp = LinearNDInterpolator(self._tri, s.vertices - s.reference, fill_value=0.0)
+            self._interp_version = self._version
+        return np.nan_to_num(self._interp(pts[:, :2]))
 
     def surface(self) -> SurfaceState:
-        """Deformed top surface (phantom frame) at the current state."""
+        """Deformed top surface (phantom frame) at the current state (cached per state;
+        treat the arrays as read-only)."""
+        if getattr(self, "_surface_version", None) == self._version:
+            return self._surface
+        self._surface = self._compute_surface()
+        self._surface_version = self._version
+        return self._surface
+
+    def _compute_surface(self) -> SurfaceState:
         fe = self.fe
         u = (fe.G @ (self.f_el if self.prony else self.f.ravel()).astype(np.float32)).reshape(-1, 3)
         # the viscoelastic displacement is C f_el: G maps loads to displacements

@@ -43,6 +43,9 @@ class ClosedLoopParams(TrialParams):
     """Parameters (mm / mN / ms at the edge, SI inside)."""
 
     training: ExistingFile = Field(description="manifest.json of an otte2016_pose_set campaign of the same rig (GRNN data)")
+    training_trajectories: tuple[str, ...] = Field(("downwards",), min_length=1, description=(
+        "seed 000 trajectories the GRNN trains on (the loop moves straight down; measured: training on all six "
+        "biased the estimate by -20 mN at 0.5 mm)"))
     E_kpa: float = Field(38.0, description="gelatin modulus [kPa], one of the seed 000 phantoms")
     target_force_mN: float = Field(10.0, gt=0, le=50, description="force to reach and hold [mN]")
     duration_s: float = Field(2.4, gt=0, le=60, description="closed-loop time after P0 [s]")
@@ -121,13 +124,13 @@ def run_closed_loop(p: ClosedLoopParams, rng: np.random.Generator, ctx: TrialCon
         raise ConfigError("E_kpa", p.E_kpa, f"one of {list(MODULI_KPA)} (seed 000 phantoms)")
     # --- estimator from the training campaign (features + Nano43 labels only)
     tr = load_training(ctx.resolve_path(p.training).parent)
-    X, y = tr["X"]["C"], tr["y"]
+    keep = np.isin(tr["trajectory"], list(p.training_trajectories))
+    X, y, d = tr["X"]["C"][keep], tr["y"][keep], tr["depth"][keep]
     if len(y) < 4:
         raise ConfigError("training", p.training, "a campaign with >= 4 labelled poses")
     spread = p.spread
     if spread == 0.0:
         spread = float(spread_search(X, y, rng, n_repeats=50).best_spread)
-    d = tr["depth"]
     k_est = float(np.dot(d, y) / np.dot(d, d))  # N/m, least squares through the origin
 
     op = OtteParams(E_kpa=p.E_kpa, trajectory="downwards", mesh_size_mm=p.mesh_size_mm,

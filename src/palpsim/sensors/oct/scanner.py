@@ -360,8 +360,8 @@ class OCTScanner:
             used = ~(np.isfinite(s_rig[hit]) & (s_rig[hit] < s_surf[hit]))
             path_max = np.maximum(nz - s_surf[hit], 0.0) * dz / ng_min
             j_need = np.minimum(J - 1, (path_max / dpc).astype(np.int64) + 2)
-            valid = used[:, None] & (np.arange(J)[None, :] <= j_need[:, None])
-            Xc[hit] = self._material_coords(xs, x_hit, hits, hit, mesh, tissue.displacement, valid)
+            n_used = int(j_need[used].max()) + 1 if used.any() else 0
+            Xc[hit] = self._material_coords(xs, x_hit, hits, hit, mesh, tissue.displacement, used, n_used)
 
         # synthesis
         lc_air = c.axial_resolution_air
@@ -429,15 +429,16 @@ class OCTScanner:
         }
         return OCTVolume(vol, meta, truth)
 
-    def _material_coords(self, xs, x_hit, hits, hit, mesh: SurfaceMesh, displacement, valid=None) -> np.ndarray:
+    def _material_coords(self, xs, x_hit, hits, hit, mesh: SurfaceMesh, displacement, rows=None,
+                         n_samples: int | None = None) -> np.ndarray:
         """Reference coordinates of the points ``xs`` (n, J, 3) along the refracted rays.
 
         The surface point's reference position comes from the mesh's reference vertices
         (exact, barycentric); below it X solves x = X + u(X) by fixed-point iteration
         X ← x − u(X) started from the surface displacement (exact for a rigid shift,
-        first order in the displacement gradient otherwise). ``valid`` (n, J): the samples
-        the iteration runs on (the others keep the surface shift; the kernel never reads
-        them); None: all.
+        first order in the displacement gradient otherwise). The iteration runs on the
+        first ``n_samples`` samples of the rays ``rows`` (n,) bool (the others keep the
+        surface shift; the kernel never reads them); None: all.
         """
         if mesh.reference is not None:
             tri = mesh.triangles[hits.triangle[hit]]
@@ -448,12 +449,12 @@ class OCTScanner:
             u_surf = np.zeros_like(x_hit)
         X = xs - u_surf[:, None, :]
         if displacement is not None:
-            if valid is None:
-                valid = np.ones(xs.shape[:2], dtype=bool)
-            flat_x = xs[valid]
-            Xf = X[valid]
-            if len(Xf):
+            r = np.arange(xs.shape[0]) if rows is None else np.flatnonzero(rows)
+            J = xs.shape[1] if n_samples is None else min(int(n_samples), xs.shape[1])
+            if len(r) and J > 0:
+                sub_x = xs[r, :J].reshape(-1, 3)
+                Xf = X[r, :J].reshape(-1, 3)
                 for _ in range(self.config.displacement_iterations):
-                    Xf = flat_x - np.asarray(displacement(Xf), dtype=float).reshape(-1, 3)
-                X[valid] = Xf
+                    Xf = sub_x - np.asarray(displacement(Xf), dtype=float).reshape(-1, 3)
+                X[r, :J] = Xf.reshape(len(r), J, 3)
         return X
