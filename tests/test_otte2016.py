@@ -82,3 +82,14 @@ def test_report_on_synthetic_campaign(tmp_path):
     assert s["rmse_mN"] == j["rmse_mN"]
     md = (out / "report.md").read_text()
     assert "| quantity | paper | simulation |" in md and "2.66" in md and "6.54" in md
+
+
+def test_grnn_bench_reads_a_campaign_directory(tmp_path):
+    from palpsim.estimation.data import load_dataset
+
+    _synthetic_campaign(tmp_path, np.random.default_rng(0))
+    ds = load_dataset(tmp_path, feature_set="B")
+    collected = report.collect(tmp_path)
+    np.testing.assert_array_equal(ds.X, collected["X"]["B"])
+    np.testing.assert_array_equal(ds.y, collected["y"])
+    assert len(set(ds.trajectory)) > 1 and len(ds.y) == len(ds.X)

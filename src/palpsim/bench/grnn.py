@@ -22,7 +22,7 @@ __all__ = ["add_arguments", "run"]
 
 def add_arguments(parser: argparse.ArgumentParser, command: str = "grnn") -> None:
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
-    parser.add_argument("--data", default=None, help="campaign features: .npz with X, y, modulus, trajectory (or a directory with features.npz)")
+    parser.add_argument("--data", default=None, help="a seed 000 campaign directory (palpsim campaign run --out DIR), or a .npz with X, y, modulus, trajectory")
     parser.add_argument("--repeats", type=int, default=N_REPEATS, help="RRSV repeats per spread (paper: 1000)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the splits (and of the synthetic data)")
 

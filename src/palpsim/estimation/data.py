@@ -50,16 +50,20 @@ class Dataset:
                 raise ConfigError(name, np.shape(v), f"one label per sample ({n},)")
 
 
-def load_dataset(path) -> Dataset:
-    """Load a ``.npz`` design matrix (module docstring), or ``features.npz`` inside a directory."""
+def load_dataset(path, feature_set: str = "C") -> Dataset:
+    """Load a seed 000 campaign directory (features of ``feature_set`` and Nano43 force labels
+    of its ok ``otte2016_pose_set`` trials), a ``.npz`` design matrix (module docstring), or
+    ``features.npz`` inside a directory."""
     p = pathlib.Path(path)
+    if p.is_dir() and any((p / "trials").glob("*.h5")) and not (p / "features.npz").is_file():
+        return _from_campaign(p, feature_set)
     if p.is_dir():
         p = p / "features.npz"
     if p.suffix != ".npz" or not p.is_file():
         raise ConfigError(
             "data", str(path),
-            "a .npz file (or a directory holding features.npz) with X, y, modulus, trajectory; "
-            "the campaign HDF5 reader is pending",
+            "a seed 000 campaign directory (trials/*.h5), a .npz file, or a "
+            "directory holding features.npz with X, y, modulus, trajectory",
         )
     with np.load(p, allow_pickle=False) as z:
         missing = [k for k in ("X", "y", "modulus", "trajectory") if k not in z.files]
@@ -74,6 +78,19 @@ def load_dataset(path) -> Dataset:
             set_id=z["set_id"] if "set_id" in z.files else None,
             source=str(p),
         )
+
+
+def _from_campaign(d: pathlib.Path, feature_set: str) -> Dataset:
+    from ..report.otte2016 import collect
+
+    try:
+        ds = collect(d)
+    except ValueError as exc:
+        raise ConfigError("data", str(d), f"a campaign with ok otte2016_pose_set trials ({exc})") from None
+    if feature_set not in ds["X"]:
+        raise ConfigError("feature_set", feature_set, f"one of {sorted(ds['X'])}")
+    return Dataset(X=ds["X"][feature_set], y=ds["y"], modulus=ds["modulus"], trajectory=ds["trajectory"],
+                   pose=ds["pose"], set_id=ds["set_id"], source=str(d))
 
 
 def synthetic_dataset(rng: np.random.Generator, n_features_: int | None = None, noise_n: float = 0.3e-3) -> Dataset:
