@@ -70,6 +70,25 @@ class TrialParams(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
 
 
+def merge_case(data: Any, keys: set[str]) -> Any:
+    """Flatten a ``case = {k = v, ...}`` sweep table into ordinary parameters.
+
+    A campaign's sweep is a cartesian product; a ``case`` axis varies several parameters
+    together (e.g. (trajectory, set_index) pairs with different counts). Use it in a
+    kind's params model as a ``model_validator(mode="before")``.
+    """
+    if isinstance(data, dict) and "case" in data:
+        data = dict(data)
+        case = data.pop("case")
+        if not isinstance(case, dict) or not set(case) <= keys:
+            raise ValueError(f"case: a table with keys {sorted(keys)}")
+        clash = [k for k in case if k in data]
+        if clash:
+            raise ValueError(f"case: {clash} also given outside the case")
+        data.update(case)
+    return data
+
+
 @dataclass
 class ArrayEntry:
     """One result array: data, its units (``"N"``, ``"m"``, ``"s"``, ``"Pa"``, ``"1"``) and attributes."""

@@ -286,16 +286,8 @@ class Phantom:
             )
         if status == 2 or not np.all(np.isfinite(f)):
             raise SimulationDiverged(f"contact residual {res:.3g} m at t = {self.time:.6f} s")
-        self.active = np.zeros(self.nc, dtype=bool)
-        self.active[widx] = active
-        self.xi[widx] = xi
-        f_full = np.zeros((self.nc, 3))
-        f_full[widx] = f
-        self._widx = widx
-        self._uw = u
         self._u0w = u0w
-        self._pgs_sweeps = sweeps
-        return f_full, it, res
+        return self._store(widx, active, xi, f, u, sweeps), it, res
 
     def _solve_numpy(self, p: np.ndarray, Rm: np.ndarray, widx: np.ndarray, Ce: np.ndarray, u0w: np.ndarray):
         """Quasi-static contact on the working set.
@@ -416,6 +408,10 @@ class Phantom:
             sliding = active & (ftn >= mu * (-f[:, 2]) * (1 - 1e-6))
             xi[sliding] = (np.column_stack([X[sliding, :2] + u[sliding, :2], cp[sliding, 2]]) - p) @ Rm
             self._n_sliding = int(sliding.sum())
+        return self._store(widx, active, xi, f, u, sweeps), it, res
+
+    def _store(self, widx, active, xi, f, u, sweeps) -> np.ndarray:
+        """Write the working set's contact state back; returns forces on all candidates."""
         self.active = np.zeros(self.nc, dtype=bool)
         self.active[widx] = active
         self.xi[widx] = xi
@@ -424,7 +420,7 @@ class Phantom:
         self._widx = widx
         self._uw = u
         self._pgs_sweeps = sweeps
-        return f_full, it, res
+        return f_full
 
     def _gap(self, p, Rm, X, x):
         """Vertical gap at the node's reference (x, y) (Signorini, small deformation: well

@@ -18,7 +18,7 @@ from typing import Literal
 import numpy as np
 from pydantic import Field, model_validator
 
-from ..campaign.trials import TrialContext, TrialParams, TrialResult, register_trial_kind
+from ..campaign.trials import merge_case, TrialContext, TrialParams, TrialResult, register_trial_kind
 
 __all__ = ["KonstantinovaParams", "run_konstantinova2017", "LOCATIONS", "STRATEGIES", "build_location"]
 
@@ -59,16 +59,7 @@ class KonstantinovaParams(TrialParams):
     def _case(cls, data):
         """``case = {location = ..., strategy = ...}``: sweep both together (a campaign's
         sweep is a cartesian product; the ablations run on two locations only)."""
-        if isinstance(data, dict) and "case" in data:
-            data = dict(data)
-            case = data.pop("case")
-            if not isinstance(case, dict) or not set(case) <= {"location", "strategy"}:
-                raise ValueError("case: a table with keys location and/or strategy")
-            clash = [k for k in case if k in data]
-            if clash:
-                raise ValueError(f"case: {clash} also given outside the case")
-            data.update(case)
-        return data
+        return merge_case(data, {"location", "strategy"})
 
 
 def build_location(p: KonstantinovaParams):

@@ -35,7 +35,7 @@ import mujoco
 import numpy as np
 from pydantic import Field, model_validator
 
-from ..campaign.trials import TrialContext, TrialParams, TrialResult, register_trial_kind
+from ..campaign.trials import merge_case, TrialContext, TrialParams, TrialResult, register_trial_kind
 
 __all__ = ["OtteParams", "run_otte2016", "TRAJECTORIES", "MODULI_KPA", "SETS_PER_TRAJECTORY", "get_simulation", "clear_cache"]
 
@@ -82,16 +82,7 @@ class OtteParams(TrialParams):
     @classmethod
     def _case(cls, data):
         """``case = {trajectory = ..., set_index = ...}``: sweep both together (Table I counts differ)."""
-        if isinstance(data, dict) and "case" in data:
-            data = dict(data)
-            case = data.pop("case")
-            if not isinstance(case, dict) or not set(case) <= {"trajectory", "set_index"}:
-                raise ValueError("case: a table with keys trajectory and/or set_index")
-            clash = [k for k in case if k in data]
-            if clash:
-                raise ValueError(f"case: {clash} also given outside the case")
-            data.update(case)
-        return data
+        return merge_case(data, {"trajectory", "set_index"})
 
     @model_validator(mode="after")
     def _check(self):
