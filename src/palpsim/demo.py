@@ -8,8 +8,7 @@ Three campaigns, written as TOML files into ``OUT/campaigns`` and run by
    labels train the GRNN of step 3;
 2. ``demo_konstantinova2017`` (seed 001, ``konstantinova2017_palpation``): AR palpation
    (combined) and the static baseline over the 3 mm nodule (``d3``) and the nodule-free site
-   (``none``), shortened (see :data:`SIZES`); depths capped below the sphere radius, where
-   the contact solver is valid (docs/palpation.md, known limits);
+   (``none``), shortened (see :data:`SIZES`), at the paper's depths;
 3. ``demo_closed_loop`` (``closed_loop_indentation``): reach and hold 10 mN on the OCT/GRNN
    estimate only.
 
@@ -122,9 +121,7 @@ def write_campaigns(out: Path, size: str) -> dict[str, Path]:
         "demo_konstantinova2017": _toml(
             "demo_konstantinova2017", "konstantinova2017_palpation",
             "seed 001 demo: 3 mm nodule and nodule-free site, static + combined AR, shortened",
-            {"duration_s": z["palp_duration_s"], "mesh_size_mm": 1.5, "friction": z["palp_friction"],
-             # depths below the 4 mm sphere radius (contact solver validity, docs/palpation.md)
-             "first_indentation_mm": 3.0, "max_depth_mm": 3.5, "fixed_depth_mm": 3.0, "static_depth_mm": 3.0},
+            {"duration_s": z["palp_duration_s"], "mesh_size_mm": 1.5, "friction": z["palp_friction"]},
             {"location": ["none", "d3"], "strategy": ["static", "combined"]}, rec),
         "demo_closed_loop": _toml(
             "demo_closed_loop", "closed_loop_indentation", "hold 10 mN on the OCT/GRNN estimate only",
