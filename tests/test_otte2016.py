@@ -23,8 +23,17 @@ def test_kind_registered_and_params_checked():
 
 
 def test_short_trial_stores_features_and_forces(tmp_path):
+    from palpsim.viz.rerun import RerunSink
+    from test_rerun import entities
+
     p = OtteParams(E_kpa=38.0, trajectory="downwards", n_poses=3, oct="fast64", mesh_size_mm=1.5)
-    res = run_otte2016(p, np.random.default_rng(1), TrialContext("t0", 0, 1, 0, None, None, tmp_path))
+    rrd = tmp_path / "t0.rrd"
+    rec = RerunSink("save", str(rrd)).open("t0", trial_index=0)
+    res = run_otte2016(p, np.random.default_rng(1), TrialContext("t0", 0, 1, 0, None, rec, tmp_path))
+    rec.close()
+    ents = entities(rrd)
+    for e in ("/world/phantom/surface", "/oct/bscan", "/sensors/ft/nano43/force_magnitude"):
+        assert e in ents and "sim_time" in ents[e][1], (e, sorted(ents))
     A = res.arrays
     assert A["features/A"].data.shape == (3, 36) and A["features/A"].units == "m"
     assert A["features/B"].data.shape == (3, 72) and A["features/C"].data.shape == (3, 108)

@@ -213,6 +213,7 @@ def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> 
     axis = np.zeros((n_rec, 3))
     t_rec = np.zeros(n_rec)
     vols = []
+    rec = ctx.rerun if ctx.rerun is not None and getattr(ctx.rerun, "enabled", False) else None
     R_ph = sim.phantom_pose()[1]
     o_ph = sim.phantom_pose()[0]
     inst = m.body(scene.probe_body).id
@@ -234,6 +235,8 @@ def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> 
         ctx.check_finite("ground_truth/force", F_true[i], step=i)
         ctx.check_finite("ft/nano43/force", F_ft[i], step=i)
         vols.append(scan_simulation(sim, scanner, rng=rng))
+        if rec is not None:
+            _log_pose(rec, sim, vols[-1], F_ft[i], F_true[i], tip[i])
 
     voxel = tuple(float(v) for v in vols[0].metadata["voxel_size_m"])
     data = np.stack([v.data for v in vols])
@@ -295,3 +298,16 @@ register_trial_kind(
     estimate_s=_estimate_s, estimate_bytes=_estimate_bytes,
     description="seed 000 pose set: hexapod instrument into gelatin on the Nano43, OCT volumes, features A/B/C",
 )
+
+
+def _log_pose(rec, sim, vol, F_ft, F_true, tip) -> None:
+    """Rerun: deformed phantom surface (world frame), tip, forces, central OCT B-scan."""
+    rec.set_time(sim.time)
+    surf = sim.surface(world=True)
+    rec.log_mesh("world/phantom/surface", surf.vertices, surf.triangles, surf.normals)
+    o, R = sim.phantom_pose()
+    rec.log_points("world/instrument/tip", (R @ tip + o)[None, :])
+    rec.log_scalar("sensors/ft/nano43/force_magnitude", float(np.linalg.norm(F_ft)))
+    rec.log_scalar("ground_truth/force_magnitude", float(np.linalg.norm(F_true)))
+    data = np.asarray(vol.data)
+    rec.log_image("oct/bscan", data[data.shape[0] // 2].T)
