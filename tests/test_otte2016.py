@@ -32,7 +32,8 @@ def test_short_trial_stores_features_and_forces(tmp_path):
     res = run_otte2016(p, np.random.default_rng(1), TrialContext("t0", 0, 1, 0, None, rec, tmp_path))
     rec.close()
     ents = entities(rrd)
-    for e in ("/world/phantom/surface", "/oct/bscan", "/sensors/ft/nano43/force_magnitude"):
+    for e in ("/world/phantom/surface", "/world/instrument", "/oct/bscan", "/oct/volume",
+              "/sensors/ft/nano43/force_magnitude"):
         assert e in ents and "sim_time" in ents[e][1], (e, sorted(ents))
     A = res.arrays
     assert A["features/A"].data.shape == (3, 36) and A["features/A"].units == "m"

@@ -236,7 +236,7 @@ def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> 
         ctx.check_finite("ft/nano43/force", F_ft[i], step=i)
         vols.append(scan_simulation(sim, scanner, rng=rng))
         if rec is not None:
-            _log_pose(rec, sim, vols[-1], F_ft[i], F_true[i], tip[i])
+            _log_pose(rec, sim, vols[-1], F_ft[i], F_true[i], tip[i], inst, last=i == len(poses) - 1)
 
     voxel = tuple(float(v) for v in vols[0].metadata["voxel_size_m"])
     data = np.stack([v.data for v in vols])
@@ -300,14 +300,20 @@ register_trial_kind(
 )
 
 
-def _log_pose(rec, sim, vol, F_ft, F_true, tip) -> None:
-    """Rerun: deformed phantom surface (world frame), tip, forces, central OCT B-scan."""
+def _log_pose(rec, sim, vol, F_ft, F_true, tip, inst_body: int, last: bool) -> None:
+    """Rerun: deformed phantom surface (world frame), instrument pose and tip, forces, the
+    central OCT B-scan, and the whole volume as a tensor at the last pose only (a
+    128 x 128 x 512 float32 volume is 32 MB)."""
     rec.set_time(sim.time)
+    d = sim.data
+    rec.log_transform("world/instrument", d.xpos[inst_body], d.xmat[inst_body].reshape(3, 3))
     surf = sim.surface(world=True)
     rec.log_mesh("world/phantom/surface", surf.vertices, surf.triangles, surf.normals)
     o, R = sim.phantom_pose()
-    rec.log_points("world/instrument/tip", (R @ tip + o)[None, :])
+    rec.log_points("world/tip", (R @ tip + o)[None, :])
     rec.log_scalar("sensors/ft/nano43/force_magnitude", float(np.linalg.norm(F_ft)))
     rec.log_scalar("ground_truth/force_magnitude", float(np.linalg.norm(F_true)))
     data = np.asarray(vol.data)
     rec.log_image("oct/bscan", data[data.shape[0] // 2].T)
+    if last:
+        rec.log_tensor("oct/volume", data, dim_names=("y", "x", "depth"))
