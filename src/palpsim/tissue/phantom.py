@@ -4,18 +4,22 @@ One stateful object per phantom. Each call to :meth:`Phantom.step` takes the pro
 pose (phantom frame) and the time step and returns the quasi-static contact
 response (see :class:`ContactResult`).
 
-Contact formulation (node-to-rigid-surface, exact active set):
+Contact formulation (node-to-rigid-surface, small-deformation Signorini):
 - candidate nodes are the top-surface P2 nodes near the sites of interest; their
   displacement is u = u0 + C' f with f the nodal forces from the probe on the tissue
   (C' = C / alpha and u0 the viscoelastic memory term, alpha = 1, u0 = 0 if elastic);
-- gap: the deformed node x = X + u must lie on or outside the probe (signed distance
-  phi(x) >= 0), f . n >= 0 (push only), complementarity;
-- Coulomb friction (coefficient ``friction``): a node in contact *sticks* to the probe
-  material point it touched (its probe-frame coordinates xi are fixed) while
-  |f_t| <= mu f_n; otherwise it *slips* with f_t = mu f_n tau, tau opposing its slip
-  relative to the probe. Stick/slip/separation sets are found by an active-set
-  iteration warm-started from the previous step, geometry re-linearised each pass
-  (large slip and large probe rotation are handled; the tissue itself is linear).
+  each step works on the candidates under the probe's footprint (the working set);
+- normal: the vertical gap phi = h(X, Y) - z between the probe's lower surface above the
+  node's reference (X, Y) and the node's deformed height must be >= 0, the normal force
+  pushes only (f_z <= 0), complementarity; solved exactly by a primal-dual active set;
+- Coulomb friction (coefficient ``friction``, horizontal): a node in contact *sticks* to
+  the probe point it touched (probe-frame coordinates xi) while |f_t| <= mu |f_z|;
+  otherwise it *slides* with |f_t| = mu |f_z| and re-attaches where it ends the step.
+  With the normal forces held, the tangential (Tresca) problem is solved by a stick
+  trial and radial return; normal and tangential solves alternate ``friction_passes``
+  times per step and keep converging over the following steps (warm start);
+- the step runs in a numba kernel (``_kernel.contact_step``); ``engine="numpy"`` runs
+  the same algorithm in numpy as a readable reference (tested to agree).
 
 Viscoelasticity (optional): the matrix material's Prony series E(t) = E_inf(1 +
 sum g_k exp(-t/tau_k)) applied to the whole body by the recursive convolution
@@ -26,8 +30,9 @@ b = sum g_k (exp(-dt/tau_k) h_k(n) - gamma_k f_el(n)). Exact for a homogeneous b
 (every load lives on the candidate DOFs, so the memory does too); with nodules, their
 own relaxation is approximated by the matrix's (they are ~50x stiffer and carry little
 compliance). Validity: linear elasticity (small strain) is exact for Hertz at small
-depth; at depths comparable to the probe radius the FE force falls below
-Hertz x Dimitriadis (shared/ARCHITECTURE.md: 0.89 at 3 mm for R = 4 mm).
+depth; at depths comparable to the probe radius the FE force falls below paraboloid
+Hertz x Dimitriadis, mostly because the probe is a sphere (`palpsim bench hertz`:
+0.96 at 1 mm, 0.88 at 3 mm for R = 4 mm; 0.98 / 0.95 against Sneddon's sphere).
 """
 
 from __future__ import annotations
