@@ -92,37 +92,18 @@ def indentation_scene(depth_m: float = INDENT_DEPTH_M, E_kpa: float = 38.0):
 
     scene = build_scene("oct_indentation", E_kpa=E_kpa)
     sim = Simulation(scene, mesh=MeshSpec(**INDENT_MESH), contact=ContactOptions(friction=0.0))
-    m, d = sim.model, sim.data
+    d = sim.data
     rig = HexapodRig(scene)
-    rod = m.geom("instrument/rod").id
-
-    def lowest() -> float:
-        r, h = m.geom_size[rod, 0], m.geom_size[rod, 1]
-        c, a = d.geom_xpos[rod], d.geom_xmat[rod].reshape(3, 3)[:, 2]
-        return float(min(c[2] + h * a[2], c[2] - h * a[2]) - r)
-
-    def ramp(z: float, seconds: float, coupled: bool) -> None:
-        c0 = d.ctrl[rig.act_ids].copy()
-        c1 = rig.ctrl_for(HexapodPose(0.0, 0.0, z, 0.0, 0.0, 0.0))
-        n = max(1, int(round(seconds / sim.dt)))
-        for k in range(1, n + 1):
-            d.ctrl[rig.act_ids] = c0 + (c1 - c0) * (k / n)
-            if coupled:
-                sim.step(1)
-            else:
-                mujoco.mj_step(m, d)
-
     surf = float(sim.phantom_pose()[0][2])
-    clear = 1e-3
-    ramp(clear, 0.2, False)
-    ramp(clear, 0.1, False)
-    lift = clear + surf - lowest()
-    ramp(lift + 0.5 * clear, 0.1, False)
-    lift += (surf + 0.5 * clear) - lowest()
-    ramp(lift - depth_m, 0.15, True)
+    lift = rig.touch_lift(d, HexapodPose(0.0, 0.0, 0.0, 0.0, 0.0, 0.0), surf, clearance=1e-3)
+
+    def coupled() -> None:
+        sim.step(1)
+
+    rig.ramp(d, HexapodPose(0.0, 0.0, lift - depth_m, 0.0, 0.0, 0.0), max(1, int(round(0.15 / sim.dt))), coupled)
     sim.step(int(round(0.1 / sim.dt)))
     F = sim.last.force_on_probe if sim.last is not None else np.zeros(3)
-    info = {"indentation_mm": (surf - lowest()) * 1e3, "contact_force_mN": float(np.linalg.norm(F)) * 1e3}
+    info = {"indentation_mm": (surf - rig.instrument_lowest_z(d)) * 1e3, "contact_force_mN": float(np.linalg.norm(F)) * 1e3}
     return sim, info
 
 

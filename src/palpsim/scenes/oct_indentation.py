@@ -140,6 +140,7 @@ class HexapodRig:
         self.platform_id = m.body(scene.extras["platform_body"]).id
         self.base_id = m.body(scene.extras["hexapod_base_body"]).id
         self.tip_id = m.site(scene.extras["tip_site"]).id
+        self.rod_id = m.geom("instrument/rod").id
         self.l0 = self.geometry.home_leg_length
 
     def ctrl_for(self, pose: HexapodPose) -> np.ndarray:
@@ -163,6 +164,48 @@ class HexapodRig:
         for _ in range(int(round(settle / m.opt.timestep))):
             mujoco.mj_step(m, data)
 
+    def ramp(self, data: mujoco.MjData, pose: HexapodPose, n: int, step) -> list:
+        """Ramp the strut commands linearly to ``pose`` over ``n`` physics steps.
+
+        ``step()`` advances one physics step (``mujoco.mj_step`` for a tissue-free move,
+        ``Simulation.step`` when coupled) and may return a list (e.g. sensor samples);
+        the concatenation is returned.
+        """
+        c0 = data.ctrl[self.act_ids].copy()
+        c1 = self.ctrl_for(pose)
+        out: list = []
+        for k in range(1, n + 1):
+            data.ctrl[self.act_ids] = c0 + (c1 - c0) * (k / n)
+            out += step() or []
+        return out
+
+    def instrument_lowest_z(self, data: mujoco.MjData) -> float:
+        """World z of the lowest point of the instrument's capsule [m]."""
+        m = self.scene.model
+        r, h = m.geom_size[self.rod_id, 0], m.geom_size[self.rod_id, 1]
+        c = data.geom_xpos[self.rod_id]
+        a = data.geom_xmat[self.rod_id].reshape(3, 3)[:, 2]
+        return float(min(c[2] + h * a[2], c[2] - h * a[2]) - r)
+
+    def touch_lift(self, data: mujoco.MjData, pose: HexapodPose, surface_z: float,
+                   clearance: float = 1e-3, free=None) -> float:
+        """Platform z offset [m] that puts the capsule's lowest point on the plane
+        ``surface_z`` at ``pose``, found by tissue-free moves (no coupled steps): approach
+        to ``clearance`` above the commanded pose, measure, then a second pass at half the
+        clearance (the servo's small sag depends little on the height). ``free()`` is
+        the tissue-free step (default ``mujoco.mj_step``; pass one that also samples the
+        sensors to keep their clocks running)."""
+        m = self.scene.model
+        n = lambda s: max(1, int(round(s / m.opt.timestep)))  # noqa: E731
+        if free is None:
+            free = lambda: mujoco.mj_step(m, data)  # noqa: E731
+        up = _shifted(pose, clearance)
+        self.ramp(data, up, n(0.2), free)
+        self.ramp(data, up, n(0.1), free)
+        lift = clearance + surface_z - self.instrument_lowest_z(data)
+        self.ramp(data, _shifted(pose, lift + 0.5 * clearance), n(0.1), free)
+        return lift + (surface_z + 0.5 * clearance) - self.instrument_lowest_z(data)
+
     def measured_pose(self, data: mujoco.MjData) -> HexapodPose:
         """Platform pose measured in the simulation (PI convention)."""
         rb = data.xmat[self.base_id].reshape(3, 3)
@@ -173,3 +216,7 @@ class HexapodRig:
     def tip_position(self, data: mujoco.MjData) -> np.ndarray:
         """True instrument tip position in the world [m]."""
         return data.site_xpos[self.tip_id].copy()
+
+
+def _shifted(pose: HexapodPose, dz: float) -> HexapodPose:
+    return HexapodPose(pose.x, pose.y, pose.z + dz, pose.u, pose.v, pose.w)

@@ -118,7 +118,7 @@ def run_closed_loop(p: ClosedLoopParams, rng: np.random.Generator, ctx: TrialCon
     from ..sensors.ft import FTSensor, mujoco_to_ati
     from ..sensors.oct import OCTScanner
     from ..sensors.oct.sim_adapter import scan_simulation
-    from .otte2016 import APPROACH_CLEARANCE, MODULI_KPA, OtteParams, _capsule_lowest_z, _oct_config, get_simulation
+    from .otte2016 import APPROACH_CLEARANCE, MODULI_KPA, OtteParams, _oct_config, get_simulation
 
     if float(p.E_kpa) not in MODULI_KPA:
         raise ConfigError("E_kpa", p.E_kpa, f"one of {list(MODULI_KPA)} (seed 000 phantoms)")
@@ -138,7 +138,6 @@ def run_closed_loop(p: ClosedLoopParams, rng: np.random.Generator, ctx: TrialCon
     sim = get_simulation(op)
     scene, m, dat = sim.scene, sim.model, sim.data
     rig = HexapodRig(scene)
-    rod = m.geom("instrument/rod").id
     mount = scene.ft_sensors["nano43"]
     ft = FTSensor("nano43", 1000.0, p.noise_scale, rng=rng)
     scanner = OCTScanner(_oct_config("fast64", p.oct_offset_y_mm * 1e-3), rng=rng)
@@ -168,20 +167,11 @@ def run_closed_loop(p: ClosedLoopParams, rng: np.random.Generator, ctx: TrialCon
             ft_F.append(np.asarray(x.force, float))
         return s
 
-    def ramp(pose, n, coupled=True):
-        c0 = dat.ctrl[rig.act_ids].copy()
-        c1 = rig.ctrl_for(pose)
-        out = []
-        for k in range(1, n + 1):
-            dat.ctrl[rig.act_ids] = c0 + (c1 - c0) * (k / n)
-            out += step(coupled)
-        return out
+    def ramp(pose, n):
+        return rig.ramp(dat, pose, n, step)
 
     def hold(n):
-        out = []
-        for _ in range(n):
-            out += step()
-        return out
+        return [x for _ in range(n) for x in step()]
 
     def shifted(pose, dz):
         return HexapodPose(pose.x, pose.y, pose.z + dz, pose.u, pose.v, pose.w)
@@ -189,11 +179,7 @@ def run_closed_loop(p: ClosedLoopParams, rng: np.random.Generator, ctx: TrialCon
     p0 = seed000_library(rng, step=1e-4, n_poses=1, start_radius=p.start_radius_mm * 1e-3,
                          table=(("downwards", 0.0, 1),))[0].poses[0]
     surface_z = float(sim.phantom_pose()[0][2])
-    ramp(shifted(p0, APPROACH_CLEARANCE), int(round(0.2 / dt)), coupled=False)
-    ramp(shifted(p0, APPROACH_CLEARANCE), int(round(0.1 / dt)), coupled=False)
-    lift = APPROACH_CLEARANCE + surface_z - _capsule_lowest_z(m, dat, rod)
-    ramp(shifted(p0, lift + APPROACH_CLEARANCE * 0.5), int(round(0.1 / dt)), coupled=False)
-    lift += (surface_z + APPROACH_CLEARANCE * 0.5) - _capsule_lowest_z(m, dat, rod)
+    lift = rig.touch_lift(dat, p0, surface_z, APPROACH_CLEARANCE, lambda: step(coupled=False))
     ft_t.clear(), ft_F.clear()
     P0 = shifted(p0, lift)
     t_start = sim.time

@@ -124,14 +124,6 @@ def clear_cache() -> None:
     _CACHE.clear()
 
 
-def _capsule_lowest_z(model, data, geom_id: int) -> float:
-    """World z of the lowest point of a capsule geom [m]."""
-    r, h = model.geom_size[geom_id, 0], model.geom_size[geom_id, 1]
-    c = data.geom_xpos[geom_id]
-    a = data.geom_xmat[geom_id].reshape(3, 3)[:, 2]
-    return float(min(c[2] + h * a[2], c[2] - h * a[2]) - r)
-
-
 def _oct_config(name: str, offset_y: float):
     from ..sensors.oct import OCTConfig
 
@@ -154,7 +146,6 @@ def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> 
     sim = get_simulation(p)
     scene, m, d = sim.scene, sim.model, sim.data
     rig = HexapodRig(scene)
-    rod = m.geom("instrument/rod").id
     mount = scene.ft_sensors["nano43"]
     ft = FTSensor("nano43", 1000.0, p.noise_scale, rng=rng)
     cfg = _oct_config(p.oct, p.oct_offset_y_mm * 1e-3)
@@ -169,38 +160,27 @@ def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> 
         F, T = mujoco_to_ati(d.sensor(mount.force_sensor).data, d.sensor(mount.torque_sensor).data)
         return ft.sample(sim.time, np.concatenate([F, T]))
 
-    def ramp(pose: HexapodPose, n: int, coupled: bool = True) -> list:
-        c0 = d.ctrl[rig.act_ids].copy()
-        c1 = rig.ctrl_for(pose)
-        samples = []
-        for k in range(1, n + 1):
-            d.ctrl[rig.act_ids] = c0 + (c1 - c0) * (k / n)
-            if coupled:
-                sim.step(1)
-            else:
-                mujoco.mj_step(m, d)
-            samples += feed()
-        return samples
+    def coupled() -> list:
+        sim.step(1)
+        return feed()
+
+    def free() -> list:  # tissue-free step; the F/T keeps sampling (its clock and noise draws)
+        mujoco.mj_step(m, d)
+        return feed()
+
+    def ramp(pose: HexapodPose, n: int) -> list:
+        return rig.ramp(d, pose, n, coupled)
 
     def hold(n: int) -> list:
-        samples = []
-        for _ in range(n):
-            sim.step(1)
-            samples += feed()
-        return samples
+        return [x for _ in range(n) for x in coupled()]
 
     def shifted(pose: HexapodPose, dz: float) -> HexapodPose:
         return HexapodPose(pose.x, pose.y, pose.z + dz, pose.u, pose.v, pose.w)
 
-    # tissue-free approach to 1 mm above the commanded P0, then find the lift that puts the
-    # capsule's lowest point on the undeformed surface (the phantom origin is on its top)
+    # tissue-free approach, then the lift that puts the capsule's lowest point on the
+    # undeformed surface (the phantom origin is on its top)
     surface_z = float(sim.phantom_pose()[0][2])
-    ramp(shifted(tset.poses[0], APPROACH_CLEARANCE), int(round(0.2 / dt)), coupled=False)
-    ramp(shifted(tset.poses[0], APPROACH_CLEARANCE), int(round(0.1 / dt)), coupled=False)
-    lift = APPROACH_CLEARANCE + surface_z - _capsule_lowest_z(m, d, rod)
-    # (second pass: the servo's small sag depends little on the height)
-    ramp(shifted(tset.poses[0], lift + APPROACH_CLEARANCE * 0.5), int(round(0.1 / dt)), coupled=False)
-    lift += (surface_z + APPROACH_CLEARANCE * 0.5) - _capsule_lowest_z(m, d, rod)
+    lift = rig.touch_lift(d, tset.poses[0], surface_z, APPROACH_CLEARANCE, free)
     poses = [shifted(q, lift) for q in tset.poses]
 
     n_rec = len(poses)
