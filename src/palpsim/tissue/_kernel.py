@@ -79,54 +79,6 @@ def _disp(Ce, u0, f, u):
 
 
 @njit(cache=True)
-def _pgs(Ce, b, lim, t, sweeps, tol, omega):
-    """Projected block SOR (relaxation omega) on the tangential 2x2 blocks of Ce (t: (n, 2))."""
-    n = lim.shape[0]
-    done = 0
-    for s in range(sweeps):
-        maxd = 0.0
-        for i in range(n):
-            if lim[i] <= 0.0:
-                if t[i, 0] != 0.0 or t[i, 1] != 0.0:
-                    maxd = max(maxd, abs(t[i, 0]) + abs(t[i, 1]))
-                    t[i, 0] = 0.0
-                    t[i, 1] = 0.0
-                continue
-            r0 = b[i, 0]
-            r1 = b[i, 1]
-            ix = 3 * i
-            iy = 3 * i + 1
-            for j in range(n):
-                r0 -= Ce[ix, 3 * j] * t[j, 0] + Ce[ix, 3 * j + 1] * t[j, 1]
-                r1 -= Ce[iy, 3 * j] * t[j, 0] + Ce[iy, 3 * j + 1] * t[j, 1]
-            a00 = Ce[ix, ix]
-            a01 = Ce[ix, iy]
-            a10 = Ce[iy, ix]
-            a11 = Ce[iy, iy]
-            r0 += a00 * t[i, 0] + a01 * t[i, 1]
-            r1 += a10 * t[i, 0] + a11 * t[i, 1]
-            det = a00 * a11 - a01 * a10
-            x0 = (a11 * r0 - a01 * r1) / det
-            x1 = (a00 * r1 - a10 * r0) / det
-            x0 = t[i, 0] + omega * (x0 - t[i, 0])
-            x1 = t[i, 1] + omega * (x1 - t[i, 1])
-            nn = np.sqrt(x0 * x0 + x1 * x1)
-            if nn > lim[i]:
-                sc = lim[i] / nn
-                x0 *= sc
-                x1 *= sc
-            d = max(abs(x0 - t[i, 0]), abs(x1 - t[i, 1]))
-            if d > maxd:
-                maxd = d
-            t[i, 0] = x0
-            t[i, 1] = x1
-        done = s + 1
-        if maxd < tol:
-            break
-    return done
-
-
-@njit(cache=True)
 def _tresca(Ce, b, lim, t, active):
     """Tangential forces for fixed normal forces (Tresca discs |t_i| <= lim_i).
 
@@ -192,10 +144,11 @@ def _tresca(Ce, b, lim, t, active):
 
 @njit(cache=True)
 def contact_step(kind, radius, half, p, Rm, X, Ce, u0, active, xi, f, mu, tol, max_pen,
-                 max_it, friction_passes, pgs_sweeps, force_tol, sor):
+                 max_it, friction_passes, force_tol):
     """One quasi-static contact solve on the working set (arrays modified in place).
 
-    Returns (status, passes, residual, sweeps): status 0 ok, 1 not converged, 2 residual.
+    Returns (status, passes, residual, rounds, u, phi): status 0 ok, 1 not converged, 2 residual;
+    rounds counts the tangential radial-return solves.
     u (n, 3) displacement, phi (n,) gaps are returned through the trailing outputs.
     """
     n = X.shape[0]
@@ -217,7 +170,7 @@ def contact_step(kind, radius, half, p, Rm, X, Ce, u0, active, xi, f, mu, tol, m
             x[i, c] = X[i, c] + u[i, c]
     _gap(kind, radius, half, p, Rm, X, x, phi, cpz)
     passes = 0
-    sweeps = 0
+    rounds = 0
     final = False
     final_done = False
     converged = False
@@ -323,7 +276,7 @@ def contact_step(kind, radius, half, p, Rm, X, Ce, u0, active, xi, f, mu, tol, m
                 normal_ok = True
                 break
         if not normal_ok:
-            return 1, passes, 0.0, sweeps, u, phi
+            return 1, passes, 0.0, rounds, u, phi
         if mu <= 0.0 or final_done:
             converged = True
             break
@@ -345,7 +298,7 @@ def contact_step(kind, radius, half, p, Rm, X, Ce, u0, active, xi, f, mu, tol, m
                 b[i, c] = tg
             t[i, 0] = f[i, 0]
             t[i, 1] = f[i, 1]
-        sweeps += _tresca(Ce, b, lim, t, active)
+        rounds += _tresca(Ce, b, lim, t, active)
         dz = 0.0
         fmax = 1e-12
         for i in range(n):
@@ -361,7 +314,7 @@ def contact_step(kind, radius, half, p, Rm, X, Ce, u0, active, xi, f, mu, tol, m
         if dz <= force_tol * fmax or outer + 1 >= friction_passes:
             final = True
     if not converged:
-        return 1, passes, 0.0, sweeps, u, phi
+        return 1, passes, 0.0, rounds, u, phi
     res = 0.0
     for i in range(n):
         if active[i]:
@@ -380,4 +333,4 @@ def contact_step(kind, radius, half, p, Rm, X, Ce, u0, active, xi, f, mu, tol, m
                     for k in range(3):
                         xi[i, k] = c0 * Rm[0, k] + c1 * Rm[1, k] + c2 * Rm[2, k]
     status = 2 if res > max_pen else 0
-    return status, passes, res, sweeps, u, phi
+    return status, passes, res, rounds, u, phi

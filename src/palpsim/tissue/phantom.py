@@ -64,10 +64,8 @@ class ContactOptions:
         max_penetration: a converged state penetrating more than this is divergence [m].
         work_margin: nodes closer than this to the probe (vertically) join the step's
             working set [m]; must exceed the probe's motion per step.
-        sor: over-relaxation of the tangential Gauss-Seidel sweeps (numba engine), 1..1.9.
         work_reuse: extra margin of a rebuilt working set, so it serves many steps [m].
         engine: "numba" (compiled kernel, default) or "numpy" (readable reference).
-        pgs_sweeps: maximum Gauss-Seidel sweeps of the tangential problem per pass.
         force_tol: tangential convergence tolerance, relative to the largest nodal normal
             force [-].
         friction_passes: normal/tangential alternations per step; the last normal solve
@@ -83,8 +81,6 @@ class ContactOptions:
     work_margin: float = 0.5e-3
     work_reuse: float = 1.0e-3
     engine: str = "numba"
-    sor: float = 1.5
-    pgs_sweeps: int = 200
     force_tol: float = 1e-4
     friction_passes: int = 1
 
@@ -92,10 +88,8 @@ class ContactOptions:
         check_range("contact.friction", self.friction, 0.0, 5.0)
         check_range("contact.gap_tol", self.gap_tol, 1e-12, 1e-4, unit="m")
         check_range("contact.max_iterations", self.max_iterations, 1, 10_000)
-        check_range("contact.sor", self.sor, 1.0, 1.9)
         if self.engine not in ("numba", "numpy"):
             raise ConfigError("contact.engine", self.engine, "'numba' or 'numpy'")
-        check_range("contact.pgs_sweeps", self.pgs_sweeps, 1, 100_000)
         check_range("contact.force_tol", self.force_tol, 1e-12, 1e-1)
         check_range("contact.friction_passes", self.friction_passes, 1, 1000)
         check_range("contact.max_penetration", self.max_penetration, 0.0, 1e-3, lo_inclusive=False, unit="m")
@@ -279,11 +273,11 @@ class Phantom:
         f = np.ascontiguousarray(self.f[widx])
         kind = 0 if isinstance(self.probe, SphereProbe) else 1
         half = getattr(self.probe, "half_length", 0.0)
-        status, it, res, sweeps, u, phi = contact_step(
+        status, it, res, rounds, u, phi = contact_step(
             kind, float(self.probe.radius), float(half), p, np.ascontiguousarray(Rm), X,
             np.ascontiguousarray(Ce), np.ascontiguousarray(u0w), active, xi, f, float(opt.friction),
             float(opt.gap_tol), float(opt.max_penetration), int(opt.max_iterations),
-            int(opt.friction_passes), int(opt.pgs_sweeps), float(opt.force_tol), float(opt.sor),
+            int(opt.friction_passes), float(opt.force_tol),
         )
         if status == 1:
             raise SimulationDiverged(
@@ -292,7 +286,7 @@ class Phantom:
         if status == 2 or not np.all(np.isfinite(f)):
             raise SimulationDiverged(f"contact residual {res:.3g} m at t = {self.time:.6f} s")
         self._u0w = u0w
-        return self._store(widx, active, xi, f, u, sweeps), it, res
+        return self._store(widx, active, xi, f, u, rounds), it, res
 
     def _solve_numpy(self, p: np.ndarray, Rm: np.ndarray, widx: np.ndarray, Ce: np.ndarray, u0w: np.ndarray):
         """Quasi-static contact on the working set.
@@ -325,7 +319,7 @@ class Phantom:
         u = self._displacement_w(Ce, np.arange(nw), f)
         phi, _, cp = self._gap(p, Rm, X, X + u)
         it = 0
-        sweeps = 0
+        rounds = 0
         final = final_done = False
         for outer in range(opt.max_iterations):
             final_done = final
@@ -385,7 +379,7 @@ class Phantom:
             b = (target - (Wtz @ f[:, 2]).reshape(-1, 2)).ravel()
             t_old = f[:, :2].copy()
             t = np.ascontiguousarray(f[:, :2].ravel())
-            sweeps += _tresca_numpy(Wtt, b, lim, t, active)
+            rounds += _tresca_numpy(Wtt, b, lim, t, active)
             f[:, :2] = t.reshape(-1, 2)
             u = self._displacement_w(Ce, np.arange(nw), f)
             phi, _, cp = self._gap(p, Rm, X, X + u)
@@ -412,10 +406,9 @@ class Phantom:
             ftn = np.linalg.norm(f[:, :2], axis=1)
             sliding = active & (ftn >= mu * (-f[:, 2]) * (1 - 1e-6))
             xi[sliding] = (np.column_stack([X[sliding, :2] + u[sliding, :2], cp[sliding, 2]]) - p) @ Rm
-            self._n_sliding = int(sliding.sum())
-        return self._store(widx, active, xi, f, u, sweeps), it, res
+        return self._store(widx, active, xi, f, u, rounds), it, res
 
-    def _store(self, widx, active, xi, f, u, sweeps) -> np.ndarray:
+    def _store(self, widx, active, xi, f, u, rounds) -> np.ndarray:
         """Write the working set's contact state back; returns forces on all candidates."""
         self.active = np.zeros(self.nc, dtype=bool)
         self.active[widx] = active
@@ -424,7 +417,7 @@ class Phantom:
         f_full[widx] = f
         self._widx = widx
         self._uw = u
-        self._pgs_sweeps = sweeps
+        self._tangential_rounds = rounds
         return f_full
 
     def _gap(self, p, Rm, X, x):

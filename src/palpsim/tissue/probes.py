@@ -1,4 +1,4 @@
-"""Signed distance to rigid probe shapes (vectorised), in the phantom frame."""
+"""Rigid probe geometry (vectorised), in the phantom frame: vertical contact gap, lowest point."""
 
 from __future__ import annotations
 
@@ -6,34 +6,7 @@ import numpy as np
 
 from .types import CapsuleProbe, ProbeShape, SphereProbe
 
-__all__ = ["probe_sdf", "probe_lowest_z"]
-
-
-def _axis_points(probe: ProbeShape, x_local: np.ndarray) -> np.ndarray:
-    """Closest point of the probe's core (centre point or axis segment), probe frame."""
-    if isinstance(probe, SphereProbe):
-        return np.zeros_like(x_local)
-    q = np.zeros_like(x_local)
-    q[:, 2] = np.clip(x_local[:, 2], -probe.half_length, probe.half_length)
-    return q
-
-
-def probe_sdf(probe: ProbeShape, position: np.ndarray, rotation: np.ndarray, x: np.ndarray):
-    """Signed distance [m] from points ``x`` (n, 3) to the probe surface (>0 outside).
-
-    Returns (phi (n,), normal (n, 3) outward unit normal at the closest surface point,
-    closest (n, 3) closest surface point), all in the phantom frame.
-    """
-    xl = (x - position) @ rotation  # phantom -> probe frame
-    q = _axis_points(probe, xl)
-    d = xl - q
-    r = np.linalg.norm(d, axis=1)
-    safe = r > 1e-15
-    n_local = np.where(safe[:, None], d / np.where(safe, r, 1.0)[:, None], np.array([0.0, 0.0, -1.0]))
-    phi = r - probe.radius
-    normal = n_local @ rotation.T
-    closest = position + (q + probe.radius * n_local) @ rotation.T
-    return phi, normal, closest
+__all__ = ["probe_vertical_gap", "probe_lowest_z"]
 
 
 def probe_lowest_z(probe: ProbeShape, position: np.ndarray, rotation: np.ndarray) -> float:
