@@ -161,6 +161,22 @@ def test_sensor_filter_delays_ramp_by_10ms():
     np.testing.assert_allclose(z[20:], slope * (tk[20:] - 0.010), atol=0.5 / 320)
 
 
+def test_sensor_filter_is_the_causal_moving_average_of_its_readings():
+    # same seed, same draws: the filtered sensor's output is moving_average(causal) of the
+    # unfiltered sensor's readings, across several window wraps and a re-tare
+    w = lambda k: [0.3 * np.sin(k / 7), -0.2, 1.0 + 0.01 * k, 1e-3, 0, -2e-3]  # noqa: E731
+    raw = FTSensor("nano17", rng=np.random.default_rng(5))
+    filt = FTSensor("nano17", rng=np.random.default_rng(5), filter_span=21)
+    a = np.array([raw.sample(k / 1000, w(k))[0].wrench for k in range(130)])
+    b = np.array([filt.sample(k / 1000, w(k))[0].wrench for k in range(130)])
+    np.testing.assert_allclose(b, moving_average(a, 21, "causal"), rtol=0, atol=1e-12)
+    raw.tare(10)
+    filt.tare(10)
+    a = np.array([raw.sample(k / 1000, w(k))[0].wrench for k in range(130, 200)])
+    b = np.array([filt.sample(k / 1000, w(k))[0].wrench for k in range(130, 200)])
+    np.testing.assert_allclose(b, moving_average(a, 21, "causal"), rtol=0, atol=1e-12)
+
+
 def test_transform_wrench_known_values():
     Rz90 = np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])
     F, T = transform_wrench([1.0, 2.0, -10.0], [0.05, 0, 0], Rz90, [0, 0, 0.02])

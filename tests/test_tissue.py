@@ -144,6 +144,25 @@ def test_mujoco_coupling_sensor_reads_contact_force():
     assert abs((R - p[2]) - 1.0e-3) < 0.05e-3  # the stiff carriage servo holds the depth
 
 
+def test_simulation_limits_openblas_while_open_and_restores():
+    from threadpoolctl import threadpool_info
+
+    from palpsim.minimal_scene import build_minimal_indentation
+    from palpsim.sim import Simulation
+
+    def openblas_threads():
+        return [i["num_threads"] for i in threadpool_info() if i["internal_api"] == "openblas"]
+
+    scene = build_minimal_indentation(otte2016_phantom(38.0), probe_radius=R)
+    with Simulation(scene, mesh=COARSE) as sim:
+        before = sim._blas.get_original_num_threads()["blas"] if sim._blas else None
+        assert openblas_threads() and set(openblas_threads()) == {1}
+        sim.step(2)
+    assert before is not None and max(openblas_threads()) == before
+    with pytest.raises(ConfigError, match="blas_threads"):
+        Simulation(scene, mesh=COARSE, blas_threads=0)
+
+
 @pytest.mark.parametrize("mu", [0.0, 0.5])
 def test_numba_engine_matches_numpy_reference(mu):
     spec = otte2016_phantom(38.0)

@@ -8,6 +8,14 @@ Coupling, every physics step (explicit, 1 kHz by default):
    phantom body's ``xfrc_applied``, so MuJoCo force/torque sensors read it through
    the bodies exactly as on the real rig;
 4. ``mj_step``; non-finite state or MuJoCo warnings raise :class:`SimulationDiverged`.
+
+Threads: the contact kernel's dense solves are ~100 x 100; multi-threaded OpenBLAS on them
+costs more in thread hand-off than it saves, and on a loaded 2-core machine 1-2 % of the
+steps stalled for 0.2-0.3 s (measured: 10.9 ms mean vs 0.66 ms single-threaded). A
+Simulation therefore limits OpenBLAS (numpy's and scipy's, which numba's LAPACK calls use)
+to ``blas_threads`` threads while it is open; :meth:`Simulation.close` (or leaving a
+``with Simulation(...)`` block) restores the previous limits. MKL (PARDISO, the FE
+factorisation) is not touched.
 """
 
 from __future__ import annotations
@@ -15,7 +23,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from .errors import SimulationDiverged
+from .errors import ConfigError, SimulationDiverged
 from .scene import Scene
 from .tissue.phantom import ContactOptions, Phantom
 from .tissue.spec import MeshSpec
@@ -32,6 +40,8 @@ class Simulation:
         mesh: FE mesh resolution; sites default to the scene's sites of interest.
         contact: contact options (friction, viscoelasticity).
         phantom: an existing :class:`Phantom` to reuse (e.g. across trials).
+        blas_threads: OpenBLAS threads while the simulation is open (default 1, see the
+            module docstring); None leaves the process's setting alone.
     """
 
     def __init__(
@@ -40,7 +50,11 @@ class Simulation:
         mesh: MeshSpec | None = None,
         contact: ContactOptions | None = None,
         phantom: Phantom | None = None,
+        blas_threads: int | None = 1,
     ) -> None:
+        if blas_threads is not None and (isinstance(blas_threads, bool) or not isinstance(blas_threads, int)
+                                         or blas_threads < 1):
+            raise ConfigError("blas_threads", blas_threads, "None or an integer >= 1")
         self.scene = scene
         self.model = scene.model
         self.data = mujoco.MjData(self.model)
@@ -57,6 +71,19 @@ class Simulation:
                 raise SimulationDiverged(f"scene {scene.name!r}: {name} {getattr(scene, name)!r} not in the model")
         self.last: ContactResult | None = None
         mujoco.mj_forward(m, self.data)
+        self._blas = _limit_openblas(blas_threads)
+
+    def close(self) -> None:
+        """Restore the BLAS thread limits this simulation set (idempotent)."""
+        lim, self._blas = getattr(self, "_blas", None), None
+        if lim is not None:
+            lim.restore_original_limits()
+
+    def __enter__(self) -> "Simulation":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
     @property
     def time(self) -> float:
@@ -127,9 +154,8 @@ class Simulation:
         d = self.data
         if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
             raise SimulationDiverged(f"non-finite MuJoCo state at t = {d.time:.6f} s")
-        bad = [i for i in range(len(d.warning)) if d.warning[i].number > 0]
-        if bad:
-            names = [mujoco.mjtWarning(i).name for i in bad]
+        if d.warning.number.any():
+            names = [mujoco.mjtWarning(i).name for i, k in enumerate(d.warning.number) if k > 0]
             raise SimulationDiverged(f"MuJoCo warnings at t = {d.time:.6f} s: {names}")
 
     def sensor(self, name: str) -> np.ndarray:
@@ -144,6 +170,17 @@ class Simulation:
             s = SurfaceState(self.phantom_to_world(s.vertices), s.triangles, s.normals @ R.T, s.pressure,
                              self.phantom_to_world(s.reference))
         return s
+
+
+def _limit_openblas(threads: int | None):
+    """threadpoolctl limit on the loaded OpenBLAS libraries (None: no limit, returns None)."""
+    if threads is None:
+        return None
+    import scipy.linalg.cython_lapack  # noqa: F401  (numba's LAPACK: load its OpenBLAS first)
+    from threadpoolctl import ThreadpoolController
+
+    ctl = ThreadpoolController().select(internal_api="openblas")
+    return ctl.limit(limits=threads) if ctl.lib_controllers else None
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:

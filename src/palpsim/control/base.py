@@ -32,7 +32,7 @@ import mujoco
 import numpy as np
 
 from ..errors import ConfigError, check_range
-from ..robots.arm import ArmKinematics
+from ..robots.arm import ArmKinematics, IKError
 from ..sensors.ft import FTSample, FTSensor, mujoco_to_ati
 
 __all__ = [
@@ -268,8 +268,6 @@ class _Servo:
 
     def command(self, position: np.ndarray, rotation: np.ndarray) -> tuple[bool, str]:
         """IK for the setpoint; False with the reason if it breaks a joint limit."""
-        from ..robots.arm import IKError
-
         try:
             q = self.kin.ik(position, rotation, self.q, max_iter=50).q
         except IKError as exc:
@@ -368,16 +366,26 @@ def run_controller(
     cmd_t, cmd_target = [], []
     ctrl_state: list[dict[str, float]] = []
 
+    last_rot = [np.eye(3)]  # TCP rotation of the last sense() (one FK per step)
+
+    # sensordata slices of each F/T site (a name lookup per step costs more than the read)
+    ft_adr = {}
+    for n in ft_sensors:
+        fs, ts = m.sensor(mounts[n].force_sensor), m.sensor(mounts[n].torque_sensor)
+        ft_adr[n] = (int(fs.adr[0]), int(ts.adr[0]))
+
     def sense() -> tuple[np.ndarray, float]:
+        sd = d.sensordata
         for n, s in ft_sensors.items():
-            mt = mounts[n]
-            F, T = mujoco_to_ati(d.sensor(mt.force_sensor).data, d.sensor(mt.torque_sensor).data)
+            fa, ta = ft_adr[n]
+            F, T = mujoco_to_ati(sd[fa:fa + 3], sd[ta:ta + 3])
             for smp in s.sample(sim.time, np.concatenate([F, T])):
                 lg = ft_log[n]
                 lg["time"].append(smp.t)
                 lg["force"].append(smp.force)
                 lg["torque"].append(smp.torque)
-        p, _ = arm_kin.fk(servo.measured())
+        p, rot = arm_kin.fk(servo.measured())
+        last_rot[0] = rot
         pose_t.append(sim.time)
         pose_tcp.append(p)
         pose_sp.append(setpoint.copy())
@@ -448,7 +456,7 @@ def run_controller(
             if sim.time >= next_tick - tol:
                 next_tick += period
                 ft_now = {n: s.latest for n, s in ft_sensors.items()}
-                obs = Observation(sim.time, ft_now, p, arm_kin.fk(servo.measured())[1], setpoint.copy(),
+                obs = Observation(sim.time, ft_now, p, last_rot[0], setpoint.copy(),
                                   contact_z, ind, fn)
                 cmd = controller.tick(obs)
                 if cmd.position is not None and cmd.delta is not None:

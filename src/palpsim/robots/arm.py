@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 import pinocchio as pin
+from scipy.linalg.lapack import dgesv as _dgesv
 
 from ..errors import ConfigError, check_positive
 
@@ -47,6 +48,13 @@ def default_arm_path() -> pathlib.Path:
 
 class IKError(ConfigError):
     """An IK target cannot be reached; ``allowed`` says why (reach, limits, singularity)."""
+
+
+def _det3(r: np.ndarray) -> float:
+    """Determinant of a 3 x 3 matrix (np.linalg.det costs ~10 us for one)."""
+    return float(r[0, 0] * (r[1, 1] * r[2, 2] - r[1, 2] * r[2, 1])
+                 - r[0, 1] * (r[1, 0] * r[2, 2] - r[1, 2] * r[2, 0])
+                 + r[0, 2] * (r[1, 0] * r[2, 1] - r[1, 1] * r[2, 0]))
 
 
 @dataclass(frozen=True)
@@ -111,6 +119,7 @@ class ArmKinematics:
         tcp_p = np.zeros(3) if tcp_position is None else np.asarray(tcp_position, float)
         tcp_r = np.eye(3) if tcp_rotation is None else np.asarray(tcp_rotation, float)
         self.tcp = pin.SE3(tcp_r, tcp_p)
+        self._tcp_inv_action = self.tcp.inverse().toActionMatrix()
         # wrist centre (joint_5 origin) in the tool0 frame: constant, j6 passes through it.
         q0 = pin.neutral(self.model)
         pin.framesForwardKinematics(self.model, self.data, q0)
@@ -198,7 +207,7 @@ class ArmKinematics:
         rotation = np.asarray(rotation, float)
         if position.shape != (3,) or rotation.shape != (3, 3) or not np.all(np.isfinite(position)):
             raise ConfigError("ik.target", (position, rotation), "position (3,) [m] and rotation (3, 3)")
-        if abs(np.linalg.det(rotation) - 1.0) > 1e-6:
+        if abs(_det3(rotation) - 1.0) > 1e-6:
             raise ConfigError("ik.target.rotation", rotation, "a proper rotation matrix (det = 1)")
         self.check_reach(position, rotation)
         target = pin.SE3(rotation, position)
@@ -210,24 +219,30 @@ class ArmKinematics:
             cur = self._oMtcp(q)
             err_se3 = cur.actInv(target)
             err = pin.log6(err_se3).vector
-            perr = float(np.linalg.norm(target.translation - cur.translation))
-            rerr = float(np.linalg.norm(err[3:]))
+            dp = target.translation - cur.translation
+            perr = math.sqrt(float(dp @ dp))
+            rerr = math.sqrt(float(err[3:] @ err[3:]))
             if perr < pos_tol and rerr < rot_tol:
                 return IKResult(q.copy(), perr, rerr, it)
             pin.computeJointJacobians(self.model, self.data, q)
             j_local = pin.getFrameJacobian(self.model, self.data, self.tool0, pin.ReferenceFrame.LOCAL)
-            j_tcp = self.tcp.inverse().toActionMatrix() @ j_local
+            j_tcp = self._tcp_inv_action @ j_local
             j = -pin.Jlog6(err_se3.inverse()) @ j_tcp
             # the singular values are only needed when convergence is slow (near a
             # singularity, where extra damping helps) and for the error message
             if it >= 3:
                 sigma_min = float(np.linalg.svd(j, compute_uv=False)[-1])
             lam = damp + (1e-3 if sigma_min < 1e-2 else 0.0)
-            dq = -j.T @ np.linalg.solve(j @ j.T + lam * np.eye(6), err)
-            step = min(1.0, 0.5 / max(np.max(np.abs(dq)), 1e-12))
+            a = j @ j.T
+            a.flat[::7] += lam  # the diagonal
+            _, _, sol, info = _dgesv(a, err)  # LAPACK directly: np.linalg.solve's checks cost 4x the solve
+            if info != 0:
+                raise IKError("ik.target", _t(position), f"a non-singular configuration (LAPACK dgesv info {info})")
+            dq = -j.T @ sol
+            step = min(1.0, 0.5 / max(float(np.abs(dq).max()), 1e-12))
             q_new = q + step * dq
-            clamped = bool(np.any(q_new < self.lower) or np.any(q_new > self.upper))
-            q = np.clip(q_new, self.lower, self.upper)
+            q = np.minimum(np.maximum(q_new, self.lower), self.upper)
+            clamped = not np.array_equal(q, q_new)
         if clamped:
             names = [n for n, v, lo, hi in zip(self.joint_names, q, self.lower, self.upper)
                      if v <= lo + 1e-9 or v >= hi - 1e-9]

@@ -460,6 +460,7 @@ class FTSensor:
         if tool_transform is not None and not isinstance(tool_transform, ToolTransform):
             raise ConfigError("ft.tool_transform", tool_transform, "a ToolTransform or None")
         self.tool_transform = tool_transform or ToolTransform()
+        self._tool_identity = self.tool_transform.is_identity
         b = np.zeros(6) if bias is None else np.asarray(bias, dtype=float)
         if b.shape != (6,) or not np.all(np.isfinite(b)):
             raise ConfigError("ft.bias", bias, "6 finite values [N, N·m]")
@@ -479,7 +480,9 @@ class FTSensor:
         self._t_last: float = -np.inf
         self.tare_offset = np.zeros(6)
         self._raw_hist: deque[NDArray[np.float64]] = deque(maxlen=1024)
-        self._out_hist: deque[NDArray[np.float64]] = deque(maxlen=self.filter_span or 1)
+        # moving-average window: a ring of the last filter_span outputs
+        self._ring = np.zeros((self.filter_span or 1, 6))
+        self._ring_n = 0
         self.n_saturated = 0
         self.latest: FTSample | None = None
 
@@ -525,18 +528,31 @@ class FTSensor:
         if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) or not 1 <= n_samples <= avail:
             raise ConfigError("ft.tare.n_samples", n_samples, f"an integer in [1, {avail}] (samples so far)")
         self.tare_offset = np.mean(list(self._raw_hist)[-n_samples:], axis=0)
-        self._out_hist.clear()
+        self._ring_n = 0
         return self.tare_offset.copy()
 
     def _emit(self, k: int, tk: float, w_true: NDArray[np.float64]) -> FTSample:
-        raw, sat = measure(self.calibration, w_true, self.rng, self.noise_sigma, self.bias)
+        # measure() inlined (same draws, same arithmetic): this runs every physics step
+        cal = self.calibration
+        raw = w_true + self.bias + self.noise_sigma * self.rng.standard_normal(6)
+        lim = cal.range
+        sat = np.abs(raw) > lim
+        raw = cal.resolution * np.round(np.minimum(np.maximum(raw, -lim), lim) / cal.resolution)
         self._raw_hist.append(raw)
         y = raw - self.tare_offset
-        f, tq = (y[:3], y[3:]) if self.tool_transform.is_identity else self.tool_transform.apply(y[:3], y[3:])
-        y = np.concatenate([f, tq])
+        if not self._tool_identity:
+            f, tq = self.tool_transform.apply(y[:3], y[3:])
+            y = np.concatenate([f, tq])
         if self.filter_span is not None:
-            self._out_hist.append(y)
-            y = np.mean(self._out_hist, axis=0)
+            # running window sum, re-summed exactly once per window wrap (bounded round-off)
+            span = self.filter_span
+            slot = self._ring_n % span
+            if slot == 0:
+                self._ring_sum = self._ring.sum(axis=0) if self._ring_n else np.zeros(6)
+            self._ring_sum += y - self._ring[slot] if self._ring_n >= span else y
+            self._ring[slot] = y
+            self._ring_n += 1
+            y = self._ring_sum / min(self._ring_n, span)
         self.n_saturated += int(sat.any())
         s = FTSample(t=tk, k=k, force=y[:3].copy(), torque=y[3:].copy(), saturated=sat)
         self.latest = s

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["contact_step"]
+__all__ = ["contact_step", "wrench"]
 
 INF = np.inf
 
@@ -79,6 +79,62 @@ def _disp(Ce, u0, f, u):
 
 
 @njit(cache=True)
+def _disp_z(Ce, u0, f, u):
+    """Only the vertical column of :func:`_disp` (all the gap test needs): a third of the work."""
+    n = f.shape[0]
+    for i in range(n):
+        u[i, 2] = u0[3 * i + 2]
+    for j in range(n):
+        f0 = f[j, 0]
+        f1 = f[j, 1]
+        f2 = f[j, 2]
+        if f0 == 0.0 and f1 == 0.0 and f2 == 0.0:
+            continue
+        c0 = 3 * j
+        for i in range(n):
+            r = 3 * i + 2
+            u[i, 2] += Ce[c0, r] * f0 + Ce[c0 + 1, r] * f1 + Ce[c0 + 2, r] * f2
+
+
+@njit(cache=True)
+def _lateral(Ce, u0, f, i):
+    """(u_x, u_y) of node i for the forces f (Ce symmetric: rows 3i, 3i+1)."""
+    n = f.shape[0]
+    a = u0[3 * i]
+    b = u0[3 * i + 1]
+    for j in range(n):
+        for k in range(3):
+            fk = f[j, k]
+            if fk != 0.0:
+                a += Ce[3 * i, 3 * j + k] * fk
+                b += Ce[3 * i + 1, 3 * j + k] * fk
+    return a, b
+
+
+@njit(cache=True)
+def _spd_solve(M, r):
+    """Solve M z = r for a symmetric positive definite M (Cholesky; half the cost of LU).
+
+    The stick systems of :func:`_tresca` are principal blocks of the tangential compliance,
+    which is SPD (the condensed FE compliance is)."""
+    L = np.linalg.cholesky(M)
+    m = r.shape[0]
+    y = np.empty(m)
+    for i in range(m):
+        acc = r[i]
+        for k in range(i):
+            acc -= L[i, k] * y[k]
+        y[i] = acc / L[i, i]
+    z = np.empty(m)
+    for i in range(m - 1, -1, -1):
+        acc = y[i]
+        for k in range(i + 1, m):
+            acc -= L[k, i] * z[k]
+        z[i] = acc / L[i, i]
+    return z
+
+
+@njit(cache=True)
 def _tresca(Ce, b, lim, t, active):
     """Tangential forces for fixed normal forces (Tresca discs |t_i| <= lim_i).
 
@@ -109,20 +165,24 @@ def _tresca(Ce, b, lim, t, active):
                 k += 1
         M = np.empty((2 * ns, 2 * ns))
         r = np.empty(2 * ns)
+        # displacement of the sliding nodes' (known) forces, by rows of the symmetric Ce
+        vs = np.zeros(3 * n)
+        for j in range(n):
+            if slide[j]:
+                t0 = t[j, 0]
+                t1 = t[j, 1]
+                for q in range(3 * n):
+                    vs[q] += Ce[3 * j, q] * t0 + Ce[3 * j + 1, q] * t1
         for a in range(ns):
             i = S[a]
             for c in range(2):
                 row = 3 * i + c
-                acc = b[i, c]
-                for j in range(n):
-                    if slide[j]:
-                        acc -= Ce[row, 3 * j] * t[j, 0] + Ce[row, 3 * j + 1] * t[j, 1]
-                r[2 * a + c] = acc
+                r[2 * a + c] = b[i, c] - vs[row]
                 for bb in range(ns):
                     j = S[bb]
                     M[2 * a + c, 2 * bb] = Ce[row, 3 * j]
                     M[2 * a + c, 2 * bb + 1] = Ce[row, 3 * j + 1]
-        z = np.linalg.solve(M, r)
+        z = _spd_solve(M, r)
         solves += 1
         over = False
         for a in range(ns):
@@ -159,15 +219,16 @@ def contact_step(kind, radius, half, p, Rm, X, Ce, u0, active, xi, f, mu, tol, m
     released = np.zeros(n, dtype=np.bool_)
     slide = np.zeros(n, dtype=np.bool_)
     tau = np.zeros((n, 2))
+    fd = np.empty((n, 3))
     for i in range(n):
         if not active[i]:
             f[i, 0] = 0.0
             f[i, 1] = 0.0
             f[i, 2] = 0.0
-    _disp(Ce, u0, f, u)
+    _disp_z(Ce, u0, f, u)
+    fd[:, :] = f  # the forces the current u belongs to
     for i in range(n):
-        for c in range(3):
-            x[i, c] = X[i, c] + u[i, c]
+        x[i, 2] = X[i, 2] + u[i, 2]
     _gap(kind, radius, half, p, Rm, X, x, phi, cpz)
     passes = 0
     rounds = 0
@@ -197,8 +258,9 @@ def contact_step(kind, radius, half, p, Rm, X, Ce, u0, active, xi, f, mu, tol, m
                     f[i, 0] = 0.0
                     f[i, 1] = 0.0
                     # attachment point on the probe, probe frame: (x, y, h) - p rotated
-                    c0 = x[i, 0] - p[0]
-                    c1 = x[i, 1] - p[1]
+                    ux, uy = _lateral(Ce, u0, fd, i)
+                    c0 = X[i, 0] + ux - p[0]
+                    c1 = X[i, 1] + uy - p[1]
                     c2 = cpz[i] - p[2]
                     for k in range(3):
                         xi[i, k] = c0 * Rm[0, k] + c1 * Rm[1, k] + c2 * Rm[2, k]
@@ -248,10 +310,10 @@ def contact_step(kind, radius, half, p, Rm, X, Ce, u0, active, xi, f, mu, tol, m
                     lim = mu * max(lam[a], 0.0)
                     f[i, 0] = lim * tau[i, 0]
                     f[i, 1] = lim * tau[i, 1]
-            _disp(Ce, u0, f, u)
+            _disp_z(Ce, u0, f, u)
+            fd[:, :] = f  # the forces the current u belongs to
             for i in range(n):
-                for c in range(3):
-                    x[i, c] = X[i, c] + u[i, c]
+                x[i, 2] = X[i, 2] + u[i, 2]
             _gap(kind, radius, half, p, Rm, X, x, phi, cpz)
             any_rel = False
             for a in range(na):
@@ -285,6 +347,13 @@ def contact_step(kind, radius, half, p, Rm, X, Ce, u0, active, xi, f, mu, tol, m
         b = np.empty((n, 2))
         t = np.empty((n, 2))
         limmax = 0.0
+        # displacement of the normal forces, by rows of the symmetric Ce (contiguous)
+        vn = np.zeros(3 * n)
+        for j in range(n):
+            fz = f[j, 2]
+            if fz != 0.0:
+                for q in range(3 * n):
+                    vn[q] += Ce[3 * j + 2, q] * fz
         for i in range(n):
             if active[i]:
                 lim[i] = mu * max(-f[i, 2], 0.0)
@@ -292,10 +361,7 @@ def contact_step(kind, radius, half, p, Rm, X, Ce, u0, active, xi, f, mu, tol, m
             # stick target minus the normal forces' contribution
             for c in range(2):
                 tg = p[c] + Rm[c, 0] * xi[i, 0] + Rm[c, 1] * xi[i, 1] + Rm[c, 2] * xi[i, 2] - X[i, c] - u0[3 * i + c]
-                r = 3 * i + c
-                for j in range(n):
-                    tg -= Ce[r, 3 * j + 2] * f[j, 2]
-                b[i, c] = tg
+                b[i, c] = tg - vn[3 * i + c]
             t[i, 0] = f[i, 0]
             t[i, 1] = f[i, 1]
         rounds += _tresca(Ce, b, lim, t, active)
@@ -306,15 +372,19 @@ def contact_step(kind, radius, half, p, Rm, X, Ce, u0, active, xi, f, mu, tol, m
             fmax = max(fmax, abs(f[i, 2]))
             f[i, 0] = t[i, 0]
             f[i, 1] = t[i, 1]
-        _disp(Ce, u0, f, u)
+        _disp_z(Ce, u0, f, u)
+        fd[:, :] = f  # the forces the current u belongs to
         for i in range(n):
-            for c in range(3):
-                x[i, c] = X[i, c] + u[i, c]
+            x[i, 2] = X[i, 2] + u[i, 2]
         _gap(kind, radius, half, p, Rm, X, x, phi, cpz)
         if dz <= force_tol * fmax or outer + 1 >= friction_passes:
             final = True
     if not converged:
         return 1, passes, 0.0, rounds, u, phi
+    _disp(Ce, u0, f, u)  # the full field, once (the passes above needed only u_z)
+    for i in range(n):
+        for c in range(3):
+            x[i, c] = X[i, c] + u[i, c]
     res = 0.0
     for i in range(n):
         if active[i]:
@@ -334,3 +404,34 @@ def contact_step(kind, radius, half, p, Rm, X, Ce, u0, active, xi, f, mu, tol, m
                         xi[i, k] = c0 * Rm[0, k] + c1 * Rm[1, k] + c2 * Rm[2, k]
     status = 2 if res > max_pen else 0
     return status, passes, res, rounds, u, phi
+
+
+@njit(cache=True)
+def wrench(X, u, f, p, Rb):
+    """Probe force and torque about p of the nodal forces -f at X + u, and the base
+    wrench Rb f (Rb: the (6, 3n) base-reaction operator columns of these nodes)."""
+    n = X.shape[0]
+    F = np.zeros(3)
+    T = np.zeros(3)
+    for i in range(n):
+        f0 = f[i, 0]
+        f1 = f[i, 1]
+        f2 = f[i, 2]
+        if f0 == 0.0 and f1 == 0.0 and f2 == 0.0:
+            continue
+        r0 = X[i, 0] + u[i, 0] - p[0]
+        r1 = X[i, 1] + u[i, 1] - p[1]
+        r2 = X[i, 2] + u[i, 2] - p[2]
+        F[0] -= f0
+        F[1] -= f1
+        F[2] -= f2
+        T[0] -= r1 * f2 - r2 * f1
+        T[1] -= r2 * f0 - r0 * f2
+        T[2] -= r0 * f1 - r1 * f0
+    base = np.zeros(Rb.shape[0])
+    for k in range(Rb.shape[0]):
+        acc = 0.0
+        for i in range(n):
+            acc += Rb[k, 3 * i] * f[i, 0] + Rb[k, 3 * i + 1] * f[i, 1] + Rb[k, 3 * i + 2] * f[i, 2]
+        base[k] = acc
+    return F, T, base

@@ -148,6 +148,9 @@ class Phantom:
         self._version = getattr(self, "_version", 0) + 1  # state counter for output caches
         self._touched = np.zeros(nc, dtype=bool)  # nodes carrying viscoelastic memory
         self._blocks: dict = {}
+        self._cw_key = self._cw_alpha = self._cw = None
+        self._kernel = getattr(self, "_kernel", None)
+        self._mem_key = None
         self._work = None
         self._work_idx = np.zeros(0, dtype=np.int64)
         self.time = 0.0
@@ -163,14 +166,11 @@ class Phantom:
             raise SimulationDiverged(f"non-finite probe pose at t = {self.time:.6f} s: {p}")
         alpha, b = self._visco_terms(dt)
         widx = self._working_set(p, Rm)
-        wd = (3 * widx[:, None] + np.arange(3)).ravel()
-        Cw = self._block(widx, None, 1.0 / alpha)
-        u0w = np.zeros(len(wd))
-        if b is not None:
-            sidx = np.nonzero(self._touched)[0]
-            if len(sidx):
-                sd = (3 * sidx[:, None] + np.arange(3)).ravel()
-                u0w = -(self._block(widx, sidx, 1.0 / alpha) @ b[sd])
+        if self._cw_key is not widx or self._cw_alpha != alpha:
+            self._cw = self._block(widx, None, 1.0 / alpha)
+            self._cw_key, self._cw_alpha = widx, alpha
+        Cw = self._cw
+        u0w = self._memory_displacement(widx, b, alpha) if b is not None else np.zeros(3 * len(widx))
         f, it, res = self._solve(p, Rm, widx, Cw, u0w)
         self._touched |= self.active
         # viscoelastic memory update
@@ -186,6 +186,28 @@ class Phantom:
         self._pose = (p, Rm)
         self.last = self._result(p, Rm, it, res)
         return self.last
+
+    def _memory_displacement(self, widx: np.ndarray, b: np.ndarray, alpha: float) -> np.ndarray:
+        """Working-set displacement of the viscoelastic memory forces b [m]: -C[w, s] b[s] / alpha.
+
+        b is non-zero only on touched nodes s; the block C[w, s] is kept with the working
+        set and only the columns of newly touched nodes are added (the touched set only
+        grows), instead of re-extracting it whenever the set changes."""
+        if self._mem_key is not widx:
+            self._mem_key = widx
+            self._mem_known = np.zeros(self.nc, dtype=bool)
+            self._mem_cols = np.zeros(0, dtype=np.int64)
+            self._mem_blk = np.zeros((3 * len(widx), 0))
+        new = np.nonzero(self._touched & ~self._mem_known)[0]
+        if len(new):
+            wd = (3 * widx[:, None] + np.arange(3)).ravel()
+            cd = (3 * new[:, None] + np.arange(3)).ravel()
+            self._mem_blk = np.ascontiguousarray(np.hstack([self._mem_blk, self.fe.C.take(wd, axis=0).take(cd, axis=1)]))
+            self._mem_cols = np.concatenate([self._mem_cols, cd])
+            self._mem_known[new] = True
+        if not len(self._mem_cols):
+            return np.zeros(3 * len(widx))
+        return self._mem_blk @ b[self._mem_cols] * (-1.0 / alpha)
 
     def _visco_constants(self, dt: float):
         """(alpha, e_k, gamma_k) of the recursive Prony convolution for step dt (cached)."""
@@ -261,8 +283,11 @@ class Phantom:
     def _solve(self, p, Rm, widx, Ce, u0w):
         if self.options.engine == "numpy":
             return self._solve_numpy(p, Rm, widx, Ce, u0w)
-        from ._kernel import contact_step
+        if self._kernel is None:
+            from . import _kernel  # numba: imported on first use, then kept (an import statement per step costs ~60 us)
 
+            self._kernel = _kernel
+        contact_step = self._kernel.contact_step
         opt = self.options
         if getattr(self, "_X_key", None) is not widx:
             self._Xw = np.ascontiguousarray(self.X[widx])
@@ -441,17 +466,21 @@ class Phantom:
     def _result(self, p, Rm, it, res) -> ContactResult:
         w = self._widx
         f = self.f[w]
-        x = self.X[w] + self._uw
-        F_probe = -f.sum(axis=0)
-        # torque of the nodal forces -f at x about p (sum of r x F, written out: np.cross
-        # costs more than the rest of this function)
-        r = x - p
-        T_probe = -np.array([
-            r[:, 1] @ f[:, 2] - r[:, 2] @ f[:, 1],
-            r[:, 2] @ f[:, 0] - r[:, 0] @ f[:, 2],
-            r[:, 0] @ f[:, 1] - r[:, 1] @ f[:, 0],
-        ])
-        base = self._R_block(w) @ f.ravel()
+        if self._kernel is not None:
+            # the same sums compiled: probe force, torque of -f at x = X + u about p, base wrench
+            F_probe, T_probe, base = self._kernel.wrench(self._Xw, self._uw, f, p, self._R_block(w))
+        else:
+            x = self.X[w] + self._uw
+            F_probe = -f.sum(axis=0)
+            # torque of the nodal forces -f at x about p (sum of r x F, written out: np.cross
+            # costs more than the rest of this function)
+            r = x - p
+            T_probe = -np.array([
+                r[:, 1] @ f[:, 2] - r[:, 2] @ f[:, 1],
+                r[:, 2] @ f[:, 0] - r[:, 0] @ f[:, 2],
+                r[:, 0] @ f[:, 1] - r[:, 1] @ f[:, 0],
+            ])
+            base = self._R_block(w) @ f.ravel()
         depth = max(0.0, -probe_lowest_z(self.probe, p, Rm))
         return ContactResult(F_probe, T_probe, base[:3], base[3:], depth, int(self.active.sum()), it, res)
 
