@@ -24,7 +24,7 @@ def demo(tmp_path_factory):
 def test_demo_exits_ok_and_prints_table(demo):
     out, p = demo
     assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
-    for name in ("demo_otte2016", "demo_konstantinova2017", "demo_closed_loop"):
+    for name in ("demo_otte2016", "demo_konstantinova2017", "demo_closed_loop_training", "demo_closed_loop"):
         assert name in p.stdout
     assert "RMSE OCT vs Nano43" in p.stdout and "total wall time" in p.stdout
 
@@ -41,6 +41,11 @@ def test_demo_dataset_and_reports(demo):
         assert list(rep.glob("*.png")), f"no figures in {rep}"
         with h5py.File(out / name / rows[0]["file"]) as f:
             assert f.attrs["complete"] == 1 and f.attrs["status"] == "ok"
+    # the closed loop's own training campaign (same rig, straight down): data only, no report
+    rows = list(csv.DictReader(open(out / "demo_closed_loop_training" / "index.csv")))
+    assert len(rows) == 6 and all(r["status"] == "ok" for r in rows)
+    camp = (out / "campaigns" / "demo_closed_loop.toml").read_text()
+    assert "demo_closed_loop_training/manifest.json" in camp
 
 
 def test_closed_loop_holds_target_within_safety(demo):
@@ -49,7 +54,10 @@ def test_closed_loop_holds_target_within_safety(demo):
     t = cl["trials"][0]
     assert t["stop_reason"] == "complete"  # never hit the safety force limit
     assert t["max_true_mN"] < 40.0
-    assert 0.0 < t["hold_mean_true_mN"] < 40.0  # pressed and held (the estimate's bias is open work)
+    # pressed and held near the target on the OCT estimate alone: measured 6.6 mN true for 10 mN
+    # with the small demo's 6 training sets (13.1 mN with the full demo's 10); the GRNN's
+    # boundary bias with few training samples is what is left
+    assert 0.3 * t["target_mN"] < t["hold_mean_true_mN"] < 2.0 * t["target_mN"]
     assert 0 < t["rmse_oct_vs_nano43_mN"] < 40.0
     md = (out / "demo_closed_loop" / "report" / "report.md").read_text()
     assert "RMSE OCT vs Nano43" in md

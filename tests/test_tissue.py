@@ -175,3 +175,42 @@ def test_numba_engine_matches_numpy_reference(mu):
         a, b = fast.step(pos), ref.step(pos)
         np.testing.assert_allclose(a.force_on_probe, b.force_on_probe, rtol=1e-6, atol=1e-9)
         assert a.n_active == b.n_active
+
+
+def test_surface_mesh_in_the_scene_follows_the_deformed_surface():
+    from palpsim.minimal_scene import build_minimal_indentation
+    from palpsim.sim import Simulation
+
+    scene = build_minimal_indentation(otte2016_phantom(38.0), probe_radius=R)
+    sim = Simulation(scene, mesh=COARSE)
+    sim.step(2)
+    sim.sync_surface_mesh()
+    v0 = sim.surface_mesh_vertices()
+    np.testing.assert_allclose(v0[:, 2], 0.0, atol=1e-9)  # undeformed: the flat top face
+    zi = scene.model.actuator("probe_z").id
+    for k in range(1, 61):
+        sim.data.ctrl[zi] = -1.0e-3 * k / 60
+        sim.step()
+    sim.step(40)
+    assert sim.sync_surface_mesh() == scene.model.mesh("phantom_surface").id
+    v = sim.surface_mesh_vertices()
+    p, _ = sim.probe_pose()
+    depth = R - p[2]
+    r = np.hypot(v[:, 0] - p[0], v[:, 1] - p[1])
+    # under the sphere the surface follows it (within the coarse display/FE interpolation);
+    # 20 mm away it is nearly flat; the grid moves laterally only by the FE's small in-plane field
+    assert abs(v[r < 0.4e-3, 2].min() + depth) < 0.1e-3
+    assert np.abs(v[r > 20e-3, 2]).max() < 0.05 * depth
+    np.testing.assert_allclose(v[:, :2], v0[:, :2], atol=0.1 * depth)
+    # normals were recomputed: tilted in the contact bowl, +z far away
+    m = scene.model
+    mid = m.mesh("phantom_surface").id
+    nrm = m.mesh_normal[m.mesh_normaladr[mid]: m.mesh_normaladr[mid] + m.mesh_vertnum[mid]]
+    R_mesh = np.zeros(9)
+    import mujoco
+
+    mujoco.mju_quat2Mat(R_mesh, m.mesh_quat[mid])
+    nb = nrm.astype(float) @ R_mesh.reshape(3, 3).T  # phantom frame
+    assert nb[r > 20e-3, 2].min() > 0.99
+    bowl = (r > 1.0e-3) & (r < 1.8e-3)  # inside the ~2 mm contact radius at 1 mm
+    assert bowl.any() and np.hypot(nb[bowl, 0], nb[bowl, 1]).min() > 0.1

@@ -34,11 +34,17 @@ __all__ = ["add_arguments", "run", "SIZES", "write_campaigns"]
 # full: the default (< 10 min on 2 cores).
 SIZES: dict[str, dict] = {
     "small": {"otte_trajectories": ["downwards", "left"], "otte_sets": [0, 1], "n_poses": 10,
-              "palp_duration_s": 1.5, "palp_friction": 0.0, "cl_duration_s": 1.8, "report_repeats": 50},
+              "palp_duration_s": 1.5, "palp_friction": 0.0, "cl_duration_s": 1.8, "report_repeats": 50,
+              "cl_training_sets": [0, 1, 2, 3, 4, 5]},
     "full": {"otte_trajectories": ["downwards", "forward5", "forward10", "forward15", "left", "right"],
              "otte_sets": [0, 1], "n_poses": 10,
-             "palp_duration_s": 6.0, "palp_friction": 0.5, "cl_duration_s": 3.6, "report_repeats": 200},
+             "palp_duration_s": 6.0, "palp_friction": 0.5, "cl_duration_s": 3.6, "report_repeats": 200,
+             "cl_training_sets": list(range(10))},
 }
+# The closed loop's GRNN trains on its own campaign of the same rig and motion: straight-down
+# pose sets (measured with the full demo's 2 downwards sets = 20 samples the GRNN's boundary
+# bias, ~7 mN at zero deformation, made the loop hold 1.9 mN true for a 10 mN target;
+# with 10 sets = 100 samples it held 13.1 mN).
 SEED = 8  # GitHub issue 8
 # A combined-AR trial calls "nodule" when its mean stiffness exceeds the nodule-free site's
 # static-baseline stiffness by this factor (assumed; the paper's classifier needs >= 2
@@ -105,7 +111,7 @@ def _toml(name: str, trial: str, description: str, base: dict, sweep: dict, reco
 
 
 def write_campaigns(out: Path, size: str) -> dict[str, Path]:
-    """The three campaign files of ``size`` in ``out/campaigns``; name -> path."""
+    """The campaign files of ``size`` in ``out/campaigns`` (in run order); name -> path."""
     if size not in SIZES:
         raise ConfigError("--size", size, f"one of {', '.join(SIZES)}")
     z = SIZES[size]
@@ -123,9 +129,15 @@ def write_campaigns(out: Path, size: str) -> dict[str, Path]:
             "seed 001 demo: 3 mm nodule and nodule-free site, static + combined AR, shortened",
             {"duration_s": z["palp_duration_s"], "mesh_size_mm": 1.5, "friction": z["palp_friction"]},
             {"location": ["none", "d3"], "strategy": ["static", "combined"]}, rec),
+        "demo_closed_loop_training": _toml(
+            "demo_closed_loop_training", "otte2016_pose_set",
+            "GRNN training data of the closed loop: seed 000 downwards pose sets on the same rig",
+            {"E_kpa": 38.0, "oct": "fast64", "mesh_size_mm": 1.5, "friction": 0.0, "n_poses": z["n_poses"],
+             "trajectory": "downwards"},
+            {"set_index": z["cl_training_sets"]}, {"ft": True, "ground_truth": True, "features": True}),
         "demo_closed_loop": _toml(
             "demo_closed_loop", "closed_loop_indentation", "hold 10 mN on the OCT/GRNN estimate only",
-            {"training": "../demo_otte2016/manifest.json", "E_kpa": 38.0, "duration_s": z["cl_duration_s"],
+            {"training": "../demo_closed_loop_training/manifest.json", "E_kpa": 38.0, "duration_s": z["cl_duration_s"],
              "mesh_size_mm": 1.5},
             {"target_force_mN": [10.0]}, rec),
     }
@@ -200,7 +212,8 @@ def run(args) -> int:
         if entry["ok"] < entry["trials"]:
             rc = 1
         try:
-            entry["report"] = reports[name](out / name, out / name / "report")
+            if name in reports:
+                entry["report"] = reports[name](out / name, out / name / "report")
         except Exception as exc:  # a report that cannot be made is a demo failure, said in the table
             entry["report_error"] = f"{type(exc).__name__}: {exc}"
             rc = 1
@@ -247,6 +260,9 @@ def format_table(summary: dict) -> str:
     rows.append(("demo_konstantinova2017", f"{k.get('ok', 0)}/{k.get('trials', 0)}", f"{k.get('wall_s', 0):.0f}",
                  f"nodule detection with F/T: sensitivity {_g(k, 'detection', 'sensitivity')} specificity "
                  f"{_g(k, 'detection', 'specificity')}; with OCT force: not run"))
+    tr = c.get("demo_closed_loop_training", {})
+    rows.append(("demo_closed_loop_training", f"{tr.get('ok', 0)}/{tr.get('trials', 0)}", f"{tr.get('wall_s', 0):.0f}",
+                 "closed-loop GRNN training data: downwards pose sets, same rig (no report)"))
     t = (cl.get("report") or {}).get("trials") or [{}]
     rows.append(("demo_closed_loop", f"{cl.get('ok', 0)}/{cl.get('trials', 0)}", f"{cl.get('wall_s', 0):.0f}",
                  f"target {_g(t[0], 'target_mN', fmt='{:.1f}')} mN, hold FE {_g(t[0], 'hold_mean_true_mN')} mN, "

@@ -13,6 +13,7 @@ import mujoco
 import numpy as np
 
 from .scene import FTMount, Scene, register_scene
+from .scenes._common import add_surface_mesh
 from .tissue.spec import PhantomSpec, otte2016_phantom
 from .tissue.types import SphereProbe
 
@@ -67,6 +68,7 @@ def build_minimal_indentation(phantom: PhantomSpec | None = None, probe_radius: 
             type=mujoco.mjtGeom.mjGEOM_BOX, size=[ph.size_x / 2, ph.size_y / 2, H / 2], pos=[0, 0, -H / 2],
             density=rho, rgba=[0.95, 0.85, 0.6, 0.5], contype=0, conaffinity=0, group=1,
         )
+    add_surface_mesh(spec, phantom_body, ph)
     top_z = NANO43_HEIGHT + PLATE_THICKNESS + H
     carriage = world.add_body(name="probe", pos=[0, 0, top_z + probe_radius], gravcomp=1.0)
     for axis, name in ((0, "x"), (1, "y"), (2, "z")):

@@ -25,6 +25,9 @@ def add_arguments(parser: argparse.ArgumentParser, command: str) -> None:
         parser.add_argument("--json", action="store_true", help="print JSON")
     elif command == "view":
         parser.add_argument("name", help="scene to open")
+        parser.add_argument("--simulate", action="store_true",
+                            help="step the coupled simulation (FE phantom, `scene check` commands) and show "
+                                 "the deformed phantom surface mesh, updated per frame")
     elif command == "list":
         parser.add_argument("--json", action="store_true", help="print JSON")
 
@@ -108,6 +111,8 @@ def run(args: argparse.Namespace) -> int:
             return 1
         import mujoco.viewer
 
+        if getattr(args, "simulate", False):
+            return _view_simulated(scene)
         d = mujoco.MjData(scene.model)
         key = scene.extras.get("home_key")
         if key is not None:
@@ -116,3 +121,33 @@ def run(args: argparse.Namespace) -> int:
         return 0
     print(f"palpsim scene: unknown command {cmd!r}", file=sys.stderr)
     return 2
+
+
+def _view_simulated(scene: Scene, frame_s: float = 1 / 30) -> int:
+    """Passive viewer over a :class:`palpsim.sim.Simulation`: physics in real time, the
+    ``phantom_surface`` mesh re-synced and uploaded once per displayed frame."""
+    import mujoco.viewer
+
+    from .sim import Simulation
+
+    sim = Simulation(scene)
+    key = scene.extras.get("home_key")
+    if key is not None:
+        mujoco.mj_resetDataKeyframe(sim.model, sim.data, sim.model.key(key).id)
+        mujoco.mj_forward(sim.model, sim.data)
+    with mujoco.viewer.launch_passive(sim.model, sim.data) as handle:
+        t_wall, t_frame = time.perf_counter(), 0.0
+        while handle.is_running():
+            sim.data.ctrl[:] = exercise_ctrl(scene, sim.time)
+            sim.step()
+            if sim.time - t_frame >= frame_s:
+                t_frame = sim.time
+                mid = sim.sync_surface_mesh()
+                if mid is not None:
+                    handle.update_mesh(mid)
+                handle.sync()
+                lag = sim.time - (time.perf_counter() - t_wall)
+                if lag > 0:
+                    time.sleep(lag)
+    sim.close()
+    return 0

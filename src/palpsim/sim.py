@@ -72,6 +72,7 @@ class Simulation:
         self.last: ContactResult | None = None
         mujoco.mj_forward(m, self.data)
         self._blas = _limit_openblas(blas_threads)
+        self._surf = None  # (mesh id, reference vertices, R, pos) of the display mesh, on first sync
 
     def close(self) -> None:
         """Restore the BLAS thread limits this simulation set (idempotent)."""
@@ -157,6 +158,55 @@ class Simulation:
         if d.warning.number.any():
             names = [mujoco.mjtWarning(i).name for i, k in enumerate(d.warning.number) if k > 0]
             raise SimulationDiverged(f"MuJoCo warnings at t = {d.time:.6f} s: {names}")
+
+    def sync_surface_mesh(self) -> int | None:
+        """Move the scene's ``phantom_surface`` display mesh onto the deformed surface.
+
+        Writes ``model.mesh_vert`` (and the per-vertex ``mesh_normal``) of that mesh from
+        :meth:`displacement` at its undeformed grid points; call it per rendered frame, not
+        per physics step (a viewer then uploads it: ``handle.update_mesh(id)``). Returns
+        the mesh id, or None when the scene has no such mesh or no phantom.
+        """
+        from .scenes._common import SURFACE_MESH
+
+        m = self.model
+        if self.phantom is None:
+            return None
+        if self._surf is None:
+            mid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_MESH, SURFACE_MESH)
+            if mid < 0:
+                return None
+            a, n = int(m.mesh_vertadr[mid]), int(m.mesh_vertnum[mid])
+            R = np.zeros(9)
+            mujoco.mju_quat2Mat(R, m.mesh_quat[mid])
+            R = R.reshape(3, 3)
+            pos = m.mesh_pos[mid].copy()
+            ref = m.mesh_vert[a:a + n].astype(float) @ R.T + pos  # compiled verts -> phantom frame
+            fa, nf = int(m.mesh_faceadr[mid]), int(m.mesh_facenum[mid])
+            tri = m.mesh_face[fa:fa + nf].astype(np.int64)
+            per_vertex = (int(m.mesh_normalnum[mid]) == n
+                          and np.array_equal(m.mesh_facenormal[fa:fa + nf], m.mesh_face[fa:fa + nf]))
+            self._surf = (mid, a, n, ref, R, pos, tri, per_vertex)
+        mid, a, n, ref, R, pos, tri, per_vertex = self._surf
+        v = ref + self.phantom.displacement(ref)
+        vc = (v - pos) @ R
+        m.mesh_vert[a:a + n] = vc
+        if per_vertex:
+            fn = np.cross(vc[tri[:, 1]] - vc[tri[:, 0]], vc[tri[:, 2]] - vc[tri[:, 0]])
+            vn = np.zeros_like(vc)
+            for k in range(3):
+                np.add.at(vn, tri[:, k], fn)
+            vn /= np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-30)
+            na = int(m.mesh_normaladr[mid])
+            m.mesh_normal[na:na + n] = vn
+        return mid
+
+    def surface_mesh_vertices(self) -> np.ndarray | None:
+        """Current display-mesh vertices in the phantom frame [m] (after :meth:`sync_surface_mesh`)."""
+        if self._surf is None:
+            return None
+        mid, a, n, ref, R, pos, tri, per_vertex = self._surf
+        return self.model.mesh_vert[a:a + n].astype(float) @ R.T + pos
 
     def sensor(self, name: str) -> np.ndarray:
         """Raw MuJoCo sensor reading by name (copy)."""

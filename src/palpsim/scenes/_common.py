@@ -11,7 +11,10 @@ from ..scene import FTMount
 from ..tissue.spec import PhantomSpec
 from ._paths import model_path
 
-__all__ = ["load_part", "attach_at_site", "add_world", "add_phantom", "add_ati", "set_gravcomp", "quat_from_matrix"]
+__all__ = ["load_part", "attach_at_site", "add_world", "add_phantom", "add_ati", "set_gravcomp", "quat_from_matrix",
+           "add_surface_mesh", "SURFACE_MESH"]
+
+SURFACE_MESH = "phantom_surface"  # mesh asset and geom showing the deformed top surface
 
 ALUMINIUM_DENSITY = 2700.0  # kg/m^3, handbook value for base plates and stands
 
@@ -85,7 +88,49 @@ def add_phantom(spec: mujoco.MjSpec, mount_site: str, phantom: PhantomSpec,
                           size=[0.5 * n.diameter, 0, 0], pos=list(n.centre), mass=0.0,
                           rgba=[0.8, 0.2, 0.2, 0.8], contype=0, conaffinity=0, group=1)
     body.add_site(name="phantom_frame", size=[0.002, 0, 0])
+    add_surface_mesh(spec, body, phantom)
     return body
+
+
+def surface_grid(phantom: PhantomSpec, max_vertices: int = 4000) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (n, 3) [m] (z = 0: the undeformed top surface, phantom frame) and
+    triangles (m, 3) of a display grid over the phantom's top face: polar rings on a
+    cylinder, a square grid on a box, spacing >= 1 mm chosen so n <= ``max_vertices``."""
+    from scipy.spatial import Delaunay
+
+    if phantom.shape == "cylinder":
+        r = 0.5 * phantom.diameter
+        h = max(1e-3, math.sqrt(math.pi * r * r / max_vertices))
+        pts = [(0.0, 0.0)]
+        for k in range(1, int(math.ceil(r / h)) + 1):
+            rk = min(k * h, r)
+            nk = max(6, int(round(2 * math.pi * rk / h)))
+            a = 2 * math.pi * (np.arange(nk) + 0.5 * (k % 2)) / nk
+            pts += list(zip(rk * np.cos(a), rk * np.sin(a)))
+        xy = np.array(pts)
+    else:
+        sx, sy = phantom.size_x, phantom.size_y
+        h = max(1e-3, math.sqrt(sx * sy / max_vertices))
+        gx = np.linspace(-0.5 * sx, 0.5 * sx, int(math.ceil(sx / h)) + 1)
+        gy = np.linspace(-0.5 * sy, 0.5 * sy, int(math.ceil(sy / h)) + 1)
+        xy = np.stack(np.meshgrid(gx, gy, indexing="ij"), axis=-1).reshape(-1, 2)
+    tri = Delaunay(xy).simplices
+    # counter-clockwise seen from +z: normals point up, out of the tissue
+    a, b, c = xy[tri[:, 0]], xy[tri[:, 1]], xy[tri[:, 2]]
+    cw = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]) < 0
+    tri[cw] = tri[cw][:, [0, 2, 1]]
+    return np.column_stack([xy, np.zeros(len(xy))]), tri.astype(np.int32)
+
+
+def add_surface_mesh(spec: mujoco.MjSpec, body: mujoco.MjsBody, phantom: PhantomSpec) -> None:
+    """A visual-only mesh of the phantom's top surface on ``body`` (its frame at the top
+    centre), group 1, no contacts, no mass; :meth:`palpsim.sim.Simulation.sync_surface_mesh`
+    moves its vertices to the deformed surface for display."""
+    verts, tris = surface_grid(phantom)
+    mesh = spec.add_mesh(name=SURFACE_MESH, uservert=verts.ravel().tolist(), userface=tris.ravel().tolist())
+    mesh.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL  # a flat sheet has no volume
+    body.add_geom(name=SURFACE_MESH, type=mujoco.mjtGeom.mjGEOM_MESH, meshname=SURFACE_MESH, mass=0.0,
+                  rgba=[0.98, 0.78, 0.62, 1.0], contype=0, conaffinity=0, group=1)
 
 
 def set_gravcomp(spec: mujoco.MjSpec, body_names: list[str]) -> None:
