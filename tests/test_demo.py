@@ -55,7 +55,7 @@ def test_closed_loop_holds_target_within_safety(demo):
     assert t["stop_reason"] == "complete"  # never hit the safety force limit
     assert t["max_true_mN"] < 40.0
     # pressed and held near the target on the OCT estimate alone: measured 6.6 mN true for 10 mN
-    # with the small demo's 6 training sets (13.1 mN with the full demo's 10); the GRNN's
+    # with the small demo's 6 training sets (7.9 mN with the full demo's 10); the GRNN's
     # boundary bias with few training samples is what is left
     assert 0.3 * t["target_mN"] < t["hold_mean_true_mN"] < 2.0 * t["target_mN"]
     assert 0 < t["rmse_oct_vs_nano43_mN"] < 40.0

@@ -44,7 +44,7 @@ SIZES: dict[str, dict] = {
 # The closed loop's GRNN trains on its own campaign of the same rig and motion: straight-down
 # pose sets (measured with the full demo's 2 downwards sets = 20 samples the GRNN's boundary
 # bias, ~7 mN at zero deformation, made the loop hold 1.9 mN true for a 10 mN target;
-# with 10 sets = 100 samples it held 13.1 mN).
+# with the full demo's 10 sets = 100 samples it held 7.9 mN, with the small demo's 6 sets 6.6 mN).
 SEED = 8  # GitHub issue 8
 # A combined-AR trial calls "nodule" when its mean stiffness exceeds the nodule-free site's
 # static-baseline stiffness by this factor (assumed; the paper's classifier needs >= 2
