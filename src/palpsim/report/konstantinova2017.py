@@ -124,8 +124,13 @@ def _figures(rows, base, pts, out: Path) -> list[str]:
     import matplotlib.pyplot as plt
 
     names = []
-    fig, axs = plt.subplots(2, 3, figsize=(12, 6), sharex=True)
-    for ax, loc in zip(axs.ravel(), ORDER):
+    locs = [loc for loc in ORDER if any(r["location"] == loc for r in rows)] or list(ORDER)
+    ncol = min(3, len(locs))
+    nrow = int(np.ceil(len(locs) / ncol))
+    fig, axs = plt.subplots(nrow, ncol, figsize=(4 * ncol, 3 * nrow), sharex=True, squeeze=False)
+    for ax in axs.ravel()[len(locs):]:
+        ax.set_visible(False)
+    for ax, loc in zip(axs.ravel(), locs):
         for r in rows:
             if r["location"] == loc and r["strategy"] == "combined" and len(r["E"]):
                 ax.plot(r["t"] - r["t"][0], r["E"] / 1e3, lw=0.8)
@@ -133,7 +138,7 @@ def _figures(rows, base, pts, out: Path) -> list[str]:
             ax.axhline(base[loc] / 1e3, color="r", ls=":", label="indentation")
         ax.set_title(loc)
         ax.set_ylabel("E [kPa]")
-    for ax in axs[-1]:
+    for ax in axs.ravel():
         ax.set_xlabel("time [s]")
     fig.suptitle("Fig 11: AR palpation stiffness (solid) vs indentation baseline (red dotted)")
     fig.tight_layout()
