@@ -32,7 +32,8 @@ def test_demo_exits_ok_and_prints_table(demo):
 def test_demo_dataset_and_reports(demo):
     out, _ = demo
     s = json.loads((out / "summary.json").read_text())
-    for name, n in (("demo_otte2016", 4), ("demo_konstantinova2017", 4), ("demo_closed_loop", 1)):
+    for name, n in (("demo_otte2016", 4), ("demo_konstantinova2017", 4), ("demo_closed_loop", 1),
+                    ("demo_oct_palpation", 6)):
         rows = list(csv.DictReader(open(out / name / "index.csv")))
         assert len(rows) == n and all(r["status"] == "ok" for r in rows), rows
         assert s["campaigns"][name]["ok"] == n
@@ -41,9 +42,10 @@ def test_demo_dataset_and_reports(demo):
         assert list(rep.glob("*.png")), f"no figures in {rep}"
         with h5py.File(out / name / rows[0]["file"]) as f:
             assert f.attrs["complete"] == 1 and f.attrs["status"] == "ok"
-    # the closed loop's own training campaign (same rig, straight down): data only, no report
-    rows = list(csv.DictReader(open(out / "demo_closed_loop_training" / "index.csv")))
-    assert len(rows) == 6 and all(r["status"] == "ok" for r in rows)
+    # the closed loops' own training campaigns (same rigs): data only, no report
+    for name, n in (("demo_closed_loop_training", 6), ("demo_oct_palpation_training", 2)):
+        rows = list(csv.DictReader(open(out / name / "index.csv")))
+        assert len(rows) == n and all(r["status"] == "ok" for r in rows)
     camp = (out / "campaigns" / "demo_closed_loop.toml").read_text()
     assert "demo_closed_loop_training/manifest.json" in camp
 
@@ -84,3 +86,21 @@ def test_demo_refuses_finished_out(demo):
     p = subprocess.run([sys.executable, "-m", "palpsim.cli", "demo", "--size", "small", "--out", str(out)],
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 2 and "--out" in p.stderr
+
+
+def test_oct_driven_palpation_within_safety_and_side_by_side(demo):
+    out, _ = demo
+    s = json.loads((out / "demo_oct_palpation" / "report" / "summary.json").read_text())
+    oct_trials = [t for t in s["trials"] if t["force_source"] == "oct"]
+    assert len(oct_trials) == 3
+    for t in s["trials"]:
+        # ran to the end (duration / static complete), never a safety stop
+        assert t["stop_reason"] in ("duration", "complete"), t
+        # the OCT estimate follows the Nano17 (measured r = 0.98-0.99 in the small demo)
+        assert t["corr_oct_vs_ft"] > 0.9 and 0 < t["rmse_oct_vs_ft"] < 0.2
+    det = s["detection"]
+    for src in ("oct", "ft"):
+        assert det[src]["n_nodule"] == 1 and det[src]["n_free"] == 1
+        assert 0.0 <= det[src]["sensitivity"] <= 1.0 and 0.0 <= det[src]["specificity"] <= 1.0
+    md = (out / "demo_oct_palpation" / "report" / "report.md").read_text()
+    assert "OCT force vs F/T force" in md and "RMSE OCT-Nano17" in md

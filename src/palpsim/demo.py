@@ -35,11 +35,17 @@ __all__ = ["add_arguments", "run", "SIZES", "write_campaigns"]
 SIZES: dict[str, dict] = {
     "small": {"otte_trajectories": ["downwards", "left"], "otte_sets": [0, 1], "n_poses": 10,
               "palp_duration_s": 1.5, "palp_friction": 0.0, "cl_duration_s": 1.8, "report_repeats": 50,
-              "cl_training_sets": [0, 1, 2, 3, 4, 5]},
+              "cl_training_sets": [0, 1, 2, 3, 4, 5], "octp_training_sites": ["none", "d9"],
+              "octp_duration_s": 1.5,
+              "octp_cases": [("none", "static", "oct"), ("none", "static", "ft"), ("none", "combined", "oct"),
+                             ("none", "combined", "ft"), ("d9", "combined", "oct"), ("d9", "combined", "ft")]},
     "full": {"otte_trajectories": ["downwards", "forward5", "forward10", "forward15", "left", "right"],
              "otte_sets": [0, 1], "n_poses": 10,
              "palp_duration_s": 6.0, "palp_friction": 0.5, "cl_duration_s": 3.6, "report_repeats": 200,
-             "cl_training_sets": list(range(10))},
+             "cl_training_sets": list(range(10)), "octp_training_sites": ["none", "d6", "d9", "d12"],
+             "octp_duration_s": 6.0,
+             "octp_cases": [(loc, st, src) for loc, st in (("none", "static"), ("none", "combined"), ("d9", "combined"))
+                            for src in ("oct", "ft")]},
 }
 # The closed loop's GRNN trains on its own campaign of the same rig and motion: straight-down
 # pose sets (measured with the full demo's 2 downwards sets = 20 samples the GRNN's boundary
@@ -73,7 +79,7 @@ def detection(campaign_dir: Path) -> dict:
             "specificity": float(sum(not c for c in neg) / len(neg)) if neg else None,
             "calls": {loc: bool(c) for _, c, loc in calls}, "E_baseline_none": e0,
             "rule": f"combined E_mean > {DETECT_RATIO} x static E at the nodule-free site", "force_source": "Nano17 (F/T)",
-            "oct_force": "not run: the arm rig carries no OCT (closed-loop palpation on OCT force is open work)"}
+            "oct_force": "see demo_oct_palpation (AR palpation on the OCT estimate, same rule)"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -141,6 +147,21 @@ def write_campaigns(out: Path, size: str) -> dict[str, Path]:
              "mesh_size_mm": 1.5},
             {"target_force_mN": [10.0]}, rec),
     }
+    # AR palpation on the OCT force (docs/oct_palpation.md): its own training on the arm rig,
+    # 1.5 mm off the palpation spots, then the same trials driven by the OCT estimate and by
+    # the Nano17 side by side
+    octp = {"mesh_size_mm": 1.5, "contact_radius_mm": 6.0, "friction": 0.5, "viscoelastic": True,
+            "pattern": "oct32"}
+    files["demo_oct_palpation_training"] = _toml(
+        "demo_oct_palpation_training", "arm_oct_training",
+        "arm rig OCT step-down: features C + Nano17 labels for the OCT-driven AR palpation",
+        {**octp, "site_dy_mm": 1.5, "oct_offset_y_mm": 6.0, "oct_top_mm": 0.3},
+        {"location": z["octp_training_sites"]}, {"ft": True, "ground_truth": True, "features": True})
+    cases = [{"location": a, "strategy": b, "force_source": c} for a, b, c in z["octp_cases"]]
+    files["demo_oct_palpation"] = _toml(
+        "demo_oct_palpation", "oct_ar_palpation", "AR palpation on the OCT force estimate vs on the Nano17",
+        {**octp, "training": "../demo_oct_palpation_training/manifest.json", "duration_s": z["octp_duration_s"],
+         "period_ms": 20.0}, {"case": cases}, rec)
     paths = {}
     for name, text in files.items():
         p = d / f"{name}.toml"
@@ -184,6 +205,7 @@ def run(args) -> int:
     from .campaign import load_campaign, read_index, run_campaign
     from .report import closed_loop as rep_cl
     from .report import konstantinova2017 as rep_k
+    from .report import oct_palpation as rep_octp
     from .report import otte2016 as rep_o
     from .viz.rerun import parse_rerun_arg
 
@@ -198,7 +220,8 @@ def run(args) -> int:
     z = SIZES[args.size]
     paths = write_campaigns(out, args.size)
     reports = {"demo_otte2016": lambda d, o: rep_o.write_report(d, o, n_repeats=z["report_repeats"], seed=SEED),
-               "demo_konstantinova2017": rep_k.write_report, "demo_closed_loop": rep_cl.write_report}
+               "demo_konstantinova2017": rep_k.write_report, "demo_closed_loop": rep_cl.write_report,
+               "demo_oct_palpation": rep_octp.write_report}
     summary: dict = {"size": args.size, "out": str(out), "rerun": str(sink), "campaigns": {}}
     rc = 0
     for name, path in paths.items():
@@ -259,7 +282,7 @@ def format_table(summary: dict) -> str:
                  f"C {_g(o, 'report', 'rmse_mN', 'C')} mN, spread {_g(o, 'report', 'best_spread')}"))
     rows.append(("demo_konstantinova2017", f"{k.get('ok', 0)}/{k.get('trials', 0)}", f"{k.get('wall_s', 0):.0f}",
                  f"nodule detection with F/T: sensitivity {_g(k, 'detection', 'sensitivity')} specificity "
-                 f"{_g(k, 'detection', 'specificity')}; with OCT force: not run"))
+                 f"{_g(k, 'detection', 'specificity')} (OCT force: demo_oct_palpation)"))
     tr = c.get("demo_closed_loop_training", {})
     rows.append(("demo_closed_loop_training", f"{tr.get('ok', 0)}/{tr.get('trials', 0)}", f"{tr.get('wall_s', 0):.0f}",
                  "closed-loop GRNN training data: downwards pose sets, same rig (no report)"))
@@ -268,6 +291,16 @@ def format_table(summary: dict) -> str:
                  f"target {_g(t[0], 'target_mN', fmt='{:.1f}')} mN, hold FE {_g(t[0], 'hold_mean_true_mN')} mN, "
                  f"RMSE OCT vs Nano43 {_g(t[0], 'rmse_oct_vs_nano43_mN')} / vs FE {_g(t[0], 'rmse_oct_vs_true_mN')} mN, "
                  f"stop {t[0].get('stop_reason', '-')}"))
+    tr = c.get("demo_oct_palpation_training", {})
+    rows.append(("demo_oct_palpation_training", f"{tr.get('ok', 0)}/{tr.get('trials', 0)}", f"{tr.get('wall_s', 0):.0f}",
+                 "OCT GRNN training data on the arm rig (no report)"))
+    op = c.get("demo_oct_palpation", {})
+    rep = op.get("report") or {}
+    det = rep.get("detection") or {}
+    rows.append(("demo_oct_palpation", f"{op.get('ok', 0)}/{op.get('trials', 0)}", f"{op.get('wall_s', 0):.0f}",
+                 f"AR palpation on OCT force: RMSE OCT vs Nano17 {_g(rep, 'rmse_oct_vs_ft_mean_N', fmt='{:.3f}')} N; "
+                 f"nodule detection OCT sens {_g(det, 'oct', 'sensitivity')} spec {_g(det, 'oct', 'specificity')} | "
+                 f"F/T sens {_g(det, 'ft', 'sensitivity')} spec {_g(det, 'ft', 'specificity')}"))
     for n, e in c.items():
         for tid, reason in (e.get("failed") or {}).items():
             rows.append((n, "FAILED", tid, reason[:120]))

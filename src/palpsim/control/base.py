@@ -24,7 +24,7 @@ increment). :func:`run_controller` does the rest at 1 kHz:
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
@@ -315,6 +315,7 @@ def run_controller(
     config: RunnerConfig | None = None,
     primary_sensor: str | None = None,
     rotation: np.ndarray | None = None,
+    force_source: Callable[[float], float | None] | None = None,
 ) -> RunLog:
     """Approach the site, run ``controller`` for ``duration_s`` [s] after touch, return the log.
 
@@ -330,6 +331,12 @@ def run_controller(
         primary_sensor: the sensor whose normal force the safety limits and
             ``Observation.normal_force`` use (default: the first).
         rotation: TCP orientation (default probe pointing down).
+        force_source: optional other force sensor for the controller: called at each
+            controller tick (after touch) with the simulated time [s]; a float replaces
+            ``Observation.normal_force`` [N] for that tick, None keeps the primary F/T
+            value. Touch detection, the contact-height fit and every safety limit keep
+            using the primary F/T sensor (a real rig keeps its force limit). Default None:
+            the runner behaves exactly as without it.
     """
     from ..scenes.robotic_palpation import PROBE_DOWN
 
@@ -456,8 +463,13 @@ def run_controller(
             if sim.time >= next_tick - tol:
                 next_tick += period
                 ft_now = {n: s.latest for n, s in ft_sensors.items()}
+                fn_obs = fn
+                if force_source is not None:
+                    alt = force_source(sim.time)
+                    if alt is not None:
+                        fn_obs = float(alt)
                 obs = Observation(sim.time, ft_now, p, last_rot[0], setpoint.copy(),
-                                  contact_z, ind, fn)
+                                  contact_z, ind, fn_obs)
                 cmd = controller.tick(obs)
                 if cmd.position is not None and cmd.delta is not None:
                     raise ConfigError("command", cmd, "position or delta, not both")

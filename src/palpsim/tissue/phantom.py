@@ -162,7 +162,7 @@ class Phantom:
         """Advance by ``dt`` [s] with the probe at ``position`` [m] / ``rotation`` (phantom frame)."""
         p = np.asarray(position, dtype=float).reshape(3)
         Rm = np.eye(3) if rotation is None else np.asarray(rotation, dtype=float).reshape(3, 3)
-        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(Rm))):
+        if not math.isfinite(float(p.sum()) + float(Rm.sum())):  # NaN / inf propagate through sums
             raise SimulationDiverged(f"non-finite probe pose at t = {self.time:.6f} s: {p}")
         alpha, b = self._visco_terms(dt)
         widx = self._working_set(p, Rm)
@@ -216,14 +216,15 @@ class Phantom:
             gam = np.array([tau / dt * (1.0 - ek) for (_, tau), ek in zip(self.prony, e)])
             g = np.array([g for g, _ in self.prony])
             self._vc = (1.0 + float(g @ gam), e, gam, g)
+            self._vc_ge, self._vc_ggam = g * e, float(g @ gam)
             self._vc_dt = dt
         return self._vc
 
     def _visco_terms(self, dt: float):
         if not self.prony:
             return 1.0, None
-        alpha, e, gam, g = self._visco_constants(dt)
-        b = (g * e) @ self.h - float(g @ gam) * self.f_el
+        alpha = self._visco_constants(dt)[0]
+        b = self._vc_ge @ self.h - self._vc_ggam * self.f_el
         return alpha, b
 
     def _block(self, rows: np.ndarray, cols: np.ndarray | None, scale: float = 1.0) -> np.ndarray:
@@ -308,7 +309,7 @@ class Phantom:
             raise SimulationDiverged(
                 f"contact did not converge in {opt.max_iterations} passes at t = {self.time:.6f} s"
             )
-        if status == 2 or not np.all(np.isfinite(f)):
+        if status == 2 or not math.isfinite(float(f.sum())):
             raise SimulationDiverged(f"contact residual {res:.3g} m at t = {self.time:.6f} s")
         self._u0w = u0w
         return self._store(widx, active, xi, f, u, rounds), it, res
