@@ -81,6 +81,20 @@ def test_ar_increments_and_loop_period(rig):
     assert 1.6e-3 < np.ptp(tcp[late, 0]) < 2.4e-3  # the 2 mm lateral sinusoid reaches the probe
 
 
+def test_logged_tcp_is_the_forward_kinematics_of_the_current_joints(rig):
+    # the runner reads the TCP from MuJoCo's site pose (kept current by Simulation.step);
+    # it must equal Pinocchio FK of the joint angles at the same instant
+    sim, site, kin = rig
+    rng = np.random.default_rng(5)
+    log = run_controller(sim, PushDown(), 0.05, _ft(rng), kin, site_xy=site, rng=rng)
+    m, d = sim.model, sim.data
+    q = np.array([d.qpos[m.joint(j).qposadr[0]] for j in sim.scene.extras["joints"]])
+    p, r = kin.fk(q)
+    np.testing.assert_allclose(log.poses["tcp"][-1], p, atol=1e-12)
+    pp, rr = sim.probe_pose()  # the contact sees the same, current pose
+    np.testing.assert_allclose(sim.phantom_to_world(pp[None])[0], p, atol=1e-12)
+
+
 def test_config_errors_name_the_field():
     with pytest.raises(ConfigError, match="controller.mode"):
         ARPalpationConfig(mode="spiral")

@@ -7,7 +7,8 @@ Coupling, every physics step (explicit, 1 kHz by default):
    reaction (computed from the FE reaction forces at the bonded base) goes to the
    phantom body's ``xfrc_applied``, so MuJoCo force/torque sensors read it through
    the bodies exactly as on the real rig;
-4. ``mj_step``; non-finite state or MuJoCo warnings raise :class:`SimulationDiverged`.
+4. ``mj_step``, then ``mj_kinematics`` so that poses match the new state; non-finite state
+   or MuJoCo warnings raise :class:`SimulationDiverged`.
 
 Threads: the contact kernel's dense solves are ~100 x 100; multi-threaded OpenBLAS on them
 costs more in thread hand-off than it saves, and on a loaded 2-core machine 1-2 % of the
@@ -19,6 +20,8 @@ factorisation) is not touched.
 """
 
 from __future__ import annotations
+
+import math
 
 import mujoco
 import numpy as np
@@ -133,6 +136,10 @@ class Simulation:
                 self._apply(res)
                 self.last = res
             mujoco.mj_step(m, d)
+            # mj_step leaves the poses (xpos, site_xpos, ...) at the state *before* its
+            # integration; recompute them for the new state, so that the next contact solve
+            # and any reader between steps see the current pose (no one-step lag)
+            mujoco.mj_kinematics(m, d)
             self._check()
         return self.last
 
@@ -153,7 +160,7 @@ class Simulation:
 
     def _check(self) -> None:
         d = self.data
-        if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
+        if not math.isfinite(float(d.qpos.sum()) + float(d.qvel.sum())):  # NaN / inf propagate
             raise SimulationDiverged(f"non-finite MuJoCo state at t = {d.time:.6f} s")
         if d.warning.number.any():
             names = [mujoco.mjtWarning(i).name for i, k in enumerate(d.warning.number) if k > 0]

@@ -366,6 +366,13 @@ def run_controller(
     servo.set_pose(setpoint, R)
     sim.phantom.reset()
     dt = sim.dt
+    # the TCP pose each step: MuJoCo's own forward kinematics of the probe site (the same
+    # MJCF as the Pinocchio model; Simulation.step keeps it current) when it is the TCP,
+    # checked here once; else Pinocchio FK of the measured joints
+    pr_site = m.site(sim.scene.probe_site).id
+    p_fk, r_fk = arm_kin.fk(servo.measured())
+    site_is_tcp = bool(np.abs(d.site_xpos[pr_site] - p_fk).max() < 1e-9
+                       and np.abs(d.site_xmat[pr_site].reshape(3, 3) - r_fk).max() < 1e-9)
 
     ft_log = {n: {"time": [], "force": [], "torque": []} for n in ft_sensors}
     pose_t, pose_tcp, pose_sp = [], [], []
@@ -391,7 +398,10 @@ def run_controller(
                 lg["time"].append(smp.t)
                 lg["force"].append(smp.force)
                 lg["torque"].append(smp.torque)
-        p, rot = arm_kin.fk(servo.measured())
+        if site_is_tcp:
+            p, rot = d.site_xpos[pr_site].copy(), d.site_xmat[pr_site].reshape(3, 3).copy()
+        else:
+            p, rot = arm_kin.fk(servo.measured())
         last_rot[0] = rot
         pose_t.append(sim.time)
         pose_tcp.append(p)

@@ -120,6 +120,7 @@ class ArmKinematics:
         tcp_r = np.eye(3) if tcp_rotation is None else np.asarray(tcp_rotation, float)
         self.tcp = pin.SE3(tcp_r, tcp_p)
         self._tcp_inv_action = self.tcp.inverse().toActionMatrix()
+        self._fk_cache: tuple[bytes, pin.SE3] | None = None  # (q bytes, TCP pose) of ik's last FK
         # wrist centre (joint_5 origin) in the tool0 frame: constant, j6 passes through it.
         q0 = pin.neutral(self.model)
         pin.framesForwardKinematics(self.model, self.data, q0)
@@ -205,7 +206,7 @@ class ArmKinematics:
         """
         position = np.asarray(position, float)
         rotation = np.asarray(rotation, float)
-        if position.shape != (3,) or rotation.shape != (3, 3) or not np.all(np.isfinite(position)):
+        if position.shape != (3,) or rotation.shape != (3, 3) or not math.isfinite(float(position.sum())):
             raise ConfigError("ik.target", (position, rotation), "position (3,) [m] and rotation (3, 3)")
         if abs(_det3(rotation) - 1.0) > 1e-6:
             raise ConfigError("ik.target.rotation", rotation, "a proper rotation matrix (det = 1)")
@@ -216,7 +217,13 @@ class ArmKinematics:
         clamped = False
         sigma_min = np.inf
         for it in range(max_iter):
-            cur = self._oMtcp(q)
+            key = q.tobytes()
+            hit = self._fk_cache
+            if hit is not None and hit[0] == key:
+                cur = hit[1]  # a servo's next call starts where the last one converged
+            else:
+                cur = self._oMtcp(q)
+                self._fk_cache = (key, cur)
             err_se3 = cur.actInv(target)
             err = pin.log6(err_se3).vector
             dp = target.translation - cur.translation

@@ -40,6 +40,8 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass, field
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -499,7 +501,7 @@ class FTSensor:
             most recent one for a controller reading at its own pace.
         """
         w = np.asarray(wrench_sensing_frame, dtype=float)
-        if w.shape != (6,) or not np.all(np.isfinite(w)):
+        if w.shape != (6,) or not math.isfinite(float(w.sum())):
             raise ConfigError("ft.wrench_sensing_frame", wrench_sensing_frame, "6 finite values [N, N·m]")
         t = float(t)
         if not t >= self._t_last:
