@@ -294,12 +294,12 @@ class _Servo:
 
 def _rate_limit(cur: np.ndarray, target: np.ndarray, cfg: RunnerConfig, dt: float) -> np.ndarray:
     step = target - cur
-    lat = np.linalg.norm(step[:2])
+    lat = math.hypot(step[0], step[1])
     lmax = cfg.max_lateral_speed * dt
     if lat > lmax:
         step[:2] *= lmax / lat
     zmax = cfg.max_normal_speed * dt
-    step[2] = float(np.clip(step[2], -zmax, zmax))
+    step[2] = min(max(float(step[2]), -zmax), zmax)
     return cur + step
 
 
@@ -487,7 +487,7 @@ def run_controller(
                     target = np.asarray(cmd.position, float).reshape(3).copy()
                 elif cmd.delta is not None:
                     target = setpoint + np.asarray(cmd.delta, float).reshape(3)
-                if not np.all(np.isfinite(target)):
+                if not math.isfinite(float(target.sum())):
                     raise ConfigError("command.position", target, "finite values [m]")
                 cmd_t.append(sim.time)
                 cmd_target.append(target.copy())

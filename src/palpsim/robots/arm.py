@@ -210,7 +210,8 @@ class ArmKinematics:
             raise ConfigError("ik.target", (position, rotation), "position (3,) [m] and rotation (3, 3)")
         if abs(_det3(rotation) - 1.0) > 1e-6:
             raise ConfigError("ik.target.rotation", rotation, "a proper rotation matrix (det = 1)")
-        self.check_reach(position, rotation)
+        # the reach test (a clear "out of reach" message) runs only when the iteration fails:
+        # a servo calls this every physics step with reachable targets
         target = pin.SE3(rotation, position)
         q = pin.neutral(self.model) if q0 is None else np.clip(np.asarray(q0, float), self.lower, self.upper)
         damp = 1e-6
@@ -244,12 +245,14 @@ class ArmKinematics:
             a.flat[::7] += lam  # the diagonal
             _, _, sol, info = _dgesv(a, err)  # LAPACK directly: np.linalg.solve's checks cost 4x the solve
             if info != 0:
+                self.check_reach(position, rotation)
                 raise IKError("ik.target", _t(position), f"a non-singular configuration (LAPACK dgesv info {info})")
             dq = -j.T @ sol
             step = min(1.0, 0.5 / max(float(np.abs(dq).max()), 1e-12))
             q_new = q + step * dq
             q = np.minimum(np.maximum(q_new, self.lower), self.upper)
             clamped = not np.array_equal(q, q_new)
+        self.check_reach(position, rotation)
         if clamped:
             names = [n for n, v, lo, hi in zip(self.joint_names, q, self.lower, self.upper)
                      if v <= lo + 1e-9 or v >= hi - 1e-9]
