@@ -214,3 +214,36 @@ def test_surface_mesh_in_the_scene_follows_the_deformed_surface():
     assert nb[r > 20e-3, 2].min() > 0.99
     bowl = (r > 1.0e-3) & (r < 1.8e-3)  # inside the ~2 mm contact radius at 1 mm
     assert bowl.any() and np.hypot(nb[bowl, 0], nb[bowl, 1]).min() > 0.1
+
+
+def test_paraboloid_indenter_matches_hertz_dimitriadis():
+    # Hertz's own geometry: the FE must agree with the analytic bonded-layer solution far
+    # more tightly than the sphere does (which falls below it as the depth grows)
+    from palpsim.tissue import ParaboloidProbe
+
+    spec = otte2016_phantom(38.0)
+    par = Phantom(spec, ParaboloidProbe(R), COARSE)
+    sph = Phantom(spec, SphereProbe(R), COARSE)
+    depths = np.array([0.5e-3, 1.0e-3, 2.0e-3])
+    ref = dimitriadis_force(38e3, 0.49, R, depths, 0.020)
+    Fp = np.array([indent(par, d).force_on_probe[2] for d in depths])
+    Fs = np.array([indent(sph, d).force_on_probe[2] for d in depths])
+    assert np.all(np.abs(Fp / ref - 1) < 0.04), Fp / ref
+    assert Fs[-1] / ref[-1] < Fp[-1] / ref[-1] - 0.04  # the sphere's shortfall is geometry
+    # upright only, said before any solve
+    with pytest.raises(ConfigError, match="probe.rotation"):
+        par.step([0, 0, R], np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]]))
+
+
+@pytest.mark.parametrize("engine", ["numba", "numpy"])
+def test_paraboloid_engines_agree(engine):
+    from palpsim.tissue import ParaboloidProbe
+
+    spec = otte2016_phantom(38.0)
+    a = Phantom(spec, ParaboloidProbe(R), COARSE, ContactOptions(friction=0.5, engine=engine))
+    b = Phantom(spec, ParaboloidProbe(R), COARSE, ContactOptions(friction=0.5, engine="numba"))
+    for ph in (a, b):
+        indent(ph, 1.0e-3)
+    for k in range(1, 8):
+        pos = [0.3e-3 * np.sin(0.5 * k), 0.0, R - 1.0e-3]
+        np.testing.assert_allclose(a.step(pos).force_on_probe, b.step(pos).force_on_probe, rtol=1e-6, atol=1e-9)

@@ -12,10 +12,11 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from .errors import ConfigError
 from .scene import FTMount, Scene, register_scene
 from .scenes._common import add_surface_mesh
 from .tissue.spec import PhantomSpec, otte2016_phantom
-from .tissue.types import SphereProbe
+from .tissue.types import ParaboloidProbe, SphereProbe
 
 __all__ = ["build_minimal_indentation"]
 
@@ -30,9 +31,15 @@ SERVO_KV = 400.0  # [N s/m] carriage damping (assumed, ~critical for PROBE_MASS)
 
 
 @register_scene("minimal_indentation")
-def build_minimal_indentation(phantom: PhantomSpec | None = None, probe_radius: float = 0.004) -> Scene:
+def build_minimal_indentation(phantom: PhantomSpec | None = None, probe_radius: float = 0.004,
+                              indenter: str = "sphere") -> Scene:
     """Compose the scene. ``ctrl`` = carriage x, y, z targets [m] of the sphere centre
-    relative to the sphere resting on the surface (z = -d indents by d)."""
+    relative to the sphere resting on the surface (z = -d indents by d).
+
+    ``indenter``: "sphere" (the rigid sphere, default) or "paraboloid" (its second-order
+    profile, Hertz's geometry: a verification shape; the MuJoCo visual stays a sphere)."""
+    if indenter not in ("sphere", "paraboloid"):
+        raise ConfigError("indenter", indenter, "'sphere' or 'paraboloid'")
     ph = phantom or otte2016_phantom(38.0)
     H = ph.thickness
     spec = mujoco.MjSpec()
@@ -91,7 +98,7 @@ def build_minimal_indentation(phantom: PhantomSpec | None = None, probe_radius: 
     model = spec.compile()
     return Scene(
         name="minimal_indentation", spec=spec, model=model, phantom=ph, phantom_body="phantom",
-        probe_body="probe", probe_site="probe_centre", probe=SphereProbe(probe_radius),
+        probe_body="probe", probe_site="probe_centre", probe=SphereProbe(probe_radius) if indenter == "sphere" else ParaboloidProbe(probe_radius),
         ft_sensors={"nano43": FTMount("nano43", "nano43_force", "nano43_torque", "nano43_sensing")},
         sites_of_interest=[(0.0, 0.0)],
         extras={"actuators": ["probe_x", "probe_y", "probe_z"], "top_z": top_z},

@@ -33,6 +33,8 @@ def add_arguments(parser: argparse.ArgumentParser, command: str = "hertz") -> No
     parser.add_argument("--depths-mm", type=str, default=",".join(map(str, DEFAULT_DEPTHS_MM)), help="comma-separated depths [mm]")
     parser.add_argument("--mesh-size-mm", type=float, default=0.6, help="local FE element size under the probe [mm]")
     parser.add_argument("--diameter-mm", type=float, default=50.0, help="phantom cylinder diameter [mm] (default 50)")
+    parser.add_argument("--indenter", choices=["sphere", "paraboloid"], default="sphere",
+                        help="rigid sphere (default) or its paraboloid profile z = r^2/2R, the geometry Hertz assumes")
 
 
 def _parse_depths(s: str) -> list[float]:
@@ -45,7 +47,7 @@ def _parse_depths(s: str) -> list[float]:
     return vals
 
 
-def run_hertz(E_pa, nu, R, H, depths, mesh_size, diameter=0.05, ramp_s=0.08, hold_s=0.04):
+def run_hertz(E_pa, nu, R, H, depths, mesh_size, diameter=0.05, ramp_s=0.08, hold_s=0.04, indenter="sphere"):
     """Run the benchmark for one modulus; returns a list of row dicts (SI units)."""
     from ..materials import Material
     from ..minimal_scene import build_minimal_indentation
@@ -56,7 +58,7 @@ def run_hertz(E_pa, nu, R, H, depths, mesh_size, diameter=0.05, ramp_s=0.08, hol
     ph = PhantomSpec(shape="cylinder", diameter=diameter, thickness=H, material=mat)
     contact_r = min(1.25 * np.sqrt(R * max(depths)) + 4 * mesh_size, 0.5 * diameter - 1e-3, R)
     mesh = MeshSpec(size_local=mesh_size, contact_radius=contact_r, local_radius=contact_r)
-    scene = build_minimal_indentation(ph, probe_radius=R)
+    scene = build_minimal_indentation(ph, probe_radius=R, indenter=indenter)
     sim = Simulation(scene, mesh=mesh)
     sim.step(10)
     tare = sim.sensor("nano43_force")[2]
@@ -82,6 +84,7 @@ def run_hertz(E_pa, nu, R, H, depths, mesh_size, diameter=0.05, ramp_s=0.08, hol
             "hertz_N": hz, "dimitriadis_N": dim, "ratio": force / dim,
             "sneddon_dimitriadis_N": sned, "ratio_sphere": force / sned,
             "probe_force_N": float(sim.last.force_on_probe[2]), "n_active": sim.last.n_active,
+            "indenter": indenter,
         })
     return rows, sim.phantom.fe
 
@@ -101,7 +104,7 @@ def run(args) -> int:
     rows, meta = [], {}
     t0 = time.perf_counter()
     for E in E_list:
-        r, fe = run_hertz(E * 1e3, nu, R, H, [d * 1e-3 for d in depths], h, diam)
+        r, fe = run_hertz(E * 1e3, nu, R, H, [d * 1e-3 for d in depths], h, diam, indenter=args.indenter)
         rows += r
         meta = {"mesh_size_m": h, "n_dofs": fe.n_dofs, "n_tets": fe.n_tets, "n_contact_nodes": len(fe.cand)}
     out = {"rows": rows, "mesh": meta, "wall_s": time.perf_counter() - t0}
@@ -116,6 +119,8 @@ def run(args) -> int:
         print(f"\nmesh: local size {m['mesh_size_m'] * 1e3:g} mm, {m['n_tets']} tets, {m['n_dofs']} DOFs (P2), "
               f"{m['n_contact_nodes']} contact nodes; wall {o['wall_s']:.1f} s")
         print("ratio = F sim / (Hertz x Dimitriadis bonded); ratio vs sphere uses the exact sphere (Sneddon) profile.")
+        print(f"indenter: {args.indenter}" + (" (Hertz's paraboloid: 'ratio' compares like with like)"
+                                              if args.indenter == "paraboloid" else ""))
 
     emit(out, args.json, table)
     return 0

@@ -16,8 +16,20 @@ INF = np.inf
 
 @njit(cache=True)
 def _gap(kind, radius, half, p, Rm, X, x, phi, cpz):
-    """Vertical gap at each node's reference (x, y); phi = h - z (inf: ray misses)."""
+    """Vertical gap at each node's reference (x, y); phi = h - z (inf: ray misses).
+    kind 0 sphere, 1 capsule, 2 upright paraboloid (h = p_z - R + rho^2 / 2R, rho <= R)."""
     n = X.shape[0]
+    if kind == 2:
+        for i in range(n):
+            rho2 = (X[i, 0] - p[0]) ** 2 + (X[i, 1] - p[1]) ** 2
+            if rho2 <= radius * radius:
+                hz = p[2] - radius + rho2 / (2.0 * radius)
+                phi[i] = hz - x[i, 2]
+                cpz[i] = hz
+            else:
+                phi[i] = INF
+                cpz[i] = x[i, 2]
+        return
     d0 = Rm[2, 0]
     d1 = Rm[2, 1]
     d2 = Rm[2, 2]

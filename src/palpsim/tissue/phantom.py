@@ -47,7 +47,7 @@ from ..materials import get_material
 from .fe import CondensedFE, build_condensed_fe
 from .probes import probe_lowest_z, probe_vertical_gap
 from .spec import MeshSpec, PhantomSpec
-from .types import CapsuleProbe, ContactResult, ProbeShape, SphereProbe, SurfaceState
+from .types import CapsuleProbe, ContactResult, ParaboloidProbe, ProbeShape, SphereProbe, SurfaceState
 
 __all__ = ["Phantom", "ContactOptions"]
 
@@ -114,8 +114,8 @@ class Phantom:
         contact: ContactOptions | None = None,
         use_cache: bool = True,
     ) -> None:
-        if not isinstance(probe, (SphereProbe, CapsuleProbe)):
-            raise ConfigError("probe", type(probe).__name__, "SphereProbe or CapsuleProbe")
+        if not isinstance(probe, (SphereProbe, CapsuleProbe, ParaboloidProbe)):
+            raise ConfigError("probe", type(probe).__name__, "SphereProbe, CapsuleProbe or ParaboloidProbe")
         self.spec = spec
         self.probe = probe
         self.mesh_spec = mesh or MeshSpec()
@@ -133,6 +133,7 @@ class Phantom:
         self.fe: CondensedFE = build_condensed_fe(spec, self.mesh_spec, use_cache=use_cache)
         fe = self.fe
         self.X = fe.top_nodes[fe.cand]  # (nc, 3) reference positions of the candidates
+        self._upright_only = isinstance(probe, ParaboloidProbe)
         self.nc = len(fe.cand)
         self.reset()
 
@@ -164,6 +165,8 @@ class Phantom:
         Rm = np.eye(3) if rotation is None else np.asarray(rotation, dtype=float).reshape(3, 3)
         if not math.isfinite(float(p.sum()) + float(Rm.sum())):  # NaN / inf propagate through sums
             raise SimulationDiverged(f"non-finite probe pose at t = {self.time:.6f} s: {p}")
+        if self._upright_only and Rm[2, 2] < 1.0 - 1e-6:
+            raise ConfigError("probe.rotation", Rm.round(6).tolist(), "upright (probe z axis vertical) for a ParaboloidProbe")
         alpha, b = self._visco_terms(dt)
         widx = self._working_set(p, Rm)
         if self._cw_key is not widx or self._cw_alpha != alpha:
@@ -270,7 +273,7 @@ class Phantom:
         return self._R_w
 
     def _under_footprint(self, p, Rm, margin: float) -> np.ndarray:
-        if isinstance(self.probe, SphereProbe):  # the footprint of a sphere is a disc
+        if isinstance(self.probe, (SphereProbe, ParaboloidProbe)):  # a disc: sphere, upright paraboloid
             d2 = (self.X[:, 0] - p[0]) ** 2 + (self.X[:, 1] - p[1]) ** 2
             return d2 < (self.probe.radius + margin) ** 2
         from dataclasses import replace
@@ -297,7 +300,7 @@ class Phantom:
         active = self.active[widx].copy()
         xi = np.ascontiguousarray(self.xi[widx])
         f = np.ascontiguousarray(self.f[widx])
-        kind = 0 if isinstance(self.probe, SphereProbe) else 1
+        kind = 0 if isinstance(self.probe, SphereProbe) else (2 if isinstance(self.probe, ParaboloidProbe) else 1)
         half = getattr(self.probe, "half_length", 0.0)
         status, it, res, rounds, u, phi = contact_step(
             kind, float(self.probe.radius), float(half), p, np.ascontiguousarray(Rm), X,

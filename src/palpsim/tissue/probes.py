@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from .types import CapsuleProbe, ProbeShape, SphereProbe
+from .types import CapsuleProbe, ParaboloidProbe, ProbeShape, SphereProbe
 
 __all__ = ["probe_vertical_gap", "probe_lowest_z"]
 
 
 def probe_lowest_z(probe: ProbeShape, position: np.ndarray, rotation: np.ndarray) -> float:
     """Lowest z [m] of the probe surface in the phantom frame."""
-    if isinstance(probe, SphereProbe):
+    if isinstance(probe, (SphereProbe, ParaboloidProbe)):  # the paraboloid is upright: its vertex
         return float(position[2] - probe.radius)
     assert isinstance(probe, CapsuleProbe)
     ends_z = position[2] + np.array([-1.0, 1.0]) * probe.half_length * rotation[2, 2]
@@ -31,6 +31,14 @@ def probe_vertical_gap(probe: ProbeShape, position: np.ndarray, rotation: np.nda
     Returns (phi (n,), normal (n, 3) = (0, 0, -1), contact point (n, 3) = (x, y, h)).
     """
     n = len(x)
+    if isinstance(probe, ParaboloidProbe):
+        # upright: h(x, y) = p_z - R + rho^2 / (2 R) for rho <= R (else the ray misses)
+        rho2 = (x[:, 0] - position[0]) ** 2 + (x[:, 1] - position[1]) ** 2
+        r = probe.radius
+        hz = np.where(rho2 <= r * r, position[2] - r + rho2 / (2.0 * r), np.inf)
+        normal = np.tile(np.array([0.0, 0.0, -1.0]), (n, 1))
+        cp = np.column_stack([x[:, 0], x[:, 1], np.where(np.isfinite(hz), hz, x[:, 2])])
+        return hz - x[:, 2], normal, cp
     o_world = np.column_stack([x[:, 0], x[:, 1], np.full(n, position[2] - 1.0)])
     o = (o_world - position) @ rotation  # probe frame
     d = rotation[2, :]  # world +z in the probe frame

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..errors import ConfigError, check_positive
 
-__all__ = ["SphereProbe", "CapsuleProbe", "ProbeShape", "Pose", "SurfaceState", "ContactResult", "probe_from_config"]
+__all__ = ["SphereProbe", "CapsuleProbe", "ParaboloidProbe", "ProbeShape", "Pose", "SurfaceState", "ContactResult", "probe_from_config"]
 
 
 @dataclass(frozen=True)
@@ -52,18 +52,40 @@ class CapsuleProbe:
         check_positive("probe.half_length", self.half_length, "m")
 
 
-ProbeShape = Union[SphereProbe, CapsuleProbe]
+@dataclass(frozen=True)
+class ParaboloidProbe:
+    """Rigid paraboloid of revolution z = r^2 / (2 radius) - radius about the probe frame's
+    -z axis (vertex at z = -radius, like a sphere of that radius), out to r = radius.
 
-PROBE_KINDS = ("sphere", "capsule")
+    The indenter Hertz's theory assumes (the sphere's second-order profile): a
+    verification shape for ``palpsim bench hertz --indenter paraboloid``, so the FE can be
+    compared with Hertz x Dimitriadis for the geometry that solution is exact for. Upright
+    only (probe z axis vertical): the contact uses a vertical gap.
+
+    Attributes:
+        radius: curvature radius at the vertex [m].
+    """
+
+    radius: float
+
+    def __post_init__(self) -> None:
+        check_positive("probe.radius", self.radius, "m")
+
+
+ProbeShape = Union[SphereProbe, CapsuleProbe, ParaboloidProbe]
+
+PROBE_KINDS = ("sphere", "capsule", "paraboloid")
 
 
 def probe_from_config(cfg: dict) -> ProbeShape:
-    """Build a probe from ``{"shape": "sphere"|"capsule", "radius_m": .., "half_length_m": ..}``."""
+    """Build a probe from ``{"shape": "sphere"|"capsule"|"paraboloid", "radius_m": .., "half_length_m": ..}``."""
     kind = cfg.get("shape")
     if kind == "sphere":
         return SphereProbe(float(cfg["radius_m"]))
     if kind == "capsule":
         return CapsuleProbe(float(cfg["radius_m"]), float(cfg["half_length_m"]))
+    if kind == "paraboloid":
+        return ParaboloidProbe(float(cfg["radius_m"]))
     raise ConfigError("probe.shape", kind, f"one of {PROBE_KINDS}")
 
 
