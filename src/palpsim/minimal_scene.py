@@ -10,7 +10,6 @@ Used by ``palpsim bench hertz`` / ``bench contact`` and the coupling tests. Buil
 from __future__ import annotations
 
 import mujoco
-import numpy as np
 
 from .errors import ConfigError
 from .scene import FTMount, Scene, register_scene

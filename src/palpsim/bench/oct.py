@@ -81,7 +81,6 @@ def indentation_scene(depth_m: float = INDENT_DEPTH_M, E_kpa: float = 38.0):
     the otte2016 trial), then ramp coupled (FE contact, frictionless) to ``depth_m``
     below it over 0.15 s and hold 0.1 s. Returns (Simulation, info dict).
     """
-    import mujoco
 
     from ..robots.hexapod import HexapodPose
     from ..scene import build_scene
@@ -268,7 +267,7 @@ def run(args) -> int:
             print(f"{k}: {v}")
         ts = d["timed_scene"]
         rows = [
-            [f"A-scans/s (1 core, 128x128x512)", ts, d["ascans_per_s"], ">= 76000"],
+            ["A-scans/s (1 core, 128x128x512)", ts, d["ascans_per_s"], ">= 76000"],
             ["volume time [s] (median wall)", ts, d["volume_s"], "< 0.216"],
             ["volume CPU time [s] (median)", ts, d["volume_cpu_s"], ""],
         ]

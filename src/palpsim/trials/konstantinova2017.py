@@ -20,7 +20,8 @@ from pydantic import Field, model_validator
 
 from ..campaign.trials import merge_case, TrialContext, TrialParams, TrialResult, register_trial_kind
 
-__all__ = ["KonstantinovaParams", "run_konstantinova2017", "LOCATIONS", "STRATEGIES", "build_location"]
+__all__ = ["KonstantinovaParams", "run_konstantinova2017", "LOCATIONS", "STRATEGIES", "build_location",
+           "add_palpation_outputs"]
 
 # location -> (nodule diameters of its phantom [mm] at x = -25, +25 mm; site (x, y) [mm]; nodule under the site [mm] or 0)
 LOCATIONS: dict[str, tuple[tuple[float, float], tuple[float, float], float]] = {
@@ -105,9 +106,16 @@ def run_konstantinova2017(p: KonstantinovaParams, rng: np.random.Generator, ctx:
     res = TrialResult()
     res.attrs.update(stop_reason=log.reason, location=p.location, strategy=p.strategy,
                      nodule_mm=LOCATIONS[p.location][2])
+    add_palpation_outputs(res, p, log, ctrl)
+    return res
+
+
+def add_palpation_outputs(res: TrialResult, p: KonstantinovaParams, log, ctrl, ft_attrs: dict | None = None) -> None:
+    """Store a palpation run: Nano17, TCP poses, controller state and iterations, FE ground
+    truth and the stiffness scalars the seed 001 report reads (shared with oct_ar_palpation)."""
     f = log.ft["nano17"]
     res.set_group_attrs("ft/nano17", sensor="ATI Nano17 SI-12-0.12", frame="sensing (ATI convention)",
-                        rate_hz=1000.0, filter_span=p.filter_span, noise_scale=p.noise_scale)
+                        rate_hz=1000.0, filter_span=p.filter_span, noise_scale=p.noise_scale, **(ft_attrs or {}))
     res.add("ft/nano17/time", f["time"], "s")
     res.add("ft/nano17/force", f["force"], "N", columns="x,y,z")
     res.add("ft/nano17/torque", f["torque"], "N m", columns="x,y,z")
@@ -140,7 +148,7 @@ def run_konstantinova2017(p: KonstantinovaParams, rng: np.random.Generator, ctx:
         ok = np.isfinite(E)
         res.add_scalar("E_mean", float(E[ok].mean()) if ok.any() else math.nan, "Pa")
         res.add_scalar("E_var", float(E[ok].var()) if ok.sum() > 1 else math.nan, "Pa2")
-    return res
+
 
 
 def _estimate_s(p: KonstantinovaParams) -> float:

@@ -414,43 +414,10 @@ def _check_training_match(p: OCTPalpationParams, params: list[dict]) -> None:
 
 def _add_k2017_outputs(res: TrialResult, p, log, ctrl) -> None:
     """The arrays and scalars konstantinova2017_palpation stores (the seed 001 report reads them)."""
-    f = log.ft["nano17"]
-    res.set_group_attrs("ft/nano17", sensor="ATI Nano17 SI-12-0.12", frame="sensing (ATI convention)",
-                        rate_hz=1000.0, filter_span=p.filter_span, noise_scale=p.noise_scale,
-                        role="ground truth and safety" if p.force_source == "oct" else "controller input and safety")
-    res.add("ft/nano17/time", f["time"], "s")
-    res.add("ft/nano17/force", f["force"], "N", columns="x,y,z")
-    res.add("ft/nano17/torque", f["torque"], "N m", columns="x,y,z")
-    res.add("poses/tcp/time", log.poses["time"], "s")
-    res.add("poses/tcp/position", log.poses["tcp"], "m", columns="x,y,z", frame="arm base (world)")
-    res.add("poses/tcp/setpoint", log.poses["setpoint"], "m", columns="x,y,z")
-    res.add("controller/time", log.commands["time"], "s")
-    res.add("controller/target", log.commands["target"], "m", columns="x,y,z")
-    for k, v in log.controller.items():
-        unit = "Pa" if "E" in k else ("N" if k.startswith(("F", "force")) else "m" if "depth" in k or "indentation" in k else "1")
-        res.add(f"controller/state/{k}", v, unit, allow_nan=True)
-    res.add("ground_truth/time", log.ground_truth["time"], "s")
-    res.add("ground_truth/force", log.ground_truth["force"], "N", columns="x,y,z", description="FE force on the probe, phantom frame")
-    res.add("ground_truth/indentation", log.ground_truth["indentation"], "m", description="true depth of the indenter's lowest point")
-    res.add_scalar("contact_height", log.contact_height, "m")
-    res.add_scalar("max_kinematic_indentation", log.max_kinematic_indentation, "m")
-    res.add_scalar("max_true_indentation", float(log.ground_truth["indentation"].max(initial=0.0)), "m")
-    res.add_scalar("max_true_force", float(np.abs(log.ground_truth["force"][:, 2]).max(initial=0.0)), "N")
-    if p.strategy == "static":
-        res.add_scalar("E_static", ctrl.E, "Pa")
-        return
-    it = ctrl.iterations
-    E = np.array([i.E for i in it], float)
-    res.add("controller/iterations/time", np.array([i.t for i in it], float), "s")
-    res.add("controller/iterations/E", E, "Pa", allow_nan=True)
-    res.add("controller/iterations/force", np.array([i.force for i in it], float), "N")
-    res.add("controller/iterations/f_desired", np.array([i.f_desired for i in it], float), "N", allow_nan=True)
-    res.add("controller/iterations/indentation", np.array([i.indentation for i in it], float), "m")
-    res.add("controller/iterations/increments", np.array([i.increments for i in it], np.int64), "1")
-    res.add_scalar("E_threshold", ctrl.threshold_E, "Pa")
-    ok = np.isfinite(E)
-    res.add_scalar("E_mean", float(E[ok].mean()) if ok.any() else math.nan, "Pa")
-    res.add_scalar("E_var", float(E[ok].var()) if ok.sum() > 1 else math.nan, "Pa2")
+    from .konstantinova2017 import add_palpation_outputs
+
+    add_palpation_outputs(res, p, log, ctrl, ft_attrs={
+        "role": "ground truth and safety" if p.force_source == "oct" else "controller input and safety"})
 
 
 def run_oct_ar_palpation(p: OCTPalpationParams, rng: np.random.Generator, ctx: TrialContext) -> TrialResult:

@@ -7,7 +7,7 @@ Status tags of the defaults follow shared/specs/hardware.md: **C** primary sourc
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -329,7 +329,7 @@ def validate_config(c: OCTConfig) -> None:
     check_range(f"{p}.axial_scale_index", c.axial_scale_index, 1.0, 2.0)
     check_range(f"{p}.numerical_aperture", c.numerical_aperture, 0.0, 0.5, lo_inclusive=False)
     depth_um = c.n_z * c.axial_pixel_um
-    check_range(f"{p}.focus_depth_um", c.focus_depth_um, 0.0, depth_um, unit=f"um (the depth range, n_z x axial_pixel_um)")
+    check_range(f"{p}.focus_depth_um", c.focus_depth_um, 0.0, depth_um, unit="um (the depth range, n_z x axial_pixel_um)")
     check_positive(f"{p}.working_distance_mm", c.working_distance_mm, "mm")
     check_positive(f"{p}.a_scan_rate_hz", c.a_scan_rate_hz, "Hz")
     check_range(f"{p}.sensitivity_db", c.sensitivity_db, 20.0, 160.0, unit="dB")

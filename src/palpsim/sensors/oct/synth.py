@@ -67,7 +67,6 @@ def synthesize(
     na = s_surf.shape[0]
     J = Xc.shape[1]
     mask = np.uint64(table.shape[0] - 1)
-    imask = table.shape[0] - 1
     nnoise = noise_re.shape[0]
     ntab = nnoise - 1
     nmat = mat_mu_t.shape[0]
