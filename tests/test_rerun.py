@@ -77,3 +77,16 @@ def test_campaign_writes_one_recording_per_trial(tmp_path):
               "/sensors/ft/probe/force/z", "/ground_truth/force", "/controller/tip_z_command", "/estimator/E"):
         assert e in ents, (e, sorted(ents))
     assert ents["/world/phantom/base"][0] and not ents["/world/phantom/surface"][0]
+
+
+def test_palpation_trial_streams_surface_probe_and_forces(tmp_path):
+    # seed 001 trials stream the deformed surface, the probe and the forces (20 Hz) when asked
+    cfg = tmp_path / "k.toml"
+    cfg.write_text('name = "k"\nseed = 3\ntrial = "konstantinova2017_palpation"\n[base]\nduration_s = 0.3\n'
+                   'friction = 0.0\nviscoelastic = false\n[sweep]\nlocation = ["none"]\n')
+    c = load_campaign(cfg)
+    r = run_campaign(c, tmp_path / "out", workers=1, rerun=f"save:{tmp_path / 'rrd'}", progress=False)
+    assert r.n_ok == 1
+    ents = entities(next((tmp_path / "rrd").glob("*.rrd")))
+    for e in ("/world/phantom/surface", "/world/probe", "/sensors/ft/nano17/force/z", "/ground_truth/force_z"):
+        assert e in ents, (e, sorted(ents))

@@ -316,6 +316,7 @@ def run_controller(
     primary_sensor: str | None = None,
     rotation: np.ndarray | None = None,
     force_source: Callable[[float], float | None] | None = None,
+    on_step: Callable[[object], None] | None = None,
 ) -> RunLog:
     """Approach the site, run ``controller`` for ``duration_s`` [s] after touch, return the log.
 
@@ -337,6 +338,8 @@ def run_controller(
             value. Touch detection, the contact-height fit and every safety limit keep
             using the primary F/T sensor (a real rig keeps its force limit). Default None:
             the runner behaves exactly as without it.
+        on_step: optional observer called with ``sim`` after every physics step (logging,
+            visualisation); it must not change the simulation.
     """
     from ..scenes.robotic_palpation import PROBE_DOWN
 
@@ -414,6 +417,8 @@ def run_controller(
 
     def step() -> None:
         sim.step(1)
+        if on_step is not None:
+            on_step(sim)
 
     # settle above the site, then tare (the Net F/T "bias" before touching)
     for _ in range(max(1, int(round(cfg.settle_s / dt)))):

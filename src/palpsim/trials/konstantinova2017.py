@@ -21,7 +21,7 @@ from pydantic import Field, model_validator
 from ..campaign.trials import merge_case, TrialContext, TrialParams, TrialResult, register_trial_kind
 
 __all__ = ["KonstantinovaParams", "run_konstantinova2017", "LOCATIONS", "STRATEGIES", "build_location",
-           "add_palpation_outputs"]
+           "add_palpation_outputs", "rerun_observer"]
 
 # location -> (nodule diameters of its phantom [mm] at x = -25, +25 mm; site (x, y) [mm]; nodule under the site [mm] or 0)
 LOCATIONS: dict[str, tuple[tuple[float, float], tuple[float, float], float]] = {
@@ -102,12 +102,42 @@ def run_konstantinova2017(p: KonstantinovaParams, rng: np.random.Generator, ctx:
     ft = {"nano17": FTSensor("nano17", 1000.0, p.noise_scale, rng=rng, filter_span=p.filter_span)}
     cfg = RunnerConfig(max_indentation=p.max_indentation_mm * 1e-3, force_limit=p.force_limit_N)
     duration = 60.0 if p.strategy == "static" else p.duration_s
-    log = run_controller(sim, ctrl, duration, ft, arm_kinematics(), site_xy=site, rng=rng, config=cfg)
+    log = run_controller(sim, ctrl, duration, ft, arm_kinematics(), site_xy=site, rng=rng, config=cfg,
+                         on_step=rerun_observer(ctx, ft["nano17"]))
     res = TrialResult()
     res.attrs.update(stop_reason=log.reason, location=p.location, strategy=p.strategy,
                      nodule_mm=LOCATIONS[p.location][2])
     add_palpation_outputs(res, p, log, ctrl)
     return res
+
+
+def rerun_observer(ctx: TrialContext, ft, period_s: float = 0.05):
+    """``run_controller(on_step=...)`` callback streaming a palpation trial to Rerun every
+    ``period_s`` of simulated time [s] (20 Hz): the deformed phantom surface and the probe
+    (world frame), the F/T sensor's latest force and the FE contact force. None when the
+    trial has no Rerun recording (nothing is computed then)."""
+    rec = ctx.rerun if ctx.rerun is not None and getattr(ctx.rerun, "enabled", False) else None
+    if rec is None:
+        return None
+    state = {"next": 0.0}
+
+    def observe(sim) -> None:
+        t = sim.time
+        if t + 1e-9 < state["next"]:
+            return
+        state["next"] = t + period_s
+        rec.set_time(t)
+        surf = sim.surface(world=True)
+        rec.log_mesh("world/phantom/surface", surf.vertices, surf.triangles, surf.normals)
+        d = sim.data
+        rec.log_transform("world/probe", d.site_xpos[sim._pr_site], d.site_xmat[sim._pr_site].reshape(3, 3))
+        if ft.latest is not None:
+            rec.log_scalars("sensors/ft/nano17/force", [t], np.asarray(ft.latest.force, float)[None, :],
+                            names=("x", "y", "z"))
+        if sim.last is not None:
+            rec.log_scalar("ground_truth/force_z", float(sim.last.force_on_probe[2]))
+
+    return observe
 
 
 def add_palpation_outputs(res: TrialResult, p: KonstantinovaParams, log, ctrl, ft_attrs: dict | None = None) -> None:

@@ -452,8 +452,10 @@ def run_oct_ar_palpation(p: OCTPalpationParams, rng: np.random.Generator, ctx: T
     cfg = RunnerConfig(max_indentation=p.max_indentation_mm * 1e-3, force_limit=p.force_limit_N)
     duration = 60.0 if p.strategy == "static" else p.duration_s
     w0 = time.perf_counter()
+    from .konstantinova2017 import rerun_observer
+
     log = run_controller(sim, ctrl, duration, {"nano17": nano}, arm_kinematics(), site_xy=site, rng=rng, config=cfg,
-                         force_source=src)
+                         force_source=src, on_step=rerun_observer(ctx, nano))
     wall = time.perf_counter() - w0
 
     res = TrialResult()
