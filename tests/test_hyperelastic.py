@@ -97,3 +97,30 @@ def test_tangent_matches_finite_difference():
     eps = 1e-3
     fd = (s.internal_force(u + eps * v)[0] - s.internal_force(u - eps * v)[0])[s.free] / (2 * eps)
     assert np.abs(fd - K @ v[s.free]).max() < 1e-6 * np.abs(fd).max()
+
+
+@pytest.fixture(scope="module")
+def noslip_linear(mesh):
+    s = AxisymIndentation(E, NU, R, H, mesh=mesh, model="linear", friction="no-slip")
+    return s.curve([1e-4, 3e-4])
+
+
+def test_noslip_linear_equals_frictionless_at_small_depth(curves, noslip_linear):
+    # linear theory: for nu = 0.49 friction hardly matters ((1 - 2 nu) effect)
+    for r, r0 in zip(noslip_linear, curves["linear"][:2]):
+        assert r.depth == r0.depth
+        assert r.force == pytest.approx(r0.force, rel=0.02)
+        assert r.force == pytest.approx(r.contact_force, rel=1e-6)
+        assert r.max_penetration < 1e-3 * r.depth
+        assert 0.5 * np.sqrt(R * r.depth) < r.contact_radius < 1.5 * np.sqrt(R * r.depth)
+
+
+def test_noslip_neo_hookean_sticks_and_balances(mesh):
+    s = AxisymIndentation(E, NU, R, H, mesh=mesh, model="neo-hookean", friction="no-slip")
+    r1, r2 = s.curve([2e-4, 4e-4])
+    assert r2.force == pytest.approx(r2.contact_force, rel=1e-6)
+    assert r2.max_penetration < 1e-3 * r2.depth
+    inside = r2.surface_r <= r1.contact_radius + 1e-12  # in contact at both depths
+    ur1 = np.interp(r2.surface_r[inside], r1.surface_r, r1.surface_ur)
+    assert np.abs(r2.surface_ur[inside] - ur1).max() < 1e-12  # no radial slip once stuck
+    assert np.any(r2.surface_lambda_t != 0.0)  # tangential (sticking) force is carried

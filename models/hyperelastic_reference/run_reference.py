@@ -1,11 +1,15 @@
 """Regenerate results.json / the tables of README.md (single-threaded, ~10 min on 1 core).
 
     OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 .venv/bin/python models/hyperelastic_reference/run_reference.py
+
+``--only-noslip`` runs only the no-slip cases (``friction="no-slip"``) and merges them
+into the existing results.json (cases with the same label are replaced).
 """
 
 from __future__ import annotations
 
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -32,6 +36,8 @@ def run(label, E=38e3, mesh="default", Ro=0.025, nu=NU, depths=DEPTHS, **kw):
         sned = float(sneddon_sphere_force(E, nu, R, r.depth)[0] * dimitriadis_factor(R, r.depth, H))
         inside = r.surface_r <= r.contact_radius + 1e-12
         ur_in = r.surface_ur[inside]
+        ln, lt = r.surface_lambda, r.surface_lambda_t
+        core = inside & (r.surface_r <= 0.9 * r.contact_radius) & (ln > 0)
         rows.append({
             "depth_m": r.depth, "force_N": r.force, "contact_force_N": r.contact_force,
             "reaction_vs_contact_rel": r.force / r.contact_force - 1.0,
@@ -42,6 +48,10 @@ def run(label, E=38e3, mesh="default", Ro=0.025, nu=NU, depths=DEPTHS, **kw):
             "ur_at_edge_m": float(ur_in[-1]),
             "ur_at_half_a_m": float(np.interp(0.5 * r.contact_radius, r.surface_r, r.surface_ur)),
             "newton_iterations": int(r.newton_iterations), "wall_s": r.wall_s,
+            # no-slip: tangential / normal ring force (t = outward along the surface)
+            "sum_abs_lt_over_sum_ln": float(np.abs(lt).sum() / ln.sum()),
+            "max_abs_lt_over_ln_r_le_0.9a": float(np.abs(lt[core] / ln[core]).max(initial=0.0)),
+            "sum_lt_N": float(lt.sum()),
         })
     out = {"label": label, "E_Pa": E, "nu": nu, "mesh": mesh, "h_fine_m": hf, "grade": gr, "Ro_m": Ro,
            "n_tris": int(s.n_tris), "n_dofs": int(s.n_dofs), "setup_s": s.setup_s, "wall_s": wall,
@@ -55,7 +65,26 @@ def run(label, E=38e3, mesh="default", Ro=0.025, nu=NU, depths=DEPTHS, **kw):
     return out
 
 
+def noslip_cases():
+    return [
+        run("linear_sphere_noslip", model="linear", gap="sphere", friction="no-slip"),
+        run("neo_hookean_noslip", model="neo-hookean", friction="no-slip"),
+        run("neo_hookean_noslip_step75um", model="neo-hookean", friction="no-slip", max_step=7.5e-5),
+        run("linear_sphere_noslip_fine", mesh="fine", model="linear", gap="sphere", friction="no-slip"),
+        run("neo_hookean_noslip_fine", mesh="fine", model="neo-hookean", friction="no-slip"),
+    ]
+
+
 def main():
+    path = Path(__file__).with_name("results.json")
+    if "--only-noslip" in sys.argv[1:]:
+        new = noslip_cases()
+        data = json.loads(path.read_text())
+        labels = {c["label"] for c in new}
+        data["cases"] = [c for c in data["cases"] if c["label"] not in labels] + new
+        path.write_text(json.dumps(data, indent=1))
+        print("merged into", path)
+        return
     cases = [
         run("linear_sphere", model="linear", gap="sphere"),
         run("linear_paraboloid", model="linear", gap="paraboloid"),
@@ -70,7 +99,7 @@ def main():
     for nu in (0.45, 0.499):  # Poisson-ratio sensitivity (3 depths)
         for model in ("linear", "neo-hookean"):
             cases.append(run(f"{model}_nu{nu}", nu=nu, depths=[1e-4, 1e-3, 3e-3], model=model))
-    path = Path(__file__).with_name("results.json")
+    cases += noslip_cases()
     path.write_text(json.dumps({"R_m": R, "H_m": H, "nu": NU, "cases": cases}, indent=1))
     print("wrote", path)
 

@@ -49,6 +49,17 @@ inequality constraint each, g_i(u) >= 0, with a nodal (ring) force lambda_i >= 0
   (``gap="sphere"``) or z_s = -d + X_r^2/(2R) (``gap="paraboloid"``, the Hertz geometry),
   as in the 3-D phantom (``probes.probe_vertical_gap``).
 
+No-slip option (``friction="no-slip"``, both models): a node that comes into contact
+sticks to the material point of the rigid sphere it touched (full stick, infinite
+friction) and is released only if its normal contact force becomes tensile. Because the
+sphere translates vertically, a sphere material point keeps its radius, so a stuck node
+keeps its radial position (current x_r for the current-configuration contact, u_r for
+the reference/vertical one) and lies on the sphere surface at that radius: two linear
+equality constraints x_i = p_i(d) per active node, with a 2-vector ring force
+Lambda_i [N] (normal component Lambda . n >= 0, tangential component unbounded). The
+radius is frozen at its value at the start of the depth increment in which the node
+enters contact (first order in the increment; checked by halving ``max_step``).
+
 It is solved by a primal-dual active-set (semi-smooth) Newton method: with the active
 set A = {i : lambda_i - c_i g_i > 0} (c_i = z-DOF diagonal of the linear stiffness) each
 iteration solves the saddle-point system
@@ -198,7 +209,11 @@ class IndentationResult:
         max_penetration: largest constraint violation max(-g) [m].
         surface_r, surface_ur, surface_uz: top-surface nodes, reference radius and
             displacement components [m], sorted by r.
-        surface_lambda: nodal (ring) contact force magnitudes [N].
+        surface_lambda: nodal (ring) contact force magnitudes [N]; for the no-slip
+            contact the normal component Lambda . n.
+        surface_lambda_t: no-slip only (else zeros): tangential component Lambda . t of
+            the nodal ring force on the tissue [N], t = (-n_z, n_r) (+ = outward along the
+            surface).
         newton_iterations: active-set Newton iterations for this depth (including the
             intermediate load steps).
         wall_s: solve time for this depth [s].
@@ -216,6 +231,7 @@ class IndentationResult:
     surface_lambda: np.ndarray = field(repr=False)
     newton_iterations: int = 0
     wall_s: float = 0.0
+    surface_lambda_t: np.ndarray | None = field(default=None, repr=False)
 
 
 def _solve(A: sp.csr_matrix, b: np.ndarray) -> np.ndarray:
@@ -240,6 +256,8 @@ class AxisymIndentation:
             kinematics from the material/kinematic nonlinearity of the bulk.
         mesh: an :class:`AxisymMesh`, else one is built from h_fine [m], grade [-], h_max [m].
         max_step: largest depth increment [m].
+        friction: "frictionless" (default) or "no-slip" (full stick to the sphere material
+            point first touched, released when the normal force turns tensile).
 
     Attributes set after construction: ``verbose`` (0/1/2, Newton trace to stdout) and
     ``geometric_stiffness`` (False: leave the contact curvature term out of the tangent).
@@ -262,6 +280,7 @@ class AxisymIndentation:
         grade: float = 0.05,
         h_max: float = 2e-3,
         max_step: float = 1.5e-4,
+        friction: str = "frictionless",
     ) -> None:
         from skfem import Basis, ElementTriP2, ElementVector, MeshTri
 
@@ -276,7 +295,10 @@ class AxisymIndentation:
             raise ValueError("the linear model uses the reference-configuration (vertical) gap")
         if contact == "current" and gap != "sphere":
             raise ValueError("the current-configuration contact uses the exact sphere")
+        if friction not in ("frictionless", "no-slip"):
+            raise ValueError(f"friction must be 'frictionless' or 'no-slip', got {friction!r}")
         self.contact = contact
+        self.friction = friction
         self.E, self.nu, self.R, self.H, self.Ro = float(E), float(nu), float(R), float(H), float(Ro)
         self.mu, self.lmbda = lame(E, nu)  # Lame constants [Pa]
         self.model, self.gap = model, gap
@@ -331,6 +353,9 @@ class AxisymIndentation:
         self.setup_s = time.perf_counter() - t0
         self.u = np.zeros(self.n_dofs)
         self.lam = np.zeros(len(self.top))  # nodal (ring) contact forces [N]
+        if friction == "no-slip":
+            self.lam = np.zeros((2, len(self.top)))  # (r, z) ring force on the tissue [N]
+        self._u_start = self.u
         self._prev = None
         self._h = 0.25 * self.max_step
         self.depth = 0.0
@@ -446,6 +471,8 @@ class AxisymIndentation:
         A = {i : lambda_i - c_i g_i > 0}, c_i the z-DOF diagonal of K0 [N/m].
         Returns the number of Newton iterations.
         """
+        if self.friction == "no-slip":
+            return self._equilibrate_noslip(depth, tol, max_iter)
         u, lam = self.u.copy(), self.lam.copy()
         r_min = np.inf
         g, n, kap = self._gap(u, depth)
@@ -524,6 +551,109 @@ class AxisymIndentation:
         self.u, self.lam = u, lam
         return it
 
+    def _stick_targets(self, depth: float) -> np.ndarray:
+        """No-slip target displacements (2, nc) [m] of the candidates at depth ``depth`` [m].
+
+        A stuck node keeps the radial position it had at the start of the increment
+        (``self._u_start``; for a node already stuck this is its sticking radius, for a node
+        entering contact the increment-start position) and lies on the rigid surface at that
+        radius: current x_r and the sphere for ``contact="current"``, reference X_r with u_r
+        frozen and the vertical gap for ``contact="reference"``.
+        """
+        X = self.node_X[:, self.top]
+        ur0 = self._u_start[self.dof_r[self.top]]
+        R = self.R
+        if self.contact == "reference":
+            r = X[0]
+            if self.gap == "sphere":
+                zs = R - depth - np.sqrt(R * R - r * r)
+            else:
+                zs = -depth + r * r / (2 * R)
+        else:
+            r = X[0] + ur0
+            zs = R - depth - np.sqrt(np.maximum(R * R - r * r, 0.0))
+        return np.vstack([ur0, zs - X[1]])
+
+    def _equilibrate_noslip(self, depth: float, tol: float = 1e-9, max_iter: int = 16):
+        """Active-set Newton for the no-slip contact at a fixed depth (see module docstring).
+
+        Active nodes carry two linear equality constraints u_i = target_i (both free DOFs)
+        with a 2-vector multiplier Lambda_i (ring force on the tissue [N]); the active set is
+        A = {i : Lambda_i . n_i - c_i g_i > 0} (normal force compressive / penetration).
+        Returns the number of Newton iterations.
+        """
+        u, lam = self.u.copy(), self.lam.copy()
+        tgt = self._stick_targets(depth)
+        r_min = np.inf
+        g, n, _ = self._gap(u, depth)
+        act = ((lam * n).sum(axis=0) - self.c_act * g) > 0
+        pos = self._pos
+        nf = len(self.free)
+        dofs = (self.dof_r[self.top], self.dof_z[self.top])
+        scale = self.E * self.R**2
+        cs = float(np.mean(self.c_act))
+        it = 0
+        for it in range(1, max_iter + 1):
+            f, A5, _ = self.internal_force(u)
+            K = self._assemble_K(A5)
+            ia = np.nonzero(act)[0]
+            comp, nodes, cols = [], [], []
+            for k in (0, 1):
+                pp = pos[dofs[k][ia]]
+                ok = pp >= 0
+                comp.append(np.full(int(ok.sum()), k)), nodes.append(ia[ok]), cols.append(pp[ok])
+            comp, nodes, cols = np.concatenate(comp), np.concatenate(nodes), np.concatenate(cols)
+            nrow = len(cols)
+            G = sp.csr_matrix((np.ones(nrow), (np.arange(nrow), cols)), shape=(nrow, nf))
+            cval = u[np.where(comp == 0, dofs[0][nodes], dofs[1][nodes])] - tgt[comp, nodes]
+            Msys = sp.bmat([[K, -G.T], [cs * G, None]], format="csr")
+            rhs = np.concatenate([-f[self.free], -cs * cval])
+            sol = _solve(Msys, rhs)
+            du_f, mult = sol[:nf], sol[nf:]
+            du = np.zeros_like(u)
+            du[self.free] = du_f
+            alpha = 1.0
+            if self.model != "linear":
+                while self.internal_force_Jmin(u + alpha * du) <= 0 and alpha > 1e-6:
+                    alpha *= 0.5
+            u = u + alpha * du
+            lam_new = np.zeros_like(lam)
+            lam_new[comp, nodes] = mult
+            lam = lam + alpha * (lam_new - lam)
+            g, n, _ = self._gap(u, depth)
+            lam_n = (lam * n).sum(axis=0)
+            act_new = (lam_n - self.c_act * g) > 0
+            lam[:, ~act_new] = 0.0
+            rnorm = np.abs(self._residual_fc(u, lam)).max()
+            ia_new = np.nonzero(act_new)[0]
+            drift = np.abs(np.vstack([u[dofs[0][ia_new]], u[dofs[1][ia_new]]]) - tgt[:, ia_new]).max(initial=0.0)
+            if self.verbose:
+                print(f"    it {it} |r| {rnorm:.3e} alpha {alpha:g} |du| {np.abs(du_f).max():.3e} "
+                      f"nact {len(ia)}->{len(ia_new)} pen {max(0.0, -g.min()):.2e} stick {drift:.1e}")
+            done = (
+                np.array_equal(act_new, act)
+                and rnorm < tol * max(float(np.abs(lam).sum()), 1e-6 * scale)
+                and max(0.0, -g[act_new].min(initial=0.0)) < 1e-9 * depth
+                and drift < 1e-9 * depth
+            )
+            act = act_new
+            if done:
+                break
+            r_min = min(r_min, rnorm)
+            if alpha < 1e-3 or not np.isfinite(rnorm) or (it >= 4 and rnorm > 30.0 * r_min):
+                raise RuntimeError(f"no-slip active-set Newton diverged at depth {depth:g} m")
+        else:
+            raise RuntimeError(f"no-slip active-set Newton did not converge at depth {depth:g} m")
+        self.u, self.lam = u, lam
+        return it
+
+    def _residual_fc(self, u, fc):
+        """Free-DOF residual f_int - fc [N] for nodal contact forces fc (2, nc) on the tissue."""
+        res = self.internal_force(u)[0]
+        np.add.at(res, self.dof_r[self.top], -fc[0])
+        np.add.at(res, self.dof_z[self.top], -fc[1])
+        return res[self.free]
+
     def strain_energy(self, u: np.ndarray | None = None) -> float:
         """Total strain energy [J] of displacement u [m] (default: the current state)."""
         u = self.u if u is None else u
@@ -565,7 +695,9 @@ class AxisymIndentation:
                 guess = u0 + fac * (u0 - u_p)
                 if self.model == "linear" or self.internal_force_Jmin(guess) > 0:
                     self.u = guess
-                    self.lam = np.maximum(0.0, lam0 + fac * (lam0 - lam_p))
+                    lam_g = lam0 + fac * (lam0 - lam_p)
+                    self.lam = lam_g if self.friction == "no-slip" else np.maximum(0.0, lam_g)
+            self._u_start = u0  # no-slip: radial positions frozen at the increment start
             try:
                 it = self._equilibrate(d)
             except RuntimeError:
@@ -588,7 +720,14 @@ class AxisymIndentation:
         force = float(f[self.bottom_z].sum())  # base reaction on the tissue (up) = force on sphere
         g, n, _ = self._gap(u, depth)
         lc = self.lam  # converged multipliers (nodal ring forces) [N]
-        contact_force = float(-(lc * n[1]).sum())
+        lt_all = None
+        if self.friction == "no-slip":
+            contact_force = float(-self.lam[1].sum())
+            lt = -self.lam[0] * n[1] + self.lam[1] * n[0]  # tangential, t = (-n_z, n_r)
+            lc = (self.lam * n).sum(axis=0)  # normal component
+            lc = np.where(np.any(self.lam != 0.0, axis=0), lc, 0.0)
+        else:
+            contact_force = float(-(lc * n[1]).sum())
         X = self.node_X
         act = np.nonzero(lc > 0)[0]
         if len(act):
@@ -602,6 +741,9 @@ class AxisymIndentation:
         where = {int(nd): k for k, nd in enumerate(ta)}
         idx = np.array([where[int(nd)] for nd in self.top])
         lam_all[idx] = lc
+        if self.friction == "no-slip":
+            lt_all = np.zeros(len(ta))
+            lt_all[idx] = lt
         return IndentationResult(
             depth=float(depth), force=force, contact_force=contact_force,
             contact_radius=a_ref, contact_radius_current=a_cur,
@@ -609,6 +751,7 @@ class AxisymIndentation:
             surface_r=X[0, ta].copy(), surface_ur=u[self.dof_r[ta]].copy(),
             surface_uz=u[self.dof_z[ta]].copy(), surface_lambda=lam_all,
             newton_iterations=n_newton, wall_s=wall,
+            surface_lambda_t=lt_all if lt_all is not None else np.zeros(len(ta)),
         )
 
     def curve(self, depths) -> list[IndentationResult]:
@@ -658,6 +801,7 @@ def main(argv=None) -> int:
     ap.add_argument("--depths-mm", type=str, default="0.1,0.25,0.5,1,2,3")
     ap.add_argument("--model", default="neo-hookean", choices=["neo-hookean", "linear"])
     ap.add_argument("--gap", default="sphere", choices=["sphere", "paraboloid"])
+    ap.add_argument("--friction", default="frictionless", choices=["frictionless", "no-slip"])
     ap.add_argument("--h-fine-mm", type=float, default=0.04)
     ap.add_argument("--grade", type=float, default=0.05)
     ap.add_argument("--h-max-mm", type=float, default=2.0)
@@ -667,7 +811,7 @@ def main(argv=None) -> int:
     depths = [float(v) * 1e-3 for v in a.depths_mm.split(",") if v.strip()]
     t0 = time.perf_counter()
     s = AxisymIndentation(
-        E, a.nu, R, H, Ro=a.outer_radius_mm * 1e-3, model=a.model, gap=a.gap,
+        E, a.nu, R, H, Ro=a.outer_radius_mm * 1e-3, model=a.model, gap=a.gap, friction=a.friction,
         h_fine=a.h_fine_mm * 1e-3, grade=a.grade, h_max=a.h_max_mm * 1e-3,
     )
     res = s.curve(depths)
