@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -52,33 +53,30 @@ SIZES: dict[str, dict] = {
 # bias, ~7 mN at zero deformation, made the loop hold 1.9 mN true for a 10 mN target;
 # with the full demo's 10 sets = 100 samples it held 7.9 mN, with the small demo's 6 sets 6.6 mN).
 SEED = 8  # GitHub issue 8
-# A combined-AR trial calls "nodule" when its mean stiffness exceeds the nodule-free site's
-# static-baseline stiffness by this factor (assumed; the paper's classifier needs >= 2
-# repetitions per site, which the demo does not run).
-DETECT_RATIO = 1.15
 
 
 def detection(campaign_dir: Path) -> dict:
-    """Nodule detection of the palpation demo with the F/T force: sensitivity, specificity."""
-    from .campaign.store import read_trial
+    """Nodule detection of the palpation demo with the F/T force: sensitivity, specificity.
 
-    rows = []
-    for f in sorted((campaign_dir / "trials").glob("*.h5")):
-        td = read_trial(f)
-        if td.status == "ok":
-            rows.append((td.params["location"], td.params["strategy"], {k: v[0] for k, v in td.summary.items()}))
-    base = [s["E_static"] for loc, st, s in rows if loc == "none" and st == "static"]
-    if not base:
+    The threshold rule of :func:`palpsim.report.oct_palpation.detection` (a combined-AR trial
+    is a "nodule" when its mean E exceeds ``NODULE_FACTOR`` x the nodule-free site's static
+    E; assumed, the paper's classifier needs >= 2 repetitions per site), which the OCT
+    palpation report applies to both force sources."""
+    from .report.oct_palpation import NODULE_FACTOR, collect
+    from .report.oct_palpation import detection as threshold_rule
+
+    rows = collect(campaign_dir, force_source="ft")
+    if not any(r["location"] == "none" and r["strategy"] == "static" for r in rows):
         return {"sensitivity": None, "specificity": None, "rule": "no nodule-free static baseline"}
-    e0 = float(base[0])
-    calls = [(loc != "none", float(s.get("E_mean", float("nan"))) > DETECT_RATIO * e0, loc)
-             for loc, st, s in rows if st == "combined"]
-    pos = [c for truth, c, _ in calls if truth]
-    neg = [c for truth, c, _ in calls if not truth]
-    return {"sensitivity": float(sum(pos) / len(pos)) if pos else None,
-            "specificity": float(sum(not c for c in neg) / len(neg)) if neg else None,
-            "calls": {loc: bool(c) for _, c, loc in calls}, "E_baseline_none": e0,
-            "rule": f"combined E_mean > {DETECT_RATIO} x static E at the nodule-free site", "force_source": "Nano17 (F/T)",
+    d = threshold_rule(rows, "ft")
+
+    def rate(v):
+        return None if not math.isfinite(v) else float(v)
+
+    return {"sensitivity": rate(d["sensitivity"]), "specificity": rate(d["specificity"]),
+            "calls": {t["location"]: t["nodule_predicted"] for t in d["trials"]},
+            "E_baseline_none": d["baseline_kPa"] * 1e3,
+            "rule": f"combined E_mean > {NODULE_FACTOR} x static E at the nodule-free site", "force_source": "Nano17 (F/T)",
             "oct_force": "see demo_oct_palpation (AR palpation on the OCT estimate, same rule)"}
 
 

@@ -383,7 +383,7 @@ def run_controller(
     cmd_t, cmd_target = [], []
     ctrl_state: list[dict[str, float]] = []
 
-    last_rot = [np.eye(3)]  # TCP rotation of the last sense() (one FK per step)
+    tcp_rot = np.eye(3)  # TCP rotation of the last sense() (one pose read per step)
 
     # sensordata slices of each F/T site (a name lookup per step costs more than the read)
     ft_adr = {}
@@ -392,6 +392,7 @@ def run_controller(
         ft_adr[n] = (int(fs.adr[0]), int(ts.adr[0]))
 
     def sense() -> tuple[np.ndarray, float]:
+        nonlocal tcp_rot
         sd = d.sensordata
         for n, s in ft_sensors.items():
             fa, ta = ft_adr[n]
@@ -405,7 +406,7 @@ def run_controller(
             p, rot = d.site_xpos[pr_site].copy(), d.site_xmat[pr_site].reshape(3, 3).copy()
         else:
             p, rot = arm_kin.fk(servo.measured())
-        last_rot[0] = rot
+        tcp_rot = rot
         pose_t.append(sim.time)
         pose_tcp.append(p)
         pose_sp.append(setpoint.copy())
@@ -483,7 +484,7 @@ def run_controller(
                     alt = force_source(sim.time)
                     if alt is not None:
                         fn_obs = float(alt)
-                obs = Observation(sim.time, ft_now, p, last_rot[0], setpoint.copy(),
+                obs = Observation(sim.time, ft_now, p, tcp_rot, setpoint.copy(),
                                   contact_z, ind, fn_obs)
                 cmd = controller.tick(obs)
                 if cmd.position is not None and cmd.delta is not None:

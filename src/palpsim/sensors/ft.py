@@ -341,12 +341,18 @@ def measure(
     w = np.asarray(wrench, dtype=float)
     if w.shape[-1:] != (6,):
         raise ConfigError("wrench", f"array of shape {w.shape}", "shape (..., 6) [N, N·m]")
-    res = calibration.resolution
-    sig = DEFAULT_NOISE_SCALE * res if noise_sigma is None else np.asarray(noise_sigma, dtype=float)
-    raw = w + (0.0 if bias is None else np.asarray(bias, dtype=float)) + sig * rng.standard_normal(w.shape)
+    sig = DEFAULT_NOISE_SCALE * calibration.resolution if noise_sigma is None else np.asarray(noise_sigma, dtype=float)
+    return _measure(calibration, w, rng, sig, 0.0 if bias is None else np.asarray(bias, dtype=float))
+
+
+def _measure(calibration: ATICalibration, w, rng, sigma, bias):
+    """Core of :func:`measure` on validated inputs (also the sensor's per-sample path):
+    one standard normal draw per axis and sample, clip to the range, quantise."""
+    raw = w + bias + sigma * rng.standard_normal(w.shape)
     lim = calibration.range
     sat = np.abs(raw) > lim
-    return quantise(np.clip(raw, -lim, lim), res), sat
+    res = calibration.resolution
+    return res * np.round(np.minimum(np.maximum(raw, -lim), lim) / res), sat
 
 
 # ---------------------------------------------------------------- stateful sensor
@@ -534,12 +540,7 @@ class FTSensor:
         return self.tare_offset.copy()
 
     def _emit(self, k: int, tk: float, w_true: NDArray[np.float64]) -> FTSample:
-        # measure() inlined (same draws, same arithmetic): this runs every physics step
-        cal = self.calibration
-        raw = w_true + self.bias + self.noise_sigma * self.rng.standard_normal(6)
-        lim = cal.range
-        sat = np.abs(raw) > lim
-        raw = cal.resolution * np.round(np.minimum(np.maximum(raw, -lim), lim) / cal.resolution)
+        raw, sat = _measure(self.calibration, w_true, self.rng, self.noise_sigma, self.bias)
         self._raw_hist.append(raw)
         y = raw - self.tare_offset
         if not self._tool_identity:

@@ -144,16 +144,10 @@ def build_axisym_mesh(
     Element size [m] = min(h_fine + grade * sqrt(r^2 + z^2), h_max). Meshed in mm
     internally (gmsh tolerances), returned in m.
     """
-    import gmsh
+    from .mesh import gmsh_model
 
     s = 1e3  # m -> mm
-    own = not gmsh.isInitialized()
-    if own:
-        gmsh.initialize(interruptible=False)
-    try:
-        gmsh.option.setNumber("General.Terminal", 0)
-        gmsh.option.setNumber("General.NumThreads", 1)
-        gmsh.model.add("axisym_layer")
+    with gmsh_model("axisym_layer") as gmsh:
         occ = gmsh.model.occ
         occ.addRectangle(0.0, -H * s, 0.0, Ro * s, H * s)
         occ.synchronize()
@@ -170,10 +164,6 @@ def build_axisym_mesh(
         tags, coords, _ = gmsh.model.mesh.getNodes()
         etypes, _, enodes = gmsh.model.mesh.getElements(2)
         tri = np.asarray(enodes[list(etypes).index(2)], dtype=np.int64).reshape(-1, 3)
-        gmsh.model.remove()
-    finally:
-        if own:
-            gmsh.finalize()
     xyz = np.asarray(coords).reshape(-1, 3)
     tags = np.asarray(tags, dtype=np.int64)
     lookup = -np.ones(int(tags.max()) + 1, dtype=np.int64)
@@ -435,6 +425,17 @@ class AxisymIndentation:
         return f, A5, Jmin
 
     # ---------------------------------------------------------------- contact
+    def _damped_step(self, u: np.ndarray, du_f: np.ndarray) -> tuple[np.ndarray, float]:
+        """u + alpha du (du = the Newton increment on the free DOFs); alpha halved from 1 until
+        every element keeps J > 0 (finite strain only). Returns (u_new, alpha)."""
+        du = np.zeros_like(u)
+        du[self.free] = du_f
+        alpha = 1.0
+        if self.model != "linear":
+            while self.internal_force_Jmin(u + alpha * du) <= 0 and alpha > 1e-6:
+                alpha *= 0.5
+        return u + alpha * du, alpha
+
     def _gap(self, u: np.ndarray, depth: float):
         """Gaps g [m], gradients n = dg/dx (2, nc) and curvature 1/rho [1/m] of the candidates."""
         X = self.node_X[:, self.top]
@@ -512,13 +513,7 @@ class AxisymIndentation:
             rhs = np.concatenate([-fi, -cs * g[ia]])
             sol = _solve(Msys, rhs)
             du_f, lam_a = sol[:nf], sol[nf:]
-            du = np.zeros_like(u)
-            du[self.free] = du_f
-            alpha = 1.0
-            if self.model != "linear":
-                while self.internal_force_Jmin(u + alpha * du) <= 0 and alpha > 1e-6:
-                    alpha *= 0.5
-            u = u + alpha * du
+            u, alpha = self._damped_step(u, du_f)
             lam_new = np.zeros_like(lam)
             lam_new[ia] = lam_a
             lam = lam + alpha * (lam_new - lam)
@@ -610,13 +605,7 @@ class AxisymIndentation:
             rhs = np.concatenate([-f[self.free], -cs * cval])
             sol = _solve(Msys, rhs)
             du_f, mult = sol[:nf], sol[nf:]
-            du = np.zeros_like(u)
-            du[self.free] = du_f
-            alpha = 1.0
-            if self.model != "linear":
-                while self.internal_force_Jmin(u + alpha * du) <= 0 and alpha > 1e-6:
-                    alpha *= 0.5
-            u = u + alpha * du
+            u, alpha = self._damped_step(u, du_f)
             lam_new = np.zeros_like(lam)
             lam_new[comp, nodes] = mult
             lam = lam + alpha * (lam_new - lam)

@@ -9,6 +9,7 @@ edges, so the top surface stays exactly flat).
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,7 +17,7 @@ import numpy as np
 from .cache import load_npz, save_npz
 from .spec import MeshSpec, PhantomSpec
 
-__all__ = ["TetMesh", "build_mesh"]
+__all__ = ["TetMesh", "build_mesh", "gmsh_model"]
 
 MESH_VERSION = 1  # bump when the meshing recipe changes (invalidates caches)
 
@@ -44,17 +45,29 @@ def build_mesh(phantom: PhantomSpec, mesh: MeshSpec, use_cache: bool = True) -> 
     return out
 
 
-def _mesh_with_gmsh(ph: PhantomSpec, ms: MeshSpec) -> TetMesh:
+@contextmanager
+def gmsh_model(name: str):
+    """A quiet, single-threaded (deterministic) gmsh model ``name``; yields the gmsh module.
+    Initialises gmsh if needed and finalises it again if it did; removes the model on exit."""
     import gmsh
 
-    H = ph.thickness
     initialized_here = not gmsh.isInitialized()
     if initialized_here:
         gmsh.initialize(interruptible=False)
     try:
         gmsh.option.setNumber("General.Terminal", 0)
         gmsh.option.setNumber("General.NumThreads", 1)
-        gmsh.model.add("phantom")
+        gmsh.model.add(name)
+        yield gmsh
+    finally:
+        gmsh.model.remove() if gmsh.isInitialized() else None
+        if initialized_here:
+            gmsh.finalize()
+
+
+def _mesh_with_gmsh(ph: PhantomSpec, ms: MeshSpec) -> TetMesh:
+    H = ph.thickness
+    with gmsh_model("phantom") as gmsh:
         occ = gmsh.model.occ
         if ph.shape == "cylinder":
             block = occ.addCylinder(0, 0, -H, 0, 0, H, 0.5 * ph.diameter)
@@ -139,7 +152,3 @@ def _mesh_with_gmsh(ph: PhantomSpec, ms: MeshSpec) -> TetMesh:
         flip = vol < 0
         tets[flip] = tets[flip][:, [0, 2, 1, 3]]
         return TetMesh(points, tets, region)
-    finally:
-        gmsh.model.remove() if gmsh.isInitialized() else None
-        if initialized_here:
-            gmsh.finalize()

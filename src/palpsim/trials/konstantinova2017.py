@@ -20,7 +20,7 @@ from pydantic import Field, model_validator
 
 from ..campaign.trials import merge_case, TrialContext, TrialParams, TrialResult, register_trial_kind
 
-__all__ = ["KonstantinovaParams", "run_konstantinova2017", "LOCATIONS", "STRATEGIES", "build_location",
+__all__ = ["PalpationRigParams", "KonstantinovaParams", "run_konstantinova2017", "LOCATIONS", "STRATEGIES", "build_location",
            "add_palpation_outputs", "rerun_observer"]
 
 # location -> (nodule diameters of its phantom [mm] at x = -25, +25 mm; site (x, y) [mm]; nodule under the site [mm] or 0)
@@ -35,18 +35,24 @@ LOCATIONS: dict[str, tuple[tuple[float, float], tuple[float, float], float]] = {
 STRATEGIES = ("combined", "lateral_only", "normal_only", "static")
 
 
-class KonstantinovaParams(TrialParams):
-    """Parameters (paper defaults; mm / kPa / N at the edge, SI inside)."""
+class PalpationRigParams(TrialParams):
+    """The seed 001 rig at a location: site, FE phantom and Nano17 settings (shared by every
+    trial kind on this rig, so their phantoms and operator caches match)."""
 
     location: Literal["none", "d3", "d6", "d9", "d12", "d15"] = Field(description="palpation site, see LOCATIONS")
-    strategy: Literal["combined", "lateral_only", "normal_only", "static"] = Field(
-        "combined", description="AR palpation mode, or the static 5 mm indentation baseline")
-    duration_s: float = Field(55.0, gt=0, le=600, description="palpation time after touch [s] (paper: 55 s)")
     mesh_size_mm: float = Field(1.5, ge=0.3, le=5, description="FE element size under the site [mm] (assumed coarse)")
     contact_radius_mm: float = Field(6.0, ge=3, le=15, description="radius of the condensed contact region [mm]")
     friction: float = Field(0.5, ge=0, le=2, description="Coulomb mu silicone/steel [-] (assumed 0.5)")
     viscoelastic: bool = Field(True, description="RTV6166 Prony relaxation on")
     noise_scale: float = Field(1.5, ge=0, le=20, description="Nano17 noise sigma / resolution [-]")
+
+
+class KonstantinovaParams(PalpationRigParams):
+    """Parameters (paper defaults; mm / kPa / N at the edge, SI inside)."""
+
+    strategy: Literal["combined", "lateral_only", "normal_only", "static"] = Field(
+        "combined", description="AR palpation mode, or the static 5 mm indentation baseline")
+    duration_s: float = Field(55.0, gt=0, le=600, description="palpation time after touch [s] (paper: 55 s)")
     filter_span: int = Field(21, ge=1, le=201, description="moving-average span [samples] (human study: 21)")
     first_indentation_mm: float = Field(4.0, gt=0, le=10, description="first indentation depth [mm] (assumed)")
     max_depth_mm: float = Field(5.75, gt=0, le=10, description="deepest commanded depth [mm] (assumed)")

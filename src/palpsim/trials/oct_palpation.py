@@ -47,9 +47,9 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from ..campaign.spec import ExistingFile
-from ..campaign.trials import TrialContext, TrialParams, TrialResult, merge_case, register_trial_kind
+from ..campaign.trials import TrialContext, TrialResult, merge_case, register_trial_kind
 from ..errors import ConfigError
-from .konstantinova2017 import LOCATIONS, KonstantinovaParams, build_location, make_controller
+from .konstantinova2017 import LOCATIONS, KonstantinovaParams, PalpationRigParams, build_location, make_controller
 
 __all__ = [
     "PATTERNS", "ProbeOCT", "ArmOCTTrainingParams", "OCTPalpationParams", "OCTForceSource",
@@ -118,17 +118,11 @@ def _normal_true(sim) -> float:
 
 
 # ============================================================================ training
-class ArmOCTTrainingParams(TrialParams):
-    """Parameters (mm / ms at the edge, SI inside)."""
+class ArmOCTTrainingParams(PalpationRigParams):
+    """Parameters (mm / ms at the edge, SI inside); the rig fields are konstantinova2017's."""
 
-    location: Literal["none", "d3", "d6", "d9", "d12", "d15"] = Field(description="site, as konstantinova2017_palpation")
     site_dx_mm: float = Field(0.0, ge=-2, le=2, description="probe site offset from the location along x [mm] (inside the refined FE region)")
     site_dy_mm: float = Field(0.0, ge=-2, le=2, description="probe site offset from the location along y [mm]")
-    mesh_size_mm: float = Field(1.5, ge=0.3, le=5, description="FE element size under the site [mm]")
-    contact_radius_mm: float = Field(6.0, ge=3, le=15, description="radius of the condensed contact region [mm]")
-    friction: float = Field(0.5, ge=0, le=2, description="Coulomb mu silicone/steel [-]")
-    viscoelastic: bool = Field(True, description="RTV6166 Prony relaxation on")
-    noise_scale: float = Field(1.5, ge=0, le=20, description="Nano17 noise sigma / resolution [-]")
     filter_span: int = Field(5, ge=1, le=201, description="Nano17 moving average [samples]: the label window (5 ms)")
     step_mm: float = Field(0.25, gt=0, le=1, description="depth increment [mm] (AR increment)")
     max_depth_mm: float = Field(5.75, gt=0, le=5.9, description="deepest pose [mm] (AR max depth)")
@@ -216,8 +210,7 @@ def _depth_schedule(p: ArmOCTTrainingParams) -> list[float]:
 
 
 def _k_params(p, **kw) -> KonstantinovaParams:
-    return KonstantinovaParams(location=p.location, mesh_size_mm=p.mesh_size_mm, contact_radius_mm=p.contact_radius_mm,
-                               friction=p.friction, viscoelastic=p.viscoelastic, noise_scale=p.noise_scale, **kw)
+    return KonstantinovaParams(**p.model_dump(include=set(PalpationRigParams.model_fields)), **kw)
 
 
 def run_arm_oct_training(p: ArmOCTTrainingParams, rng: np.random.Generator, ctx: TrialContext) -> TrialResult:
