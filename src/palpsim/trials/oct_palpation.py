@@ -136,8 +136,8 @@ class ArmOCTTrainingParams(PalpationRigParams):
     lateral_frequency_hz: float = Field(22.3, ge=0, le=100, description="x sinusoid [Hz] (AR: 22.3 Hz)")
     lateral_from_mm: float = Field(4.0, ge=0, le=10, description="the sinusoid runs at depths >= this [mm] (AR loop range)")
     pattern: Literal["oct32", "fast64"] = Field("oct32", description="OCT scan pattern (module docstring)")
-    oct_offset_y_mm: float = Field(6.0, ge=2, le=12, description="field centre beside the probe axis along +y [mm]")
-    oct_top_mm: float = Field(0.3, ge=0, le=3, description="image top plane above the undeformed phantom top [mm]")
+    oct_offset_y_mm: float = Field(6.0, ge=2, le=12, description="field centre beside the probe axis along +y [mm] (assumed: the surface beside the 4 mm sphere, not occluded, docs/oct_palpation.md)")
+    oct_top_mm: float = Field(0.3, ge=0, le=3, description="image top plane above the undeformed phantom top [mm] (assumed; fixed over the phantom: the surface beside the probe leaves the 3.5 mm depth range beyond ~4.5 mm of indentation)")
 
 
 class _TrainingController:
@@ -339,8 +339,8 @@ class OCTPalpationParams(KonstantinovaParams):
         "AR wait after an increment before the force is compared [ms]; 0 = the OCT's worst-case age "
         "(period + acquisition / 2 + compute) for force_source = 'oct', the seed 001 10 ms for 'ft'"))
     spread: float = Field(0.0, ge=0, le=10, description="GRNN spread [z units]; 0 = RRSV search on the training data")
-    oct_offset_y_mm: float = Field(6.0, ge=2, le=12, description="field centre beside the probe axis along +y [mm]")
-    oct_top_mm: float = Field(0.3, ge=0, le=3, description="image top plane above the undeformed phantom top [mm]")
+    oct_offset_y_mm: float = Field(6.0, ge=2, le=12, description="field centre beside the probe axis along +y [mm] (assumed: the surface beside the 4 mm sphere, not occluded, docs/oct_palpation.md)")
+    oct_top_mm: float = Field(0.3, ge=0, le=3, description="image top plane above the undeformed phantom top [mm] (assumed; fixed over the phantom: the surface beside the probe leaves the 3.5 mm depth range beyond ~4.5 mm of indentation)")
 
     @model_validator(mode="before")
     @classmethod
