@@ -39,6 +39,10 @@ COMMANDS: dict[str, dict[str, tuple[str, str]]] = {
         "run": ("palpsim.campaign.cli", "run a campaign (local processes or Dask)"),
         "summary": ("palpsim.campaign.cli", "print a campaign's trial index"),
     },
+    "examples": {
+        "list": ("palpsim.examples_cli", "list the campaign files shipped with palpsim"),
+        "copy": ("palpsim.examples_cli", "copy the shipped campaign files and examples into a folder"),
+    },
     "report": {"": ("palpsim.report.cli", "write figures, report.md and summary.json for a campaign")},
     "demo": {"": ("palpsim.demo", "small end-to-end campaign with report and Rerun recording")},
 }

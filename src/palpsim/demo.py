@@ -27,7 +27,8 @@ import sys
 import time
 from pathlib import Path
 
-from .errors import ConfigError
+from .errors import ConfigError, make_output_dir
+from . import jsonio
 
 __all__ = ["add_arguments", "run", "SIZES", "write_campaigns"]
 
@@ -215,6 +216,7 @@ def run(args) -> int:
         raise ConfigError("--workers", args.workers, ">= 0")
     rerun = args.rerun if args.rerun is not None else f"save:{out / 'rerun'}"
     sink = parse_rerun_arg(rerun)  # ConfigError on a bad value, before any work
+    make_output_dir("--out", out)
     z = SIZES[args.size]
     paths = write_campaigns(out, args.size)
     reports = {"demo_otte2016": lambda d, o: rep_o.write_report(d, o, n_repeats=z["report_repeats"], seed=SEED),
@@ -247,7 +249,7 @@ def run(args) -> int:
         summary["demo_rrd"] = str(out / "demo.rrd")
         summary["demo_rrd_trials"] = _demo_rrd(out / "demo.rrd", [out / n for n in paths])
     summary["wall_s"] = time.perf_counter() - t0
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default) + "\n")
+    jsonio.write_json(out / "summary.json", summary)
     print(format_table(summary))
     return rc
 

@@ -6,9 +6,11 @@ so a user can fix a config without reading a traceback.
 
 from __future__ import annotations
 
+import os
+import pathlib
 from typing import Any
 
-__all__ = ["ConfigError", "SimulationDiverged", "check_range", "check_positive"]
+__all__ = ["ConfigError", "SimulationDiverged", "check_range", "check_positive", "make_output_dir"]
 
 
 class ConfigError(ValueError):
@@ -63,3 +65,17 @@ def check_range(
 def check_positive(field: str, value: float, unit: str = "") -> float:
     """Shorthand for a strictly positive value."""
     return check_range(field, value, 0.0, None, lo_inclusive=False, unit=unit)
+
+
+def make_output_dir(field: str, path: str | os.PathLike) -> pathlib.Path:
+    """Create the output directory ``path`` (and missing parents) or raise :class:`ConfigError`
+    naming ``field`` (e.g. ``"--out"``) when it cannot be created or written: a read-only
+    parent, a file in the way, no permission. Returns the resolved path."""
+    p = pathlib.Path(path).expanduser()
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(field, str(path), f"a directory that can be created ({exc.strerror or exc})") from None
+    if not os.access(p, os.W_OK | os.X_OK):
+        raise ConfigError(field, str(path), "a writable directory")
+    return p.resolve()

@@ -71,7 +71,9 @@ class Simulation:
         self._pr_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, scene.probe_site)
         for name, i in (("phantom_body", self._ph_body), ("probe_body", self._pr_body), ("probe_site", self._pr_site)):
             if i < 0:
-                raise SimulationDiverged(f"scene {scene.name!r}: {name} {getattr(scene, name)!r} not in the model")
+                kind = "site" if name.endswith("site") else "body"
+                raise ConfigError(f"scene.{name}", getattr(scene, name),
+                                  f"the name of a {kind} in scene {scene.name!r}'s compiled model")
         self.last: ContactResult | None = None
         mujoco.mj_forward(m, self.data)
         self._blas = _limit_openblas(blas_threads)
@@ -88,6 +90,21 @@ class Simulation:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+    @property
+    def phantom_body_id(self) -> int:
+        """MuJoCo id of the phantom's base body (carries the tissue's base reaction)."""
+        return self._ph_body
+
+    @property
+    def probe_body_id(self) -> int:
+        """MuJoCo id of the probe body (carries the contact wrench)."""
+        return self._pr_body
+
+    @property
+    def probe_site_id(self) -> int:
+        """MuJoCo id of the probe site (the contact geometry's frame)."""
+        return self._pr_site
 
     @property
     def time(self) -> float:

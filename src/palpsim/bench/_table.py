@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-import json
 import sys
 from collections.abc import Iterable, Sequence
 from typing import Any
+
+from .. import jsonio
 
 __all__ = ["print_table", "emit"]
 
@@ -24,7 +25,7 @@ def print_table(headers: Sequence[str], rows: Iterable[Sequence[Any]], file=None
 def emit(data: dict, as_json: bool, table_fn) -> None:
     """Print ``data`` as JSON (stable field names) or through ``table_fn(data)``."""
     if as_json:
-        json.dump(data, sys.stdout, indent=2, default=float)
+        jsonio.dump(data, sys.stdout, indent=2)
         print()
     else:
         table_fn(data)

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 from ..bench._table import print_table
+from .. import jsonio
 from ..errors import ConfigError
 
 __all__ = ["add_arguments", "run"]
@@ -15,7 +15,10 @@ __all__ = ["add_arguments", "run"]
 
 def add_arguments(parser: argparse.ArgumentParser, command: str) -> None:
     if command in ("validate", "plan", "run"):
-        parser.add_argument("file", metavar="FILE", help="campaign TOML file")
+        parser.add_argument("file", metavar="FILE", nargs="?", default=None, help="campaign TOML file")
+        parser.add_argument("--example", metavar="NAME", default=None,
+                            help="a campaign shipped with palpsim instead of FILE (palpsim examples list); "
+                                 "relative paths in it resolve against the working directory")
     if command == "plan":
         parser.add_argument("--workers", type=int, default=None, help="workers for the wall-time estimate (default: CPUs)")
         parser.add_argument("--json", action="store_true", help="print the plan as JSON")
@@ -55,24 +58,40 @@ def _fmt_b(b: float) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.command in ("validate", "plan", "run"):
+        if (args.file is None) == (args.example is None):
+            raise ConfigError("FILE", args.file, "a campaign TOML file, or --example NAME (exactly one)")
     return {"validate": _validate, "plan": _plan, "run": _run, "summary": _summary}[args.command](args)
 
 
-def _validate(args) -> int:
+def _load(args):
+    """The campaign of FILE, or of the shipped ``--example`` (paths relative to the cwd)."""
     from .spec import load_campaign
 
-    c = load_campaign(args.file)
+    if args.example is not None:
+        from ..assets import example_campaign
+
+        return load_campaign(example_campaign(args.example), base_dir=Path.cwd())
+    return load_campaign(args.file)
+
+
+def _source(args) -> str:
+    return args.file if args.example is None else f"--example {args.example}"
+
+
+def _validate(args) -> int:
+    c = _load(args)
     axes = ", ".join(f"{k} x{len(v)}" for k, v in c.axes.items()) or "none"
-    print(f"{args.file}: OK: campaign {c.spec.name!r}, trial kind {c.spec.trial!r}, {len(c.trials)} trials "
+    print(f"{_source(args)}: OK: campaign {c.spec.name!r}, trial kind {c.spec.trial!r}, {len(c.trials)} trials "
           f"(axes: {axes}; repetitions {c.spec.repetitions}); config sha256 {c.config_hash[:12]}")
     return 0
 
 
 def _plan(args) -> int:
     from .runner import default_workers
-    from .spec import describe_value, load_campaign
+    from .spec import describe_value
 
-    c = load_campaign(args.file)
+    c = _load(args)
     workers = args.workers or default_workers()
     rows, total_s, total_b = [], 0.0, 0.0
     for t in c.trials:
@@ -87,9 +106,9 @@ def _plan(args) -> int:
     longest = max((r["est_s"] for r in rows), default=0.0)
     wall = max(total_s / max(workers, 1), longest)
     if args.json:
-        json.dump({"name": c.spec.name, "kind": c.spec.trial, "n_trials": len(rows), "workers": workers,
-                   "est_cpu_s": total_s, "est_wall_s": wall, "est_bytes": total_b, "trials": rows},
-                  sys.stdout, indent=2, default=str)
+        jsonio.dump({"name": c.spec.name, "kind": c.spec.trial, "n_trials": len(rows), "workers": workers,
+                     "est_cpu_s": total_s, "est_wall_s": wall, "est_bytes": total_b, "trials": rows},
+                    sys.stdout, indent=2)
         print()
         return 0
     print(f"campaign {c.spec.name!r}: trial kind {c.spec.trial!r} ({c.kind.description})")
@@ -106,9 +125,7 @@ def _plan(args) -> int:
 
 def _run(args) -> int:
     from .runner import run_campaign
-    from .spec import load_campaign
-
-    c = load_campaign(args.file)
+    c = _load(args)
     if args.retry_failed and not args.resume:
         raise ConfigError("--retry-failed", True, "only together with --resume")
     r = run_campaign(c, args.out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
@@ -122,7 +139,7 @@ def _run(args) -> int:
         print(f"  ... {len(r.failures) - 10} more failures: palpsim campaign summary {r.out_dir} --status failed",
               file=sys.stderr)
     if r.interrupted:
-        print(f"interrupted: continue with  palpsim campaign run {args.file} --out {args.out} --resume", file=sys.stderr)
+        print(f"interrupted: continue with  palpsim campaign run {_source(args)} --out {args.out} --resume", file=sys.stderr)
         return 130
     return 1 if r.n_failed else 0
 
@@ -139,7 +156,7 @@ def _summary(args) -> int:
     if args.status:
         rows = [r for r in rows if r["status"] == args.status]
     if args.json:
-        json.dump(rows, sys.stdout, indent=2)
+        jsonio.dump(rows, sys.stdout, indent=2)
         print()
         return 0
     print(f"campaign {manifest.get('name', '?')!r} ({manifest.get('kind', '?')}), {d}")

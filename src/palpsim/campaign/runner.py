@@ -15,7 +15,6 @@
 from __future__ import annotations
 
 import concurrent.futures as cf
-import json
 import multiprocessing as mp
 import os
 import signal
@@ -29,10 +28,11 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigError, SimulationDiverged
+from ..errors import ConfigError, SimulationDiverged, make_output_dir
 from . import store
 from .spec import Campaign, RecordSpec, describe_value
 from .trials import TrialContext, TrialResult, get_trial_kind, load_kind_modules
+from .. import jsonio
 
 __all__ = ["TrialTask", "RunReport", "run_campaign", "execute_trial", "default_workers"]
 
@@ -210,7 +210,7 @@ class _Lock:
 def _row(t, status: str, meta: dict | None, axes: list[str]) -> dict[str, Any]:
     row = {"index": t.index, "trial_id": t.trial_id, "status": status, "repetition": t.repetition,
            "seed": t.seed, "file": f"{store.TRIALS_DIR}/{t.trial_id}.h5",
-           "params_json": json.dumps(t.params, sort_keys=True)}
+           "params_json": jsonio.dumps(t.params, sort_keys=True)}
     for a in axes:
         row[a] = describe_value(t.point[a])
     if meta:
@@ -245,11 +245,10 @@ def run_campaign(
     from ..viz.rerun import parse_rerun_arg
 
     t_start = time.perf_counter()
-    out = Path(out_dir).expanduser().resolve()
     sink = parse_rerun_arg(rerun).for_campaign(len(campaign.trials))
     if workers is not None and workers < 0:
         raise ConfigError("--workers", workers, ">= 0")
-    out.mkdir(parents=True, exist_ok=True)
+    out = make_output_dir("--out", out_dir)
     (out / store.TRIALS_DIR).mkdir(exist_ok=True)
     with _Lock(out):
         manifest = _open_manifest(campaign, out, resume)

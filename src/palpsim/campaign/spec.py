@@ -381,8 +381,10 @@ def _missing_hint(issues: list[Issue]) -> list[Issue]:
     return [Issue(i.field, i.value, i.allowed + "; set it in [base] or [sweep]", True) if i.missing else i for i in issues]
 
 
-def load_campaign(path: str | Path) -> Campaign:
-    """Read, validate and expand a campaign TOML file (any problem -> :class:`CampaignConfigError`)."""
+def load_campaign(path: str | Path, base_dir: str | Path | None = None) -> Campaign:
+    """Read, validate and expand a campaign TOML file (any problem -> :class:`CampaignConfigError`).
+
+    Relative paths inside it resolve against ``base_dir`` (default: the file's folder)."""
     p = Path(path).expanduser()
     src = str(path)
     if not p.is_file():
@@ -395,7 +397,8 @@ def load_campaign(path: str | Path) -> Campaign:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise CampaignConfigError([Issue("FILE", src, f"valid TOML ({exc})")], src) from None
-    return campaign_from_dict(data, p.resolve().parent, src, p.resolve(), text)
+    base = p.resolve().parent if base_dir is None else Path(base_dir).resolve()
+    return campaign_from_dict(data, base, src, p.resolve(), text)
 
 
 def describe_value(v: Any) -> str:

@@ -30,6 +30,7 @@ from typing import Any
 
 import h5py
 import numpy as np
+from .. import jsonio
 
 
 __all__ = [
@@ -109,7 +110,7 @@ def _attr(v: Any):
         return float(v)
     if isinstance(v, str):
         return v
-    return json.dumps(v, sort_keys=True, default=str)
+    return jsonio.dumps(v, sort_keys=True)
 
 
 def _flat(d: dict, prefix: str = "") -> dict[str, Any]:
@@ -276,7 +277,14 @@ def read_index(out_dir: str | Path) -> list[dict[str, str]]:
 
 # ----------------------------------------------------------------------------- manifest
 def _git_info() -> dict | None:
-    src = Path(__file__).resolve().parent
+    """Commit of the source checkout palpsim runs from; None for an installed wheel (a venv
+    that happens to sit inside some git repository must not report that repository)."""
+    from ..assets import _checkout_root
+
+    root = _checkout_root()
+    if root is None:
+        return None
+    src = root
     try:
         commit = subprocess.run(["git", "-C", str(src), "rev-parse", "HEAD"], capture_output=True, text=True,
                                 timeout=5, check=True).stdout.strip()
@@ -313,7 +321,7 @@ def environment_info() -> dict[str, Any]:
 
 
 def write_manifest(out_dir: str | Path, manifest: dict) -> None:
-    atomic_write_text(Path(out_dir) / MANIFEST, json.dumps(manifest, indent=2, default=str) + "\n")
+    atomic_write_text(Path(out_dir) / MANIFEST, jsonio.dumps(manifest, indent=2) + "\n")
 
 
 def read_manifest(out_dir: str | Path) -> dict:

@@ -426,7 +426,7 @@ def run_controller(
         step()
         sense()
     for s in ft_sensors.values():
-        s.tare(min(20, len(s._raw_hist)))
+        s.tare(min(20, s.samples_held))
     for _ in range(max(1, int(round(cfg.settle_s / dt)))):
         step()
         sense()

@@ -12,6 +12,8 @@ import importlib
 import sys
 from pathlib import Path
 
+from ..errors import make_output_dir
+
 __all__ = ["REPORTS", "add_arguments", "run", "campaign_kind"]
 
 REPORTS: dict[str, str] = {
@@ -52,8 +54,7 @@ def run(args) -> int:
         print(f"palpsim report: no report for trial kind {kind!r}; known: {', '.join(sorted(REPORTS))}", file=sys.stderr)
         return 2
     mod = importlib.import_module(REPORTS[kind])
-    out = Path(args.out) if args.out else d / "report"
-    out.mkdir(parents=True, exist_ok=True)
+    out = make_output_dir("--out", Path(args.out) if args.out else d / "report")
     mod.write_report(d, out)
     print(f"report written to {out}")
     return 0

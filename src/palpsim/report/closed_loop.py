@@ -7,11 +7,11 @@ estimate against the Nano43 and the FE; ``report.md`` and ``summary.json`` (forc
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
 import numpy as np
+from .. import jsonio
 
 __all__ = ["write_report", "collect"]
 
@@ -73,7 +73,7 @@ def write_report(campaign_dir: str | Path, out_dir: str | Path | None = None) ->
     summary = {"n_trials_ok": len(rows), "trials": trials,
                "rmse_oct_vs_nano43_mN": float(np.mean([t["rmse_oct_vs_nano43_mN"] for t in trials])) if trials else None,
                "rmse_oct_vs_true_mN": float(np.mean([t["rmse_oct_vs_true_mN"] for t in trials])) if trials else None}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    jsonio.write_json(out / "summary.json", summary)
     md = ["# Closed-loop indentation on the OCT force estimate", "",
           "The controller sees only the OCT/GRNN estimate; the Nano43 and the FE force are ground truth.", "",
           "| trial | stop | target [mN] | RMSE OCT vs Nano43 [mN] | RMSE OCT vs FE [mN] | hold mean FE [mN] | max FE [mN] |",

@@ -11,11 +11,11 @@ seed. Claims are checked on what came out, never tuned.
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
 import numpy as np
+from .. import jsonio
 
 __all__ = ["write_report", "collect", "classify_loo", "CLAIMS"]
 
@@ -202,7 +202,7 @@ def write_report(campaign_dir: str | Path, out_dir: str | Path) -> dict:
         "stop_reasons": sorted({r["stop_reason"] for r in rows}),
     }
     figs = _figures(rows, base, pts, out)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=lambda v: None) + "\n")
+    jsonio.write_json(out / "summary.json", summary)
     md = ["# Seed 001 robotic palpation: paper vs simulation", "",
           f"{len(rows)} ok trials; stop reasons: {', '.join(summary['stop_reasons']) or '-'}.", "",
           "| claim | paper | simulation | holds |", "|---|---|---|---|"]

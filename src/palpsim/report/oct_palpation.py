@@ -21,11 +21,11 @@ the controller ran on the OCT estimate; "ft": on the Nano17, from this campaign 
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
 import numpy as np
+from .. import jsonio
 
 __all__ = ["write_report", "collect", "detection", "NODULE_FACTOR"]
 
@@ -206,5 +206,5 @@ def write_report(campaign_dir: str | Path, out_dir: str | Path | None = None,
             lines.append(f"| {t['trial_id']} | {src} | {t['location']} | {t['E_mean_kPa']:.1f} | {t['nodule_predicted']} |")
     lines += [""] + [f"![{g}]({g})" for g in figs] + [""]
     (out / "report.md").write_text("\n".join(lines))
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
+    jsonio.write_json(out / "summary.json", summary)
     return summary

@@ -10,11 +10,11 @@ Nothing is tuned to match the paper; FE ground truth is never used by the estima
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
 import numpy as np
+from .. import jsonio
 
 __all__ = ["write_report", "collect", "analyse", "PAPER", "FINDINGS"]
 
@@ -200,7 +200,7 @@ def write_report(campaign_dir: str | Path, out_dir: str | Path | None = None, *,
     }
     summary["findings"] = _findings(summary)
     files = _figures(ds, a, out)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    jsonio.write_json(out / "summary.json", summary)
     (out / "report.md").write_text(_markdown(summary, files, campaign_dir))
     return summary
 

@@ -41,7 +41,7 @@ IK_ROT_TOL = 1e-7  # rad; well inside 0.01 deg
 
 def default_arm_path() -> pathlib.Path:
     """models/arm_m6ib/arm_m6ib.xml."""
-    from ..scenes import model_path
+    from ..assets import model_path
 
     return model_path("arm_m6ib")
 

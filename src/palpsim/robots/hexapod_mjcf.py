@@ -127,7 +127,7 @@ def write_default_xml(path: pathlib.Path) -> None:
 
 
 if __name__ == "__main__":
-    from ..scenes import models_dir
+    from ..assets import models_dir
 
     out = models_dir() / MODEL_NAME / f"{MODEL_NAME}.xml"
     write_default_xml(out)

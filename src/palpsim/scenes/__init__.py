@@ -3,7 +3,7 @@
 Importing this package registers ``oct_indentation`` and ``robotic_palpation``.
 """
 
-from ._paths import model_path, models_dir
+from ..assets import model_path, models_dir
 from . import oct_indentation, robotic_palpation  # noqa: E402,F401  (register the builders)
 from .oct_indentation import HexapodRig, build_oct_indentation
 from .robotic_palpation import arm_kinematics, build_robotic_palpation

@@ -9,7 +9,7 @@ import numpy as np
 
 from ..scene import FTMount
 from ..tissue.spec import PhantomSpec
-from ._paths import model_path
+from ..assets import model_path
 
 __all__ = ["load_part", "attach_at_site", "add_world", "add_phantom", "add_ati", "set_gravcomp", "quat_from_matrix",
            "add_surface_mesh", "SURFACE_MESH"]

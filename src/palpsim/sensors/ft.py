@@ -526,6 +526,11 @@ class FTSensor:
         self._t_last = t
         return out
 
+    @property
+    def samples_held(self) -> int:
+        """Raw samples kept for :meth:`tare` (the most recent, up to 1024)."""
+        return len(self._raw_hist)
+
     def tare(self, n_samples: int = 1) -> NDArray[np.float64]:
         """Zero the output on the mean of the last ``n_samples`` raw samples.
 

@@ -96,6 +96,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
+from .. import jsonio
 
 __all__ = [
     "AxisymMesh",
@@ -779,8 +780,7 @@ def _table(E, nu, R, H, results, ref=None):
 def main(argv=None) -> int:
     """``python -m palpsim.tissue.hyperelastic``: print one indentation curve as a table."""
     import argparse
-    import json
-
+    
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--E-kpa", type=float, default=38.0)
     ap.add_argument("--nu", type=float, default=0.49)
@@ -807,7 +807,7 @@ def main(argv=None) -> int:
     rows = _table(E, a.nu, R, H, res)
     out = {"rows": rows, "n_dofs": s.n_dofs, "n_tris": s.n_tris, "setup_s": s.setup_s, "wall_s": time.perf_counter() - t0}
     if a.json:
-        print(json.dumps(out, indent=1))
+        print(jsonio.dumps(out, indent=1))
     else:
         keys = list(rows[0])
         print(" ".join(f"{k:>14s}" for k in keys))

@@ -136,7 +136,7 @@ def rerun_observer(ctx: TrialContext, ft, period_s: float = 0.05):
         surf = sim.surface(world=True)
         rec.log_mesh("world/phantom/surface", surf.vertices, surf.triangles, surf.normals)
         d = sim.data
-        rec.log_transform("world/probe", d.site_xpos[sim._pr_site], d.site_xmat[sim._pr_site].reshape(3, 3))
+        rec.log_transform("world/probe", d.site_xpos[sim.probe_site_id], d.site_xmat[sim.probe_site_id].reshape(3, 3))
         if ft.latest is not None:
             rec.log_scalars("sensors/ft/nano17/force", [t], np.asarray(ft.latest.force, float)[None, :],
                             names=("x", "y", "z"))

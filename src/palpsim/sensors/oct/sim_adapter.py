@@ -24,7 +24,7 @@ def tissue_from_simulation(sim, matrix: OpticalMaterial = GELATIN_TIO2,
     if getattr(sim, "phantom", None) is None:
         return None
     s = sim.surface()
-    bid = sim._ph_body
+    bid = sim.phantom_body_id
     pose = pose_matrix(sim.data.xpos[bid], sim.data.xmat[bid])
     disp = getattr(sim.phantom, "displacement", None)
     spec = getattr(sim.phantom, "spec", None) or getattr(sim.scene, "phantom", None)
