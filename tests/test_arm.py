@@ -22,7 +22,7 @@ def probe_kin():
 
 
 def test_joint_table_matches_specs(kin):
-    # shared/specs/hardware.md, Fanuc M-6iB table
+    # docs/hardware.md, Fanuc M-6iB table
     np.testing.assert_allclose(kin.lower, [-2.9670, -1.5707, -2.9670, -3.3161, -2.4434, -6.2831])
     np.testing.assert_allclose(kin.upper, [2.9670, 2.7925, 2.9670, 3.3161, 2.4434, 6.2831])
     np.testing.assert_allclose(kin.velocity_limit, [2.6179, 2.7925, 2.9670, 6.9813, 6.9813, 9.0757])

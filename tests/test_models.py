@@ -9,7 +9,7 @@ from palpsim.robots.hexapod_mjcf import hexapod_spec
 from palpsim.scenes import models_dir
 
 MODELS = ["hexapod_h820", "arm_m6ib", "probe_sphere8mm", "instrument_oct", "ati_nano17", "ati_nano43", "ati_mini40"]
-# .cal BasicTransform Dz [m], shared/specs/hardware.md (C)
+# .cal BasicTransform Dz [m], docs/hardware.md (C)
 DZ = {"ati_nano17": 6.096e-3, "ati_nano43": 4.3434e-3, "ati_mini40": 5.3594e-3}
 
 

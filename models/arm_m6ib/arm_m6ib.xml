@@ -1,5 +1,5 @@
 <!-- Fanuc M-6iB kinematic chain (joint table: ros-industrial fanuc_m6ib_support,
-     m6ib_macro.xacro, via shared/specs/hardware.md, status C). Geometry, masses, gains:
+     m6ib_macro.xacro, via docs/hardware.md, status C). Geometry, masses, gains:
      assumed, see README.md. No world, floor or lights: scenes add those. -->
 <mujoco model="arm_m6ib">
   <compiler angle="radian" autolimits="true"/>

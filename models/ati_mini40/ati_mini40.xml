@@ -1,6 +1,6 @@
 <!-- ATI Mini40 force/torque sensor body. Frame: origin at the centre of the mounting
      (robot-side) face, +z along the sensor axis toward the tool side. Site "sensing" is the
-     sensing frame, Dz = 0.0053594 m above the mounting face (.cal BasicTransform, shared/specs:
+     sensing frame, Dz = 0.0053594 m above the mounting face (.cal BasicTransform, docs/hardware.md:
      C). Site "tool_mount" is the tool-side face. Dimensions and mass: see README.md. -->
 <mujoco model="ati_mini40">
   <compiler angle="radian" autolimits="true"/>

@@ -1,6 +1,6 @@
 <!-- ATI Nano17 force/torque sensor body. Frame: origin at the centre of the mounting
      (robot-side) face, +z along the sensor axis toward the tool side. Site "sensing" is the
-     sensing frame, Dz = 0.006096 m above the mounting face (.cal BasicTransform, shared/specs:
+     sensing frame, Dz = 0.006096 m above the mounting face (.cal BasicTransform, docs/hardware.md:
      C). Site "tool_mount" is the tool-side face. Dimensions and mass: see README.md. -->
 <mujoco model="ati_nano17">
   <compiler angle="radian" autolimits="true"/>

@@ -83,7 +83,7 @@ MATERIALS: dict[str, Material] = {
         Material(
             "gelatin_18kPa", 18.1e3, 0.49, 1040.0, _GELATIN_PRONY,
             "E: Otte et al. 2016 (seed 000), measured; nu 0.49 and density 1040 kg/m^3 assumed "
-            "(gelatin nu 0.45-0.5, rho 1030-1050 kg/m^3, specs/hardware.md U)",
+            "(gelatin nu 0.45-0.5, rho 1030-1050 kg/m^3, docs/hardware.md U)",
         ),
         Material(
             "gelatin_38kPa", 38.0e3, 0.49, 1040.0, _GELATIN_PRONY,
@@ -96,13 +96,13 @@ MATERIALS: dict[str, Material] = {
         Material(
             "rtv6166", 15.3e3, 0.49, 980.0, _RTV6166_PRONY,
             "RTV6166 4:6 silicone gel (seed 001 matrix): E 15.3 kPa, rho 980 kg/m^3 (2H, "
-            "specs/hardware.md); nu 0.499 reported, 0.49 used (FE conditioning; P2 does not lock "
+            "docs/hardware.md); nu 0.499 reported, 0.49 used (FE conditioning; P2 does not lock "
             "at 0.49); Prony terms assumed",
         ),
         Material(
             "rtv615", 0.86e6, 0.49, 1020.0, (),
             "RTV615 10:1 silicone rubber (seed 001 nodules): initial tensile slope 0.86 MPa "
-            "(C, ASTM D412 pull test fit, specs/hardware.md); nu 0.49 and density 1020 kg/m^3 "
+            "(C, ASTM D412 pull test fit, docs/hardware.md); nu 0.49 and density 1020 kg/m^3 "
             "assumed (typical filled PDMS)",
         ),
     )

@@ -4,7 +4,7 @@ rigid sphere probe on a three-axis driven carriage above it.
 Used by ``palpsim bench hertz`` / ``bench contact`` and the coupling tests. Built with
 ``mujoco.MjSpec`` (no XML). Dimensions of the sensor body: ATI Nano43 Ø 43 x 11.5 mm
 (ATI catalogue, 2H); sensing-frame offset Dz = 4.3434 mm above the mounting face
-(.cal BasicTransform, C, shared/specs/hardware.md).
+(.cal BasicTransform, C, docs/hardware.md).
 """
 
 from __future__ import annotations

@@ -18,7 +18,7 @@ from .. import jsonio
 
 __all__ = ["write_report", "collect", "analyse", "PAPER", "FINDINGS"]
 
-# Seed 000 results (specs/hardware.md, C) [mN]
+# Seed 000 results (docs/hardware.md, C) [mN]
 PAPER = {
     "rmse_mN": {"A": 5.34, "B": 2.66, "C": 2.97},
     "rmse_per_modulus_mN": {"18.1": 1.92, "38.0": 2.26, "82.7": 2.69},

@@ -33,7 +33,7 @@ __all__ = [
     "rotation_error",
 ]
 
-# Fanuc M-6iB pose repeatability +-0.08 mm (seed 001 paper, shared/specs: C).
+# Fanuc M-6iB pose repeatability +-0.08 mm (seed 001 paper, docs/hardware.md: C).
 REPEATABILITY_M = 0.08e-3
 IK_POS_TOL = 1e-8  # m; well inside the 10 um requirement
 IK_ROT_TOL = 1e-7  # rad; well inside 0.01 deg

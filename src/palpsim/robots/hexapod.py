@@ -5,7 +5,7 @@ Frames (all right-handed, SI units):
 - platform frame P: origin at the centre of the platform's top face, axes parallel to B at
   the home pose; at home it sits at ``(0, 0, geometry.home_height)`` in B.
 
-PI pose convention (manual MS207E, status C in shared/specs/hardware.md): a pose is
+PI pose convention (manual MS207E, status C in docs/hardware.md): a pose is
 ``X, Y, Z`` (translation of the pivot point, [m]) and ``U, V, W`` (rotations about the
 pivot point, [rad]), composed U -> V -> W. The pivot point is fixed in the platform
 frame (``geometry.pivot``, platform coordinates at home) and moves with the platform.
@@ -54,7 +54,7 @@ class WorkspaceError(ConfigError):
 class HexapodTravel:
     """Travel range per PI axis (each about the pivot, the other axes at zero).
 
-    Defaults are the H-820 data-sheet travel as recalled in shared/specs/hardware.md,
+    Defaults are the H-820 data-sheet travel as recalled in docs/hardware.md,
     status **U** (unconfirmed): X, Y +-50 mm, Z +-25 mm, thetaX, thetaY +-15 deg,
     thetaZ +-30 deg. They are config values; replace them when the data sheet is checked.
 
@@ -86,7 +86,7 @@ class HexapodTravel:
 class HexapodGeometry:
     """Joint layout and strut stroke of the Stewart platform.
 
-    PI does not publish the H-820 joint radii or strut stroke (shared/specs: "not found"),
+    PI does not publish the H-820 joint radii or strut stroke (docs/hardware.md: "not found"),
     so every value here is **assumed** (chosen to resemble an H-820-sized hexapod, base
     about 350 mm across) and configurable. The default stroke (0.205 ... 0.325 m) covers
     each axis alone at its travel limit and all eight X/Y/Z translation corners with at

@@ -29,7 +29,7 @@ Conventions (all SI inside: N, N·m, m, s):
   The physics wrench is zero-order held: a sample at t_k uses the wrench of the last
   physics call at time <= t_k.
 
-Calibration data: ``shared/specs/hardware.md`` (ATI table, Dz row, Mini40 noise row);
+Calibration data: ``docs/hardware.md`` (ATI table, Dz row, Mini40 noise row);
 statuses C / 2H / U as defined there. Where a resolution is not in the specs it is
 *assumed* as range / counts with the counts of the Mini40 SI-40-2 row (see
 :data:`ASSUMED_COUNTS`), and marked ``resolution_status="assumed"``.
@@ -67,7 +67,7 @@ __all__ = [
 ]
 
 MAX_RATE_HZ = 7000.0
-"""Highest Net F/T output rate [Hz] (specs: "Net F/T streams up to 7000 Hz", C)."""
+"""Highest Net F/T output rate [Hz] (docs/hardware.md: "Net F/T streams up to 7000 Hz", C)."""
 
 DEFAULT_NOISE_SCALE = 1.5
 """Noise σ / resolution [-]. Specs: Mini40 SI-40-2 static noise at 1 kHz is 1.2–2.2 ×
@@ -123,8 +123,8 @@ class ATICalibration:
         return np.array(self.force_resolution_N + self.torque_resolution_Nm, dtype=float)
 
 
-_SPECS = "shared/specs/hardware.md, ATI table"
-_DZ_SRC = "Dz: shared/specs/hardware.md (.cal BasicTransform), C"
+_SPECS = "docs/hardware.md, ATI table"
+_DZ_SRC = "Dz: docs/hardware.md (.cal BasicTransform), C"
 
 
 def _assumed_resolution(fxy: float, fz: float, t: float) -> tuple[tuple, tuple]:
@@ -175,14 +175,14 @@ CALIBRATIONS: dict[str, ATICalibration] = {
              "ranges C; force resolution 1/160 N 2H; torque resolution assumed "
              "range/ASSUMED_COUNTS = 1/32 N·mm; mass 9.07 g 2H"),
         _cal("nano43_si_18_0.25", "nano43", 18.0, 18.0, 0.250, None, 4.3434, None,
-             "C", "assumed", "ranges C; resolution not in specs: assumed range/ASSUMED_COUNTS"),
+             "C", "assumed", "ranges C; resolution not in docs/hardware.md: assumed range/ASSUMED_COUNTS"),
         _cal("nano43_si_36_0.5", "nano43", 36.0, 36.0, 0.500, None, 4.3434, None,
-             "C", "assumed", "ranges C; resolution not in specs: assumed range/ASSUMED_COUNTS"),
+             "C", "assumed", "ranges C; resolution not in docs/hardware.md: assumed range/ASSUMED_COUNTS"),
         _cal("mini40_si_40_2", "mini40", 40.0, 120.0, 2.0,
              ((1 / 100, 1 / 100, 1 / 50), (1 / 4000,) * 3), 5.3594, None, "2H", "2H",
              "ranges and resolution Fxy 1/100 N, Fz 1/50 N, T 1/4000 N·m 2H"),
         _cal("mini40_si_80_4", "mini40", 80.0, 240.0, 4.0, None, 5.3594, None,
-             "C", "assumed", "ranges C; resolution not in specs: assumed range/ASSUMED_COUNTS"),
+             "C", "assumed", "ranges C; resolution not in docs/hardware.md: assumed range/ASSUMED_COUNTS"),
     )
 }
 """All calibrations by key. Masses of Nano43 and Mini40 are not in the specs (None)."""

@@ -11,7 +11,7 @@ nodes), so the FE model is condensed once to dense operators on them:
   phantom origin [N m]) computed from the FE reaction forces at the fixed DOFs.
 
 P2 tetrahedra at nu = 0.49 do not lock (measured 5-17 % stiff for P1 at 0.45, within
-2 % for P2: shared/ARCHITECTURE.md). The sparse factorisation (PARDISO via pypardiso,
+2 % for P2: docs/architecture.md). The sparse factorisation (PARDISO via pypardiso,
 else SuperLU) is done once per phantom; operators are cached on disk.
 """
 

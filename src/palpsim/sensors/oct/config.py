@@ -1,6 +1,6 @@
 """Validated configuration of the OCT emulator: scanner, optical materials, placement.
 
-Status tags of the defaults follow shared/specs/hardware.md: **C** primary source,
+Status tags of the defaults follow docs/hardware.md: **C** primary source,
 **2H** second-hand, **U**/assumed: our choice, stated with the reason.
 """
 
