@@ -101,6 +101,31 @@ def test_oct_driven_palpation_within_safety_and_side_by_side(demo):
     det = s["detection"]
     for src in ("oct", "ft"):
         assert det[src]["n_nodule"] == 1 and det[src]["n_free"] == 1
-        assert 0.0 <= det[src]["sensitivity"] <= 1.0 and 0.0 <= det[src]["specificity"] <= 1.0
+        # the rates are the threshold rule applied to the listed per-trial means
+        tr = det[src]["trials"]
+        assert all(t["nodule_predicted"] == (t["E_mean_kPa"] > det[src]["threshold_kPa"]) for t in tr)
+        hit = [t["nodule_predicted"] for t in tr if t["nodule_true"]]
+        ok_free = [not t["nodule_predicted"] for t in tr if not t["nodule_true"]]
+        assert det[src]["sensitivity"] == pytest.approx(sum(hit) / len(hit))
+        assert det[src]["specificity"] == pytest.approx(sum(ok_free) / len(ok_free))
+    # on the Nano17 (the true force) the 9 mm nodule site reads stiffer than the nodule-free one
+    ft = {t["location"]: t["E_mean_kPa"] for t in det["ft"]["trials"]}
+    assert ft["d9"] > ft["none"], ft
     md = (out / "demo_oct_palpation" / "report" / "report.md").read_text()
     assert "OCT force vs F/T force" in md and "RMSE OCT-Nano17" in md
+
+
+def _strict(const):
+    raise ValueError(f"non-strict JSON constant {const}")
+
+
+def test_every_json_written_is_strict(demo):
+    """summary.json of each report and of the demo, manifest.json of each campaign: no NaN/inf."""
+    out, _ = demo
+    files = sorted(out.rglob("*.json"))
+    names = {f.name for f in files}
+    assert {"summary.json", "manifest.json"} <= names and len(files) >= 12, files
+    for f in files:
+        json.loads(f.read_text(), parse_constant=_strict)
+    md = (out / "demo_konstantinova2017" / "report" / "report.md").read_text()
+    assert "nan" not in md.lower().replace("nano", ""), "a table row for a location that was not run"

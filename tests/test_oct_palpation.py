@@ -72,7 +72,9 @@ def test_short_oct_driven_palpation(training, tmp_path):
     res = op.run_oct_ar_palpation(p, np.random.default_rng(5), TrialContext("t0", 0, 1, 0, None, None, tmp_path))
     s = {k: v[0] for k, v in res.scalars.items()}
     assert res.attrs["stop_reason"] == "duration" and res.attrs["force_source"] == "oct"
-    assert s["max_kinematic_indentation"] < 6e-3 and s["max_true_force"] < 10.0  # inside the safety limits
+    # it worked in contact: the 2 mm first indentation was reached and the tissue carried force
+    # (the 6 mm / 10 N limits are enforced by the runner, so asserting them tests nothing)
+    assert s["max_kinematic_indentation"] > 1.9e-3 and s["max_true_force"] > 0.05
     assert len(res.arrays["ft/nano17/force"].data) > 1500  # Nano17 recorded at 1 kHz as ground truth
     t = res.arrays["estimator/time"].data
     assert np.allclose(np.diff(t), 0.020, atol=1.5e-3)  # one volume per 20 ms

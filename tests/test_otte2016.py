@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
+from palpsim.errors import ConfigError
+
 from palpsim.campaign.store import read_trial, write_trial
 from palpsim.campaign.trials import TrialContext, TrialResult, get_trial_kind
 from palpsim.report import otte2016 as report
@@ -15,7 +17,9 @@ from palpsim.trials.otte2016 import OtteParams, run_otte2016
 
 
 def test_kind_registered_and_params_checked():
-    assert get_trial_kind("otte2016_pose_set") is not None
+    assert get_trial_kind("otte2016_pose_set").params_model is OtteParams
+    with pytest.raises(ConfigError, match="trial"):
+        get_trial_kind("otte2016_pose_sets")
     with pytest.raises(ValidationError, match="set_index"):
         OtteParams(E_kpa=38.0, trajectory="forward5", set_index=5)  # Table I: 5 forward sets
     with pytest.raises(ValidationError, match="E_kpa"):

@@ -235,12 +235,12 @@ def test_paraboloid_indenter_matches_hertz_dimitriadis():
         par.step([0, 0, R], np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]]))
 
 
-@pytest.mark.parametrize("engine", ["numba", "numpy"])
-def test_paraboloid_engines_agree(engine):
+def test_paraboloid_engines_agree():
+    """The readable numpy engine and the compiled numba engine give the same forces."""
     from palpsim.tissue import ParaboloidProbe
 
     spec = otte2016_phantom(38.0)
-    a = Phantom(spec, ParaboloidProbe(R), COARSE, ContactOptions(friction=0.5, engine=engine))
+    a = Phantom(spec, ParaboloidProbe(R), COARSE, ContactOptions(friction=0.5, engine="numpy"))
     b = Phantom(spec, ParaboloidProbe(R), COARSE, ContactOptions(friction=0.5, engine="numba"))
     for ph in (a, b):
         indent(ph, 1.0e-3)

@@ -150,6 +150,9 @@ def _figures(rows, base, pts, out: Path) -> list[str]:
         ("fig12_variance_difference.png", "Fig 12: combined AR palpation", ("combined",), ORDER),
         ("fig14_ablations.png", "Fig 14: ablations", ("combined", "lateral_only", "normal_only"), ["d3", "d9"]),
     ):
+        locs = [loc for loc in locs if any(p["location"] == loc and p["strategy"] in strategies for p in pts)]
+        if not locs:
+            continue  # this campaign ran none of the figure's locations
         fig, axs = plt.subplots(1, 2, figsize=(10, 4))
         w = 0.8 / len(strategies)
         for k, s in enumerate(strategies):
@@ -191,9 +194,10 @@ def write_report(campaign_dir: str | Path, out_dir: str | Path) -> dict:
     base, pts = _stats(rows)
     sens, spec = classify_loo(pts)
     claims = _claims(pts)
-    summary = {
-        "difference_kPa": {loc: _mean(pts, loc, "combined", "difference_kPa")[0] for loc in ORDER},
-        "variance_kPa2": {loc: _mean(pts, loc, "combined", "variance_kPa2")[0] for loc in ORDER},
+    ran = [loc for loc in ORDER if any(p["location"] == loc and p["strategy"] == "combined" for p in pts)]
+    summary = {  # only the locations the campaign ran (a missing one is left out, never NaN)
+        "difference_kPa": {loc: _mean(pts, loc, "combined", "difference_kPa")[0] for loc in ran},
+        "variance_kPa2": {loc: _mean(pts, loc, "combined", "variance_kPa2")[0] for loc in ran},
         "baseline_kPa": {loc: base[loc] / 1e3 for loc in base},
         "sensitivity": sens,
         "specificity": spec,
@@ -211,11 +215,14 @@ def write_report(campaign_dir: str | Path, out_dir: str | Path) -> dict:
         md.append(f"| {k} | {text} | " + ("not enough data" if v is None else ("holds" if v else "does not hold"))
                   + f" | {'-' if v is None else ('yes' if v else 'no')} |")
     md += ["", "| location | baseline [kPa] | difference [kPa] | variance [kPa²] |", "|---|---|---|---|"]
-    for loc in ORDER:
+    for loc in ran:
         d, v = summary["difference_kPa"][loc], summary["variance_kPa2"][loc]
-        b = summary["baseline_kPa"].get(loc, math.nan)
-        md.append(f"| {loc} | {b:.3g} | {d:.3g} | {v:.3g} |")
-    md += ["", f"Nodule classifier (nearest centroid, leave one repetition out): sensitivity {sens:.3g}, "
-           f"specificity {spec:.3g}.", ""] + [f"![{f}]({f})" for f in figs]
+        b = summary["baseline_kPa"].get(loc)
+        md.append(f"| {loc} | {'-' if b is None else f'{b:.3g}'} | {d:.3g} | {v:.3g} |")
+    def _rate(x: float) -> str:
+        return f"{x:.3g}" if math.isfinite(x) else "n/a (needs nodule and nodule-free trials, >= 2 repetitions)"
+
+    md += ["", f"Nodule classifier (nearest centroid, leave one repetition out): sensitivity {_rate(sens)}, "
+           f"specificity {_rate(spec)}.", ""] + [f"![{f}]({f})" for f in figs]
     (out / "report.md").write_text("\n".join(md) + "\n")
     return summary
