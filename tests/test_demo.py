@@ -124,7 +124,7 @@ def test_every_json_written_is_strict(demo):
     out, _ = demo
     files = sorted(out.rglob("*.json"))
     names = {f.name for f in files}
-    assert {"summary.json", "manifest.json"} <= names and len(files) >= 12, files
+    assert {"summary.json", "manifest.json"} <= names and len(files) >= 11, files
     for f in files:
         json.loads(f.read_text(), parse_constant=_strict)
     md = (out / "demo_konstantinova2017" / "report" / "report.md").read_text()

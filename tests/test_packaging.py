@@ -151,3 +151,17 @@ def test_installed_layout_is_found_first(tmp_path, monkeypatch):
     lines = p.stdout.splitlines()
     assert lines[0] == str(pkg / "models") and lines[1] == str(pkg / "data") and lines[2] == "['x']"
     assert importlib.util.find_spec("palpsim") is not None
+
+
+def test_bench_timing_warms_up_repeats_and_reports_load():
+    from palpsim.bench._timing import repeat
+
+    calls = []
+    out, tm = repeat(lambda: calls.append(1) or len(calls), runs=4, warmup=2)
+    assert len(calls) == 6 and out == 6 and tm.runs == 4 and tm.warmup == 2
+    assert tm.best_s <= tm.median_s and tm.spread >= 0
+    f = tm.fields("x_")
+    assert f["x_runs"] == 4 and f["x_median_s"] == tm.median_s and len(f["x_load_before"]) == 3
+    json.loads(jsonio.dumps(f), parse_constant=_strict)
+    with pytest.raises(ValueError):
+        repeat(lambda: None, runs=0)

@@ -23,6 +23,8 @@ import time
 
 import numpy as np
 
+from ._timing import repeat
+
 __all__ = ["add_arguments", "run", "bench_scene", "measure"]
 
 SURFACE_BELOW_TOP_M = 0.7e-3  # [m] scan top plane above the surface (surface at ~101 px)
@@ -116,15 +118,10 @@ def _config(**kw):
 
 
 def _time_volumes(scan, n_volumes: int):
-    """Median wall and CPU time of ``n_volumes`` calls of ``scan()`` after one warm-up."""
-    vol = scan()  # warm-up (numba cache load, per-scanner constants)
-    wall, cpu = [], []
-    for _ in range(max(1, n_volumes)):
-        t0, c0 = time.perf_counter(), time.process_time()
-        vol = scan()
-        wall.append(time.perf_counter() - t0)
-        cpu.append(time.process_time() - c0)
-    return vol, float(np.median(wall)), float(np.median(cpu))
+    """``n_volumes`` timed calls of ``scan()`` after one warm-up (numba cache load,
+    per-scanner constants): (last volume, median wall, median CPU, Timing)."""
+    vol, tm = repeat(scan, max(1, n_volumes), warmup=1)
+    return vol, tm.median_s, tm.cpu_median_s, tm
 
 
 def single_thread_blas() -> list[str]:
@@ -180,7 +177,7 @@ def measure(n_volumes: int = 5, seed: int = 0, indentation: bool = True) -> dict
     sc = OCTScanner(cfg, seed)
     model, data, tissue, pose = bench_scene()
     load_flat = _loadavg()
-    vol, flat_s, flat_cpu = _time_volumes(lambda: sc.scan(tissue, model, data, scan_pose=pose), n_volumes)
+    vol, flat_s, flat_cpu, flat_t = _time_volumes(lambda: sc.scan(tissue, model, data, scan_pose=pose), n_volumes)
     ind = {}
     if indentation:
         t0 = time.perf_counter()
@@ -188,7 +185,7 @@ def measure(n_volumes: int = 5, seed: int = 0, indentation: bool = True) -> dict
         setup_s = time.perf_counter() - t0
         sc_i = OCTScanner(OCTConfig(), seed)
         load_ind = _loadavg()
-        vol_i, ind_s, ind_cpu = _time_volumes(lambda: scan_simulation(sim, sc_i), n_volumes)
+        vol_i, ind_s, ind_cpu, ind_t = _time_volumes(lambda: scan_simulation(sim, sc_i), n_volumes)
         ti = vol_i.truth
         ind = {
             "indentation_volume_s": ind_s, "indentation_volume_cpu_s": ind_cpu,
@@ -196,8 +193,10 @@ def measure(n_volumes: int = 5, seed: int = 0, indentation: bool = True) -> dict
             "indentation_setup_s": setup_s, "indentation_instrument_ascans": int(ti.instrument_mask.sum()),
             "indentation_surface_px": [float(np.nanmin(ti.surface_depth_px)), float(np.nanmax(ti.surface_depth_px))],
             "loadavg_indentation": load_ind,
+            "indentation_timing": ind_t.fields(),
         }
     volume_s = ind.get("indentation_volume_s", flat_s)
+    timing = ind_t if indentation else flat_t
     tr = vol.truth
     keep = ~tr.instrument_mask & np.isfinite(tr.surface_depth_px)
 
@@ -231,7 +230,12 @@ def measure(n_volumes: int = 5, seed: int = 0, indentation: bool = True) -> dict
 
     timed = "oct_indentation" if indentation else "flat"
     return {
-        "ascans_per_s": cfg.n_ascans / volume_s,
+        "ascans_per_s": cfg.n_ascans / volume_s,  # median of the repeats
+        "ascans_per_s_best": cfg.n_ascans / timing.best_s,
+        "runs": timing.runs,
+        "spread": timing.spread,
+        "load_before": timing.load_before,
+        "load_after": timing.load_after,
         "volume_s": volume_s,
         "volume_cpu_s": ind.get("indentation_volume_cpu_s", flat_cpu),
         "timed_scene": timed,
@@ -242,6 +246,7 @@ def measure(n_volumes: int = 5, seed: int = 0, indentation: bool = True) -> dict
         "flat_ascans_per_s": cfg.n_ascans / flat_s,
         "flat_volume_s": flat_s,
         "flat_volume_cpu_s": flat_cpu,
+        "flat_timing": flat_t.fields(),
         "loadavg_flat": load_flat,
         **ind,
         "imaged": {
@@ -267,7 +272,10 @@ def run(args) -> int:
             print(f"{k}: {v}")
         ts = d["timed_scene"]
         rows = [
-            ["A-scans/s (1 core, 128x128x512)", ts, d["ascans_per_s"], ">= 76000"],
+            [f"A-scans/s (1 core, 128x128x512), median of {d['runs']}", ts, d["ascans_per_s"], ">= 76000"],
+            ["A-scans/s, best run", ts, d["ascans_per_s_best"], ""],
+            ["spread (max - min) / median", ts, d["spread"], ""],
+            ["load average before / after", ts, f"{d['load_before']} / {d['load_after']}", ""],
             ["volume time [s] (median wall)", ts, d["volume_s"], "< 0.216"],
             ["volume CPU time [s] (median)", ts, d["volume_cpu_s"], ""],
         ]
@@ -291,6 +299,6 @@ def run(args) -> int:
 
     res["blas_single_thread"] = blas
     keys = ("ascans_per_s", "volume_s", "surface_rms_px", "normal_err_deg", "speckle_contrast", "attenuation_rel_err",
-            "timed_scene", "flat_ascans_per_s")
+            "timed_scene", "flat_ascans_per_s", "ascans_per_s_best", "runs", "spread", "load_before", "load_after")
     emit({k: res[k] for k in keys} if args.json else res, args.json, table)
     return 0
