@@ -45,6 +45,8 @@ __all__ = [
     "estimate_contact_height",
     "normal_force",
     "STOP_REASONS",
+    "ArmServo",
+    "rate_limit",
 ]
 
 STOP_REASONS = ("duration", "max_indentation", "force_limit", "joint_velocity", "ik", "no_contact")
@@ -547,3 +549,8 @@ def run_controller(
         contact_height=float(contact_z), site_position=site, reason=reason, t_touch=float(t_touch),
         t_end=float(t_end), max_kinematic_indentation=float(max_kin),
     )
+
+
+# public names for the step-level environment (palpsim.env), which runs the same chain
+ArmServo = _Servo
+rate_limit = _rate_limit
