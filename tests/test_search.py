@@ -1,0 +1,119 @@
+"""Global palpation building blocks: layout sampler, planners, map metrics (no FE here)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from palpsim.errors import ConfigError
+from palpsim.search import (GPPlanner, LayoutRanges, Probe, RasterPlanner, Region, detect, evaluate,
+                            layout_phantom, make_planner, nodules_from_dicts, sample_layout, stiffness_map,
+                            truth_mask)
+from palpsim.tissue.spec import Nodule, PhantomSpec
+
+BOX = PhantomSpec(shape="box", size_x=0.060, size_y=0.060, thickness=0.030, material="rtv6166")
+
+
+def test_layout_sampler_respects_ranges_and_never_overlaps():
+    r = LayoutRanges()
+    counts = set()
+    for seed in range(200):
+        lay = sample_layout(np.random.default_rng(seed), BOX, r)
+        counts.add(len(lay))
+        assert r.n_min <= len(lay) <= r.n_max
+        for n in lay:
+            assert r.diameter_min <= n.diameter <= r.diameter_max and r.depth_min <= n.depth <= r.depth_max
+            assert BOX.contains_xy(n.x, n.y, margin=0.5 * n.diameter + r.edge_margin)
+        for i, a in enumerate(lay):
+            for b in lay[:i]:
+                assert math.dist(a.centre, b.centre) > 0.5 * (a.diameter + b.diameter) + r.min_gap
+        layout_phantom(BOX, lay)  # the phantom's own validation accepts every layout
+    assert counts == {1, 2, 3, 4}
+    a = sample_layout(np.random.default_rng(5), BOX)
+    assert a == sample_layout(np.random.default_rng(5), BOX)
+    with pytest.raises(ConfigError, match="layout"):
+        sample_layout(np.random.default_rng(0), BOX, LayoutRanges(n_min=20, n_max=20, diameter_min=14e-3))
+    with pytest.raises(ConfigError, match="layout.depth_max"):
+        LayoutRanges(depth_min=5e-3, depth_max=4e-3)
+    got = nodules_from_dicts([{"x_mm": 5, "y_mm": -3, "depth_mm": 4, "diameter_mm": 10}])
+    assert got == (Nodule(0.010, 0.004, 0.005, -0.003, "rtv615"),)
+    with pytest.raises(ConfigError, match=r"nodules\[0\]"):
+        nodules_from_dicts([{"x_mm": 5, "y_mm": -3, "depth_mm": 4}])
+
+
+REGION = Region(-0.02, 0.02, -0.02, 0.02)
+
+
+def _field(x, y, nod=Nodule(0.010, 0.004, 0.006, -0.004), base=15e3, bump=20e3):
+    """Synthetic stiffness: a smooth bump over a nodule's disc (stand-in for eq. 2 E)."""
+    r2 = (x - nod.x) ** 2 + (y - nod.y) ** 2
+    return base + bump * np.exp(-r2 / (2 * (0.5 * nod.diameter) ** 2 / 2))
+
+
+def _run(planner, budget, f=_field):
+    planner.reset(REGION, budget, np.random.default_rng(0))
+    hist = []
+    while (s := planner.propose(hist)) is not None:
+        hist.append(Probe(s[0], s[1], float(f(*s))))
+    return hist
+
+
+def test_hand_made_map_metrics():
+    xs = ys = (np.arange(40) + 0.5) * 1e-3 - 0.02
+    nod = [Nodule(0.010, 0.004, 0.005, 0.0), Nodule(0.006, 0.004, -0.010, -0.010)]
+    truth = truth_mask(nod, xs, ys)
+    gx, gy = np.meshgrid(xs, ys)
+    mean = np.full(truth.shape, 10.0)
+    # the first nodule mapped exactly, a false spot far from both, the second missed
+    mean[(gx - 0.005) ** 2 + gy**2 <= 0.005**2] = 30.0
+    mean[(gx + 0.015) ** 2 + (gy - 0.015) ** 2 <= 0.002**2] = 30.0
+    dets = detect(mean, xs, ys, level=20.0)
+    assert len(dets) == 2 and abs(dets[0].x - 0.005) < 1e-4 and abs(dets[0].y) < 1e-4
+    assert dets[0].diameter == pytest.approx(0.010, rel=0.1)
+    m = evaluate(dets, nod, mean > 20.0, truth)
+    c = m["cells"]
+    assert c["tp"] == int(((gx - 0.005) ** 2 + gy**2 <= 0.005**2).sum()) and c["fn"] == int(truth.sum()) - c["tp"]
+    assert m["sensitivity"] == pytest.approx(c["tp"] / truth.sum())
+    assert m["specificity"] == pytest.approx(1 - c["fp"] / (~truth).sum()) and c["fp"] > 0
+    assert (m["n_found"], m["n_nodules"], m["n_false"]) == (1, 2, 1)
+    assert m["localisation_error_mm"] < 0.1
+    assert evaluate([], [], np.zeros((2, 2), bool), np.zeros((2, 2), bool))["sensitivity"] is None
+
+
+def test_raster_covers_budget_and_finds_a_large_nodule_at_a_fine_budget():
+    for budget in (10, 20, 30, 50):
+        h = _run(RasterPlanner(), budget)
+        pts = np.array([[p.x, p.y] for p in h])
+        assert len(h) == budget and len({tuple(p) for p in pts}) == budget
+        assert np.all((pts[:, 0] > REGION.x0) & (pts[:, 0] < REGION.x1) & (pts[:, 1] > REGION.y0) & (pts[:, 1] < REGION.y1))
+    h = _run(RasterPlanner(), 50)
+    xs, ys, mu, sd = stiffness_map(h, REGION)
+    dets = detect(mu, xs, ys, level=1.3 * np.median([p.value for p in h]))
+    nod = Nodule(0.010, 0.004, 0.006, -0.004)
+    m = evaluate(dets, [nod], mu > 1.3 * np.median([p.value for p in h]), truth_mask([nod], xs, ys))
+    assert m["n_found"] == 1 and m["localisation_error_mm"] < 2.0 and sd.max() > 0
+    # a coarse raster (4 probes, ~20 mm apart) does not resolve it: the check can fail
+    h4 = _run(RasterPlanner(), 4)
+    xs, ys, mu, _ = stiffness_map(h4, REGION)
+    lvl = 1.3 * np.median([p.value for p in h4])
+    assert evaluate(detect(mu, xs, ys, lvl), [nod], mu > lvl, truth_mask([nod], xs, ys))["n_found"] == 0
+
+
+def test_gp_planner_samples_the_boundary_and_never_repeats():
+    h = _run(GPPlanner(n_init=6), 20)
+    pts = np.array([[p.x, p.y] for p in h])
+    assert len(h) == 20 and len({(round(x, 6), round(y, 6)) for x, y in pts}) == 20
+    nod = Nodule(0.010, 0.004, 0.006, -0.004)
+    d = np.hypot(pts[6:, 0] - nod.x, pts[6:, 1] - nod.y)
+    # after the initial raster, most probes go near the nodule (within 2 radii), not uniformly
+    assert np.mean(d < 2 * 0.5 * nod.diameter + 2e-3) > 0.5, d
+    xs, ys, mu, _ = stiffness_map(h, REGION)
+    lvl = 1.3 * np.median([p.value for p in h])
+    m = evaluate(detect(mu, xs, ys, lvl), [nod], mu > lvl, truth_mask([nod], xs, ys))
+    assert m["n_found"] == 1 and m["localisation_error_mm"] < 2.0
+    with pytest.raises(ConfigError, match="strategy"):
+        make_planner("bayes")
+    with pytest.raises(ConfigError, match="gp.factor"):
+        GPPlanner(factor=0.5)
