@@ -117,3 +117,20 @@ def test_gp_planner_samples_the_boundary_and_never_repeats():
         make_planner("bayes")
     with pytest.raises(ConfigError, match="gp.factor"):
         GPPlanner(factor=0.5)
+
+
+def test_a_users_planner_plugs_in(root, monkeypatch):
+    import importlib
+
+    monkeypatch.syspath_prepend(str(root / "examples"))
+    mod = importlib.import_module("custom_planner")
+    from palpsim.trials.global_palpation import GlobalPalpationParams
+
+    assert GlobalPalpationParams(strategy="hill_climb").strategy == "hill_climb"
+    with pytest.raises(ValueError, match="strategy"):
+        GlobalPalpationParams(strategy="nope")
+    h = _run(make_planner("hill_climb"), 24)
+    nod = Nodule(0.010, 0.004, 0.006, -0.004)
+    best = max(h, key=lambda p: p.value)
+    assert len(h) == 24 and math.hypot(best.x - nod.x, best.y - nod.y) < 2e-3  # climbed onto the nodule
+    assert isinstance(mod.HillClimbPlanner(), mod.HillClimbPlanner)

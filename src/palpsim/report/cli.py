@@ -20,6 +20,7 @@ REPORTS: dict[str, str] = {
     "konstantinova2017_palpation": "palpsim.report.konstantinova2017",
     "otte2016_pose_set": "palpsim.report.otte2016",
     "closed_loop_indentation": "palpsim.report.closed_loop",
+    "global_palpation": "palpsim.report.global_palpation",
     "oct_ar_palpation": "palpsim.report.oct_palpation",
 }
 

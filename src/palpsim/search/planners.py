@@ -27,7 +27,7 @@ import numpy as np
 from ..errors import ConfigError, check_range
 
 __all__ = ["Region", "Probe", "Planner", "RasterPlanner", "GPPlanner", "raster_sites", "PLANNERS", "make_planner",
-           "fit_gp"]
+           "register_planner", "fit_gp"]
 
 
 @dataclass(frozen=True)
@@ -170,11 +170,25 @@ class GPPlanner:
         return float(self._cand[i, 0]), float(self._cand[i, 1])
 
 
-PLANNERS = {"raster": RasterPlanner, "gp": GPPlanner}
+PLANNERS: dict[str, type] = {"raster": RasterPlanner, "gp": GPPlanner}
+
+
+def register_planner(name: str, cls: type, replace: bool = False) -> None:
+    """Make ``cls`` (a :class:`Planner` with a no-argument constructor) available as
+    ``strategy = name`` in ``global_palpation`` campaigns (list its module under the
+    campaign's ``imports``, so every worker registers it)."""
+    if not name or not name.replace("_", "").isalnum():
+        raise ConfigError("planner name", name, "letters, digits and '_'")
+    if name in PLANNERS and PLANNERS[name] is not cls and not replace:
+        raise ConfigError("planner name", name, "a name not registered yet (or replace=True)")
+    PLANNERS[name] = cls
 
 
 def make_planner(name: str, **kw) -> Planner:
-    """A planner by name (``raster``, ``gp``)."""
+    """A planner by name (``raster``, ``gp`` or one registered with :func:`register_planner`)."""
     if name not in PLANNERS:
         raise ConfigError("strategy", name, f"one of {sorted(PLANNERS)}")
-    return PLANNERS[name](**kw)
+    planner = PLANNERS[name](**kw)
+    if not isinstance(planner, Planner):
+        raise ConfigError("strategy", name, "a class with reset(region, budget, rng) and propose(history)")
+    return planner

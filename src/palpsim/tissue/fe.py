@@ -27,7 +27,7 @@ from .cache import load_npz, save_npz
 from .mesh import MESH_VERSION, TetMesh, build_mesh
 from .spec import MeshSpec, PhantomSpec
 
-__all__ = ["CondensedFE", "build_condensed_fe", "assemble_stiffness"]
+__all__ = ["CondensedFE", "build_condensed_fe", "assemble_stiffness", "base_wrench"]
 
 FE_VERSION = 1
 _TOL = 1e-9  # [m] coordinate tolerance for plane membership
@@ -134,18 +134,35 @@ def build_condensed_fe(phantom: PhantomSpec, mesh_spec: MeshSpec, use_cache: boo
     C = X[pos_in_free[cand_dofs]]
     C = 0.5 * (C + C.T)  # symmetric up to round-off
     G = X[pos_in_free[top_dofs]].astype(np.float32)
-    # reaction at the fixed DOFs: r = K_df u_f (force the tissue needs from the base)
     fixed_idx = np.nonzero(fixed)[0]
-    Kdf = K[fixed_idx][:, free]
-    Rd = Kdf @ X  # (nfixed, 3nc) = force ON the tissue from the base per unit load
-    Rd = -Rd  # force ON the base plate FROM the tissue
+    R = base_wrench(K[fixed_idx][:, free], X, fixed_idx, bottom, nodes)
+    del X
+    tris, area = _top_surface(mesh, nodes, top)
+    build_s = time.perf_counter() - t0
+    out = CondensedFE(top_nodes, tris, area, cand, C, G, R, n_dofs, len(tm.tets), build_s)
+    if use_cache:
+        save_npz(
+            key, top_nodes=top_nodes, top_tris=tris, top_area=area, cand=cand, C=C, G=G, R=R,
+            n_dofs=np.array(n_dofs), n_tets=np.array(len(tm.tets)), build_s=np.array(build_s),
+        )
+    return out
+
+
+def base_wrench(Kdf, X: np.ndarray, fixed_idx: np.ndarray, bottom: np.ndarray, nodes: np.ndarray) -> np.ndarray:
+    """(6, m) wrench on the base plate from the tissue (force [N], torque about the phantom
+    origin [N m]) per unit load, from the displacement fields ``X`` (nfree, m).
+
+    The reaction at the fixed DOFs is r = K_df u_f (the force the tissue needs from the
+    base); the plate feels -r, summed over the bottom nodes with their moment arms.
+    """
+    Rd = -(Kdf @ X)  # (nfixed, m): force ON the base plate FROM the tissue per unit load
     comp = fixed_idx % 3
     node_of = fixed_idx // 3
-    R = np.zeros((6, len(cand_dofs)))
+    m = X.shape[1]
+    R = np.zeros((6, m))
     for c in range(3):
         R[c] = Rd[comp == c].sum(axis=0)
-    # torque about the phantom origin: sum X_node x r_node
-    rx = np.zeros((len(bottom), len(cand_dofs)))
+    rx = np.zeros((len(bottom), m))
     ry = np.zeros_like(rx)
     rz = np.zeros_like(rx)
     bpos = {int(n): i for i, n in enumerate(bottom)}
@@ -157,16 +174,7 @@ def build_condensed_fe(phantom: PhantomSpec, mesh_spec: MeshSpec, use_cache: boo
     R[3] = P[:, 1:2].T @ rz - P[:, 2:3].T @ ry
     R[4] = P[:, 2:3].T @ rx - P[:, 0:1].T @ rz
     R[5] = P[:, 0:1].T @ ry - P[:, 1:2].T @ rx
-    del X
-    tris, area = _top_surface(mesh, nodes, top)
-    build_s = time.perf_counter() - t0
-    out = CondensedFE(top_nodes, tris, area, cand, C, G, R, n_dofs, len(tm.tets), build_s)
-    if use_cache:
-        save_npz(
-            key, top_nodes=top_nodes, top_tris=tris, top_area=area, cand=cand, C=C, G=G, R=R,
-            n_dofs=np.array(n_dofs), n_tets=np.array(len(tm.tets)), build_s=np.array(build_s),
-        )
-    return out
+    return R
 
 
 def _top_surface(mesh, nodes, top):

@@ -104,6 +104,8 @@ class Phantom:
         mesh: mesh resolution and sites of interest.
         contact: contact options.
         use_cache: reuse cached meshes/operators.
+        fe: condensed operators of ``spec`` built elsewhere (:class:`~palpsim.tissue.sites.SiteCondenser`);
+            None builds them for ``mesh.sites``.
     """
 
     def __init__(
@@ -113,6 +115,7 @@ class Phantom:
         mesh: MeshSpec | None = None,
         contact: ContactOptions | None = None,
         use_cache: bool = True,
+        fe: CondensedFE | None = None,
     ) -> None:
         if not isinstance(probe, (SphereProbe, CapsuleProbe, ParaboloidProbe)):
             raise ConfigError("probe", type(probe).__name__, "SphereProbe, CapsuleProbe or ParaboloidProbe")
@@ -130,7 +133,9 @@ class Phantom:
         if self.options.viscoelastic and not mat.prony:
             raise ConfigError("contact.viscoelastic", True, f"False: material {mat.name!r} has no Prony terms")
         self.prony = mat.prony if self.options.viscoelastic else ()
-        self.fe: CondensedFE = build_condensed_fe(spec, self.mesh_spec, use_cache=use_cache)
+        # fe: operators prepared elsewhere for this spec (e.g. SiteCondenser.operators for a
+        # site chosen at run time); else condensed here for mesh.sites (cached on disk)
+        self.fe: CondensedFE = fe if fe is not None else build_condensed_fe(spec, self.mesh_spec, use_cache=use_cache)
         fe = self.fe
         self.X = fe.top_nodes[fe.cand]  # (nc, 3) reference positions of the candidates
         self._upright_only = isinstance(probe, ParaboloidProbe)

@@ -4,3 +4,4 @@ from . import konstantinova2017  # noqa: F401  (registers konstantinova2017_palp
 from . import otte2016  # noqa: F401  (registers otte2016_pose_set)
 from . import closed_loop  # noqa: F401  (registers closed_loop_indentation)
 from . import oct_palpation  # noqa: F401  (registers arm_oct_training, oct_ar_palpation)
+from . import global_palpation  # noqa: F401  (registers global_palpation)

@@ -1,0 +1,190 @@
+"""Trial kind ``global_palpation``: find the nodules of a phantom with a planner of probe sites.
+
+One trial = one phantom (a box of silicone with a seeded or given nodule layout) searched
+with one strategy (``raster`` or ``gp``, :mod:`palpsim.search.planners`) within a probe
+budget. Each probe is a static indentation of the seed 001 probe (8 mm sphere) to
+``depth_mm`` at the proposed site: the FE contact solve (frictionless, long-term modulus:
+the static baseline of seed 001 reads the relaxed tissue), its normal force read through
+the Nano17 model (noise, 1/320 N quantisation, MA-21), and seed 001's eq. 2 stiffness
+``E = 3 F (1 + nu) / (8 d sqrt(R d))`` with nu = 0.5 as the value the planner sees.
+
+The phantom's FE model is factorised once per trial on a mesh refined over the whole search
+region; each new site's contact operators come from that factorisation
+(:class:`palpsim.tissue.sites.SiteCondenser`). After the last probe a GP map of the values
+over a 1 mm grid is thresholded at ``level_factor`` x the median probe value, its connected
+components are the detected nodules, and :func:`palpsim.search.metrics.evaluate` scores
+them against the true layout (cells inside a nodule's lateral disc).
+
+The robot is not simulated here (the probe is placed kinematically at each site): what a
+global strategy needs from a probe is its stiffness reading; the arm's dynamics and the
+local controllers are seed 001's trial kind. A probe with the AR palpation as the local
+measurement is not implemented yet.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from ..campaign.trials import TrialContext, TrialParams, TrialResult, merge_case, register_trial_kind
+from ..contact_theory import hertz_stiffness_konstantinova
+
+__all__ = ["GlobalPalpationParams", "NoduleParams", "run_global_palpation", "measure_site"]
+
+PROBE_RADIUS = 4e-3  # [m] seed 001's spherical indenter, 8 mm diameter (paper)
+
+
+class NoduleParams(BaseModel):
+    """An explicit nodule (phantom frame, mm)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    x_mm: float
+    y_mm: float
+    depth_mm: float = Field(gt=0, description="top below the surface [mm]")
+    diameter_mm: float = Field(gt=0, le=30)
+
+
+class GlobalPalpationParams(TrialParams):
+    layout_seed: int = Field(0, ge=0, description="seed of the nodule layout (ignored when nodules are given)")
+    nodules: list[NoduleParams] | None = Field(None, description="explicit layout; overrides the sampler")
+    strategy: str = Field("raster", description="planner of probe sites: raster, gp, or one registered with "
+                          "palpsim.search.register_planner (module listed in the campaign's imports)")
+    budget: int = Field(20, ge=4, le=400, description="probes per phantom")
+    size_mm: float = Field(60.0, ge=30, le=120, description="box footprint side [mm] (square)")
+    thickness_mm: float = Field(30.0, ge=15, le=60, description="box thickness [mm]")
+    material: Literal["rtv6166", "gelatin_18kPa", "gelatin_38kPa", "gelatin_83kPa"] = "rtv6166"
+    margin_mm: float = Field(8.0, ge=4, le=20, description="search region inset from the box edge [mm]")
+    depth_mm: float = Field(2.0, gt=0, le=6, description="static indentation depth per probe [mm]")
+    contact_radius_mm: float = Field(3.5, ge=2, le=8, description="candidate-node radius per site [mm] "
+                                     "(Hertz contact radius at 2 mm: 2.8 mm)")
+    mesh_size_mm: float = Field(1.5, ge=0.5, le=4, description="element size over the search region [mm]")
+    level_factor: float = Field(1.3, gt=1, le=5, description="detection level = factor x median probe value")
+    noise_scale: float = Field(1.0, ge=0, le=20, description="Nano17 noise in resolution counts")
+
+    @field_validator("strategy")
+    @classmethod
+    def _known_strategy(cls, v: str) -> str:
+        from ..search import PLANNERS
+
+        if v not in PLANNERS:
+            raise ValueError(f"one of {sorted(PLANNERS)} (or a planner registered by a module in imports)")
+        return v
+
+    @model_validator(mode="before")
+    @classmethod
+    def _case(cls, data):
+        """``case = {layout_seed = ..., strategy = ...}``: chosen combinations in a sweep."""
+        return merge_case(data, {"layout_seed", "nodules", "strategy", "budget"})
+
+
+def _phantom(p: GlobalPalpationParams):
+    from ..search import LayoutRanges, layout_phantom, nodules_from_dicts, sample_layout
+    from ..tissue.spec import PhantomSpec
+
+    s = p.size_mm * 1e-3
+    base = PhantomSpec(shape="box", size_x=s, size_y=s, thickness=p.thickness_mm * 1e-3, material=p.material)
+    if p.nodules is not None:
+        nods = nodules_from_dicts([n.model_dump() for n in p.nodules])
+    else:
+        nods = sample_layout(np.random.default_rng(p.layout_seed), base, LayoutRanges())
+    return layout_phantom(base, nods)
+
+
+def measure_site(condenser, spec, site, p: GlobalPalpationParams, ft) -> tuple[float, float, float]:
+    """One static probe at ``site`` (x, y) [m]: (E [Pa], Nano17 normal force [N], FE force [N])."""
+    from ..tissue import MeshSpec, SphereProbe
+    from ..tissue.phantom import ContactOptions, Phantom
+
+    rc = p.contact_radius_mm * 1e-3
+    ops = condenser.operators(site, rc)
+    ms = MeshSpec(size_local=p.mesh_size_mm * 1e-3, contact_radius=rc, sites=(tuple(site),))
+    ph = Phantom(spec, SphereProbe(PROBE_RADIUS), ms, ContactOptions(friction=0.0, viscoelastic=False), fe=ops)
+    d = p.depth_mm * 1e-3
+    n = 10
+    for k in range(1, n + 1):  # quasi-static ramp (the active set grows step by step)
+        res = ph.step([site[0], site[1], PROBE_RADIUS - d * k / n])
+    f_true = float(res.force_on_probe[2])
+    ft.reset()
+    for k in range(ft.filter_span or 1):  # the probe held: one filter span of samples of the true wrench
+        ft.sample(k * ft.period_s, np.array([0.0, 0.0, -f_true, 0.0, 0.0, 0.0]))
+    f_meas = float(-ft.latest.force[2])
+    E = float(np.ravel(hertz_stiffness_konstantinova(max(f_meas, 0.0), d, PROBE_RADIUS))[0])
+    return E, f_meas, f_true
+
+
+def run_global_palpation(p: GlobalPalpationParams, rng: np.random.Generator, ctx: TrialContext) -> TrialResult:
+    from ..search import Probe, Region, detect, evaluate, make_planner, stiffness_map, truth_mask
+    from ..sensors.ft import FTSensor
+    from ..tissue.sites import SiteCondenser, region_mesh
+
+    t0 = time.perf_counter()
+    spec = _phantom(p)
+    h = 0.5 * p.size_mm * 1e-3 - p.margin_mm * 1e-3
+    region = Region(-h, h, -h, h)
+    condenser = SiteCondenser(spec, region_mesh((-h, h, -h, h), p.mesh_size_mm * 1e-3))
+    plan_rng, ft_rng = rng.spawn(2)
+    ft = FTSensor("nano17", 1000.0, p.noise_scale, rng=ft_rng, filter_span=21)
+    planner = make_planner(p.strategy)
+    planner.reset(region, p.budget, plan_rng)
+    hist: list[Probe] = []
+    f_meas, f_true, site_s = [], [], []
+    try:
+        while (site := planner.propose(hist)) is not None:
+            E, fm, fe = measure_site(condenser, spec, site, p, ft)
+            site_s.append(condenser.last_site_s)
+            hist.append(Probe(site[0], site[1], E))
+            f_meas.append(fm)
+            f_true.append(fe)
+    finally:
+        condenser.close()
+    xs, ys, mu, sd = stiffness_map(hist, region)
+    level = p.level_factor * float(np.median([q.value for q in hist]))
+    dets = detect(mu, xs, ys, level)
+    m = evaluate(dets, list(spec.nodules), mu > level, truth_mask(spec.nodules, xs, ys))
+    res = TrialResult()
+    res.attrs.update(strategy=p.strategy, n_nodules=len(spec.nodules), layout_seed=p.layout_seed,
+                     measurement="static FE indentation, Nano17 model, eq. 2 (nu = 0.5)")
+    res.add("estimator/probes/x", np.array([q.x for q in hist]), "m")
+    res.add("estimator/probes/y", np.array([q.y for q in hist]), "m")
+    res.add("estimator/probes/E", np.array([q.value for q in hist]), "Pa", description="eq. 2 stiffness per probe")
+    res.add("estimator/probes/force", np.array(f_meas), "N", description="Nano17 normal force (MA-21)")
+    res.add("ground_truth/probes/force", np.array(f_true), "N", description="FE normal force")
+    res.add("estimator/map/x", xs, "m")
+    res.add("estimator/map/y", ys, "m")
+    res.add("estimator/map/E_mean", mu, "Pa", description="GP posterior mean of the probe values")
+    res.add("estimator/map/E_std", sd, "Pa", description="GP posterior std")
+    res.add("estimator/detections", np.array([[d.x, d.y, d.diameter] for d in dets]).reshape(-1, 3), "m",
+            description="detected nodules: x, y, equivalent diameter")
+    res.add("ground_truth/nodules", np.array([[n.x, n.y, n.depth, n.diameter] for n in spec.nodules]).reshape(-1, 4),
+            "m", description="true nodules: x, y, depth of the top, diameter")
+    res.add("ground_truth/map/nodule", truth_mask(spec.nodules, xs, ys).astype(np.int8), "1")
+    nan = float("nan")
+    for k in ("sensitivity", "specificity", "nodule_sensitivity"):
+        res.add_scalar(k, nan if m[k] is None else m[k], "1")
+    res.add_scalar("localisation_error_mm", nan if m["localisation_error_mm"] is None else m["localisation_error_mm"],
+                   "mm")
+    for k in ("n_found", "n_nodules", "n_false"):
+        res.add_scalar(k, m[k], "1")
+    res.add_scalar("probes", len(hist), "1")
+    res.add_scalar("level_Pa", level, "Pa")
+    res.add_scalar("factor_s", condenser.factor_s, "s")
+    res.add_scalar("site_prepare_s_median", float(np.median(site_s)), "s")
+    res.add_scalar("factor_MB", nan if condenser.factor_bytes is None else condenser.factor_bytes / 1e6, "MB")
+    res.add_scalar("n_dofs", condenser.n_dofs, "1")
+    res.add_scalar("sim_time_s", 0.0, "s")  # quasi-static probes: no simulated time
+    res.add_scalar("wall_s", time.perf_counter() - t0, "s")
+    return res
+
+
+def _estimate_s(p: GlobalPalpationParams) -> float:
+    return 60.0 + 3.0 * p.budget  # factorisation + per-site condensation (measured order, 2 cores shared)
+
+
+register_trial_kind(
+    "global_palpation", GlobalPalpationParams, run_global_palpation, estimate_s=_estimate_s,
+    estimate_bytes=lambda p, record: 2e5,
+    description="find the nodules of a seeded phantom layout with a probe-site planner (raster or GP)",
+)

@@ -1,0 +1,55 @@
+"""global_palpation: per-site operators from one factorisation, and a trial that finds a nodule."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from palpsim.campaign.trials import TrialContext, get_trial_kind
+from palpsim.errors import ConfigError
+from palpsim.tissue.fe import build_condensed_fe
+from palpsim.tissue.sites import SiteCondenser
+from palpsim.tissue.spec import MeshSpec, otte2016_phantom
+
+
+def test_site_operators_equal_the_phantom_built_for_that_site():
+    ph = otte2016_phantom(38.0)
+    site = (0.004, -0.003)
+    ms = MeshSpec(size_local=2.0e-3, size_far=6e-3, local_radius=6e-3, contact_radius=4e-3, sites=(site,))
+    ref = build_condensed_fe(ph, ms)
+    sc = SiteCondenser(ph, ms)
+    try:
+        op = sc.operators(site, 4e-3, display_radius=1.0)  # the whole top surface, to compare G too
+        assert np.array_equal(op.cand, ref.cand) and np.array_equal(op.top_nodes, ref.top_nodes)
+        np.testing.assert_allclose(op.C, ref.C, rtol=0, atol=1e-10 * np.abs(ref.C).max())
+        np.testing.assert_allclose(op.R, ref.R, rtol=0, atol=1e-10 * np.abs(ref.R).max())
+        np.testing.assert_allclose(op.G, ref.G, rtol=0, atol=1e-6 * np.abs(ref.G).max())
+        # a unit load on any candidate is carried by the base: force balance of the operators
+        np.testing.assert_allclose(op.R[:3].sum(axis=0).reshape(-1, 3).sum(axis=0), [len(op.cand)] * 3, rtol=1e-6)
+        local = sc.operators((-0.005, 0.002), 4e-3)  # another site, the local surface only
+        assert len(local.top_nodes) < len(ref.top_nodes) and local.G.shape == (3 * len(local.top_nodes), 3 * len(local.cand))
+        with pytest.raises(ConfigError, match="site"):
+            sc.operators((0.024, 0.0), 4e-3)  # closer to the edge than the contact radius
+    finally:
+        sc.close()
+
+
+def test_raster_finds_one_large_shallow_nodule():
+    kind = get_trial_kind("global_palpation")
+    p = kind.params_model.model_validate(
+        {"nodules": [{"x_mm": 5.0, "y_mm": -4.0, "depth_mm": 3.0, "diameter_mm": 12.0}], "strategy": "raster",
+         "budget": 9, "size_mm": 40.0, "thickness_mm": 20.0, "mesh_size_mm": 2.0})
+    res = kind.run_fn(p, np.random.default_rng(0), TrialContext("t0", 0, 1, 0, None, None, None))
+    s = {k: v[0] for k, v in res.scalars.items()}
+    # measured: found, 2.2 mm from its centre, cell sensitivity 0.76, specificity 0.95
+    assert s["n_found"] == 1 and s["n_nodules"] == 1 and s["n_false"] == 0
+    assert s["localisation_error_mm"] < 4.0 and s["sensitivity"] > 0.5 and s["specificity"] > 0.85
+    E = res.arrays["estimator/probes/E"].data
+    F, Ft = res.arrays["estimator/probes/force"].data, res.arrays["ground_truth/probes/force"].data
+    assert len(E) == 9 and np.all(np.abs(F - Ft) < 0.02)  # Nano17 reads the FE force within its noise
+    # the probe nearest the nodule reads stiffer than the median (RTV615 under 3 mm of RTV6166)
+    x, y = res.arrays["estimator/probes/x"].data, res.arrays["estimator/probes/y"].data
+    near = int(np.argmin(np.hypot(x - 0.005, y + 0.004)))
+    assert E[near] > 1.2 * np.median(E)
+    with pytest.raises(ValueError, match="budget"):
+        kind.params_model.model_validate({"budget": 2})
