@@ -130,6 +130,10 @@ def run_global_palpation(p: GlobalPalpationParams, rng: np.random.Generator, ctx
     planner = make_planner(p.strategy)
     planner.reset(region, p.budget, plan_rng)
     hist: list[Probe] = []
+    rec = ctx.rerun if ctx.rerun is not None and getattr(ctx.rerun, "enabled", False) else None
+    if rec is not None:
+        rec.log_points("world/nodules", np.array([[n.x, n.y, n.centre[2]] for n in spec.nodules]).reshape(-1, 3),
+                       radii=[0.5 * n.diameter for n in spec.nodules], static=True)
     f_meas, f_true, site_s = [], [], []
     try:
         while (site := planner.propose(hist)) is not None:
@@ -138,11 +142,19 @@ def run_global_palpation(p: GlobalPalpationParams, rng: np.random.Generator, ctx
             hist.append(Probe(site[0], site[1], E))
             f_meas.append(fm)
             f_true.append(fe)
+            if rec is not None:  # each probe as it happens (time axis: probe index)
+                rec.set_time(float(len(hist)))
+                rec.log_points("world/probes", np.array([[q.x, q.y, 0.0] for q in hist]), radii=0.5e-3)
+                rec.log_scalar("probe/E_kPa", E / 1e3)
     finally:
         condenser.close()
     xs, ys, mu, sd = stiffness_map(hist, region)
     level = p.level_factor * float(np.median([q.value for q in hist]))
     dets = detect(mu, xs, ys, level)
+    if rec is not None:  # the map over the search region, 8-bit grey (min..max of the mean)
+        lo, hi = float(mu.min()), float(mu.max())
+        rec.log_image("map/E_mean", (255 * (mu - lo) / max(hi - lo, 1e-9)).astype(np.uint8)[::-1], static=True)
+        rec.log_text("map/range", f"E {lo / 1e3:.1f} .. {hi / 1e3:.1f} kPa; level {level / 1e3:.1f} kPa")
     m = evaluate(dets, list(spec.nodules), mu > level, truth_mask(spec.nodules, xs, ys))
     res = TrialResult()
     res.attrs.update(strategy=p.strategy, n_nodules=len(spec.nodules), layout_seed=p.layout_seed,
