@@ -1,6 +1,10 @@
 import os
 import pathlib
 
+# offscreen OpenGL for the tests that render (the Gymnasium env's rgb_array): MuJoCo picks its
+# backend when it is first imported, so this must come before any test module imports it
+os.environ.setdefault("MUJOCO_GL", "egl")
+
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]

@@ -2,17 +2,13 @@
 
 from __future__ import annotations
 
-import os
+import gymnasium as gym
+import numpy as np
+import pytest
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering on a headless machine
-
-import gymnasium as gym  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-
-import palpsim.env  # noqa: E402,F401
-from palpsim.env import PalpationCore, PalpationEnvConfig  # noqa: E402
-from palpsim.errors import ConfigError  # noqa: E402
+import palpsim.env  # noqa: F401  (registers the ids; MUJOCO_GL=egl is set in conftest.py)
+from palpsim.env import PalpationCore, PalpationEnvConfig
+from palpsim.errors import ConfigError
 
 DOWN = np.array([0.0, 0.0, -0.25e-3], np.float32)
 

@@ -24,16 +24,16 @@ increment). :func:`run_controller` does the rest at 1 kHz:
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
-import mujoco
 import numpy as np
 
 from ..errors import ConfigError, check_range
-from ..robots.arm import ArmKinematics, IKError
-from ..sensors.ft import FTSample, FTSensor, mujoco_to_ati
+from ..robots.arm import ArmKinematics
+from ..scenes.arm_rig import ArmRig, ArmServo
+from ..sensors.ft import FTSample, FTSensor
 
 __all__ = [
     "Observation",
@@ -237,63 +237,6 @@ def estimate_contact_height(z: np.ndarray, f: np.ndarray, search: float = 1.5e-3
     return None if i == len(cands) - 1 else float(cands[i])  # at the search edge: no fit
 
 
-class _Servo:
-    """Joint targets for the arm's position servos from a TCP setpoint."""
-
-    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, kin: ArmKinematics, joints: Sequence[str],
-                 actuators: Sequence[str], feedforward: bool) -> None:
-        self.m, self.d, self.kin = model, data, kin
-        self.qadr = np.array([model.jnt_qposadr[model.joint(j).id] for j in joints])
-        self.vadr = np.array([model.jnt_dofadr[model.joint(j).id] for j in joints])
-        self.act = np.array([model.actuator(a).id for a in actuators])
-        self.kp = model.actuator_gainprm[self.act, 0].copy()
-        self.kv = -model.actuator_biasprm[self.act, 2].copy() + model.dof_damping[self.vadr]
-        self.ff = feedforward
-        self.dt = float(model.opt.timestep)
-        self.q = self.measured()
-        self.qd = np.zeros(len(self.qadr))
-        self._acc = np.zeros(model.nv)
-        self._tau = np.zeros(model.nv)
-
-    def measured(self) -> np.ndarray:
-        return self.d.qpos[self.qadr].copy()
-
-    def set_pose(self, position: np.ndarray, rotation: np.ndarray) -> None:
-        """Teleport the arm to the pose (before a trial: 'positioned before palpation')."""
-        q = self.kin.ik(position, rotation, self.measured()).q
-        self.d.qpos[self.qadr] = q
-        self.d.qvel[self.vadr] = 0.0
-        self.q, self.qd = q, np.zeros_like(q)
-        self.d.ctrl[self.act] = q
-        mujoco.mj_forward(self.m, self.d)
-        self._apply(np.zeros_like(q))
-
-    def command(self, position: np.ndarray, rotation: np.ndarray) -> tuple[bool, str]:
-        """IK for the setpoint; False with the reason if it breaks a joint limit."""
-        try:
-            q = self.kin.ik(position, rotation, self.q, max_iter=50).q
-        except IKError as exc:
-            return False, f"ik: {exc}"
-        qd = (q - self.q) / self.dt
-        if np.any(np.abs(qd) > self.kin.velocity_limit):
-            j = int(np.argmax(np.abs(qd) / self.kin.velocity_limit))
-            return False, f"joint_velocity: {self.kin.joint_names[j]} {qd[j]:.3g} rad/s"
-        qdd = (qd - self.qd) / self.dt
-        self.q, self.qd = q, qd
-        self._apply(qdd)
-        return True, ""
-
-    def _apply(self, qdd: np.ndarray) -> None:
-        u = self.q.copy()
-        if self.ff:
-            self._acc[:] = 0.0
-            self._acc[self.vadr] = qdd
-            mujoco.mj_mulM(self.m, self.d, self._tau, self._acc)
-            tau = self._tau[self.vadr] + self.kv * self.qd
-            u = u + tau / self.kp
-        self.d.ctrl[self.act] = u
-
-
 def _rate_limit(cur: np.ndarray, target: np.ndarray, cfg: RunnerConfig, dt: float) -> np.ndarray:
     step = target - cur
     lat = math.hypot(step[0], step[1])
@@ -352,20 +295,12 @@ def run_controller(
     primary = primary_sensor or next(iter(ft_sensors))
     if primary not in ft_sensors:
         raise ConfigError("primary_sensor", primary, f"one of {sorted(ft_sensors)}")
-    mounts = sim.scene.ft_sensors
-    for name in ft_sensors:
-        if name not in mounts:
-            raise ConfigError("ft_sensors", name, f"a sensor of the scene: {sorted(mounts)}")
+    rig = ArmRig(sim, arm_kin, ft_sensors, cfg.feedforward)  # checks the sensors are the scene's
     rate = float(controller.rate_hz)
     check_range("controller.rate_hz", rate, 0.0, 1.0 / sim.dt, lo_inclusive=False, unit="Hz")
     R = PROBE_DOWN if rotation is None else np.asarray(rotation, float)
-    m, d = sim.model, sim.data
-    ex = sim.scene.extras
-    mujoco.mj_resetDataKeyframe(m, d, m.key(ex["home_key"]).id)
-    mujoco.mj_forward(m, d)
-    servo = _Servo(m, d, arm_kin, ex["joints"], ex["actuators"], cfg.feedforward)
-    top = np.array(ex["phantom_top"], float)
-    site = top + np.array([site_xy[0], site_xy[1], 0.0])
+    servo = rig.home()
+    site = rig.site_point(site_xy)
     r = float(sim.scene.probe.radius)
     setpoint = site + np.array([0.0, 0.0, r + cfg.approach_height])
     servo.set_pose(setpoint, R)
@@ -374,10 +309,7 @@ def run_controller(
     # the TCP pose each step: MuJoCo's own forward kinematics of the probe site (the same
     # MJCF as the Pinocchio model; Simulation.step keeps it current) when it is the TCP,
     # checked here once; else Pinocchio FK of the measured joints
-    pr_site = m.site(sim.scene.probe_site).id
-    p_fk, r_fk = arm_kin.fk(servo.measured())
-    site_is_tcp = bool(np.abs(d.site_xpos[pr_site] - p_fk).max() < 1e-9
-                       and np.abs(d.site_xmat[pr_site].reshape(3, 3) - r_fk).max() < 1e-9)
+    rig.check_tcp()
 
     ft_log = {n: {"time": [], "force": [], "torque": []} for n in ft_sensors}
     pose_t, pose_tcp, pose_sp = [], [], []
@@ -387,27 +319,15 @@ def run_controller(
 
     tcp_rot = np.eye(3)  # TCP rotation of the last sense() (one pose read per step)
 
-    # sensordata slices of each F/T site (a name lookup per step costs more than the read)
-    ft_adr = {}
-    for n in ft_sensors:
-        fs, ts = m.sensor(mounts[n].force_sensor), m.sensor(mounts[n].torque_sensor)
-        ft_adr[n] = (int(fs.adr[0]), int(ts.adr[0]))
-
     def sense() -> tuple[np.ndarray, float]:
         nonlocal tcp_rot
-        sd = d.sensordata
-        for n, s in ft_sensors.items():
-            fa, ta = ft_adr[n]
-            F, T = mujoco_to_ati(sd[fa:fa + 3], sd[ta:ta + 3])
-            for smp in s.sample(sim.time, np.concatenate([F, T])):
-                lg = ft_log[n]
+        for n, samples in rig.sample_ft().items():
+            lg = ft_log[n]
+            for smp in samples:
                 lg["time"].append(smp.t)
                 lg["force"].append(smp.force)
                 lg["torque"].append(smp.torque)
-        if site_is_tcp:
-            p, rot = d.site_xpos[pr_site].copy(), d.site_xmat[pr_site].reshape(3, 3).copy()
-        else:
-            p, rot = arm_kin.fk(servo.measured())
+        p, rot = rig.tcp()
         tcp_rot = rot
         pose_t.append(sim.time)
         pose_tcp.append(p)
@@ -551,6 +471,5 @@ def run_controller(
     )
 
 
-# public names for the step-level environment (palpsim.env), which runs the same chain
-ArmServo = _Servo
+# public name for the step-level environment (palpsim.env), which runs the same chain
 rate_limit = _rate_limit

@@ -18,7 +18,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
-import mujoco
 import numpy as np
 
 from ..errors import ConfigError, SimulationDiverged, check_range
@@ -123,7 +122,8 @@ class PalpationCore:
     """
 
     def __init__(self, config: PalpationEnvConfig | None = None) -> None:
-        from ..control.base import ArmServo, RunnerConfig, rate_limit
+        from ..control.base import RunnerConfig, rate_limit
+        from ..scenes.arm_rig import ArmRig
         from ..scenes.robotic_palpation import PROBE_DOWN, arm_kinematics
         from ..trials.konstantinova2017 import KonstantinovaParams, build_location
 
@@ -134,19 +134,11 @@ class PalpationCore:
         self._rot = PROBE_DOWN
         self._runner = RunnerConfig(max_indentation=c.max_indentation, force_limit=c.force_limit)
         self._rate_limit = rate_limit
-        from ..sensors.ft import mujoco_to_ati
-
-        self._to_ati = mujoco_to_ati
-        m = self.sim.model
-        ex = self.sim.scene.extras
-        self._key = m.key(ex["home_key"]).id
-        self._servo_cls = ArmServo
+        self._rig_cls = ArmRig
+        self.rig: ArmRig | None = None
         self._servo = None
-        mount = self.sim.scene.ft_sensors["nano17"]
-        self._fadr = int(m.sensor(mount.force_sensor).adr[0])
-        self._tadr = int(m.sensor(mount.torque_sensor).adr[0])
         self.radius = float(self.sim.scene.probe.radius)
-        self.surface_point = np.array(ex["phantom_top"], float) + np.array([*self.site_xy, 0.0])
+        self.surface_point = ArmRig(self.sim, self.kin).site_point(self.site_xy)
         self.n_sub = max(1, int(round(c.control_period_s / self.sim.dt)))
         self.ft = None
         self.setpoint = np.zeros(3)
@@ -168,11 +160,11 @@ class PalpationCore:
             raise ConfigError("options", sorted(unknown), "keys start_height, site_offset")
         rng = np.random.default_rng(seed)
         ft_rng, start_rng = rng.spawn(2)
-        sim, m, d = self.sim, self.sim.model, self.sim.data
-        mujoco.mj_resetDataKeyframe(m, d, self._key)
-        mujoco.mj_forward(m, d)
-        ex = sim.scene.extras
-        self._servo = self._servo_cls(m, d, self.kin, ex["joints"], ex["actuators"], True)
+        sim = self.sim
+        kw = {} if c.noise_scale is None else {"noise_scale": c.noise_scale}
+        self.ft = FTSensor("nano17", 1000.0, rng=ft_rng, filter_span=c.filter_span, **kw)
+        self.rig = self._rig_cls(sim, self.kin, {"nano17": self.ft}, feedforward=True)
+        self._servo = self.rig.home()
         h = check_range("options.start_height", options.get("start_height", c.start_height), 0.0, 20e-3,
                         lo_inclusive=False, unit="m")
         off = np.asarray(options.get("site_offset", (0.0, 0.0)), float).reshape(2)
@@ -182,9 +174,8 @@ class PalpationCore:
             raise ConfigError("options.site_offset", tuple(off), f"within workspace_radius = {c.workspace_radius} m")
         self.setpoint = self.surface_point + np.array([off[0], off[1], self.radius + h])
         self._servo.set_pose(self.setpoint, self._rot)
+        self.rig.check_tcp()
         sim.phantom.reset()
-        kw = {} if c.noise_scale is None else {"noise_scale": c.noise_scale}
-        self.ft = FTSensor("nano17", 1000.0, rng=ft_rng, filter_span=c.filter_span, **kw)
         settle = max(1, int(round(self._runner.settle_s / sim.dt)))
         try:
             for _ in range(settle):
@@ -243,12 +234,10 @@ class PalpationCore:
     # ------------------------------------------------------------------ internals
     def _physics_step(self) -> None:
         self.sim.step(1)
-        sd = self.sim.data.sensordata
-        F, T = self._to_ati(sd[self._fadr:self._fadr + 3], sd[self._tadr:self._tadr + 3])
-        self.ft.sample(self.sim.time, np.concatenate([F, T]))
+        self.rig.sample_ft()
 
     def _tcp(self) -> np.ndarray:
-        return self.sim.data.site_xpos[self.sim.probe_site_id].copy()
+        return self.rig.tcp()[0]
 
     def _indentation(self) -> float:
         """Kinematic depth of the probe bottom below the undeformed surface [m]."""

@@ -1,0 +1,161 @@
+"""The seed 001 arm rig as a typed object: joint servos, TCP, F/T sensors, phantom top.
+
+A ``robotic_palpation`` scene carries its rig's names in ``Scene.extras``; :class:`ArmRig`
+reads them once and owns what every arm experiment needs per physics step:
+
+- :class:`ArmServo`: joint targets for the position servos from a TCP setpoint (IK,
+  joint-velocity limits, the servo feedforward);
+- :meth:`ArmRig.tcp`: the TCP pose (MuJoCo's probe site, checked once against Pinocchio FK;
+  Pinocchio FK of the measured joints if they differ);
+- :meth:`ArmRig.sample_ft`: every F/T sensor model sampled from MuJoCo's sensordata on its
+  own time grid;
+- :meth:`ArmRig.home` and :meth:`ArmRig.site_point`: the home keyframe and a site on the
+  undeformed phantom surface (world frame).
+
+:func:`palpsim.control.base.run_controller` and the step-level environment
+(:mod:`palpsim.env`) both drive the arm through it, so the chain below a controller is
+written once.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import mujoco
+import numpy as np
+
+from ..errors import ConfigError
+from ..robots.arm import ArmKinematics, IKError
+from ..sensors.ft import FTSample, FTSensor, mujoco_to_ati
+
+__all__ = ["ArmServo", "ArmRig"]
+
+
+class ArmServo:
+    """Joint targets for the arm's position servos from a TCP setpoint."""
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, kin: ArmKinematics, joints: Sequence[str],
+                 actuators: Sequence[str], feedforward: bool) -> None:
+        self.m, self.d, self.kin = model, data, kin
+        self.qadr = np.array([model.jnt_qposadr[model.joint(j).id] for j in joints])
+        self.vadr = np.array([model.jnt_dofadr[model.joint(j).id] for j in joints])
+        self.act = np.array([model.actuator(a).id for a in actuators])
+        self.kp = model.actuator_gainprm[self.act, 0].copy()
+        self.kv = -model.actuator_biasprm[self.act, 2].copy() + model.dof_damping[self.vadr]
+        self.ff = feedforward
+        self.dt = float(model.opt.timestep)
+        self.q = self.measured()
+        self.qd = np.zeros(len(self.qadr))
+        self._acc = np.zeros(model.nv)
+        self._tau = np.zeros(model.nv)
+
+    def measured(self) -> np.ndarray:
+        return self.d.qpos[self.qadr].copy()
+
+    def set_pose(self, position: np.ndarray, rotation: np.ndarray) -> None:
+        """Teleport the arm to the pose (before a trial: 'positioned before palpation')."""
+        q = self.kin.ik(position, rotation, self.measured()).q
+        self.d.qpos[self.qadr] = q
+        self.d.qvel[self.vadr] = 0.0
+        self.q, self.qd = q, np.zeros_like(q)
+        self.d.ctrl[self.act] = q
+        mujoco.mj_forward(self.m, self.d)
+        self._apply(np.zeros_like(q))
+
+    def command(self, position: np.ndarray, rotation: np.ndarray) -> tuple[bool, str]:
+        """IK for the setpoint; False with the reason if it breaks a joint limit."""
+        try:
+            q = self.kin.ik(position, rotation, self.q, max_iter=50).q
+        except IKError as exc:
+            return False, f"ik: {exc}"
+        qd = (q - self.q) / self.dt
+        if np.any(np.abs(qd) > self.kin.velocity_limit):
+            j = int(np.argmax(np.abs(qd) / self.kin.velocity_limit))
+            return False, f"joint_velocity: {self.kin.joint_names[j]} {qd[j]:.3g} rad/s"
+        qdd = (qd - self.qd) / self.dt
+        self.q, self.qd = q, qd
+        self._apply(qdd)
+        return True, ""
+
+    def _apply(self, qdd: np.ndarray) -> None:
+        u = self.q.copy()
+        if self.ff:
+            self._acc[:] = 0.0
+            self._acc[self.vadr] = qdd
+            mujoco.mj_mulM(self.m, self.d, self._tau, self._acc)
+            tau = self._tau[self.vadr] + self.kv * self.qd
+            u = u + tau / self.kp
+        self.d.ctrl[self.act] = u
+
+
+class ArmRig:
+    """The arm of a built ``robotic_palpation`` Simulation with its F/T sensor models.
+
+    Args:
+        sim: a :class:`palpsim.sim.Simulation` of the ``robotic_palpation`` scene.
+        kin: kinematics with the TCP at the indenter centre (``arm_kinematics()``).
+        ft_sensors: scene sensor name -> :class:`FTSensor` (may be empty).
+        feedforward: the servo feedforward (see :class:`palpsim.control.base.RunnerConfig`).
+    """
+
+    def __init__(self, sim, kin: ArmKinematics, ft_sensors: Mapping[str, FTSensor] | None = None,
+                 feedforward: bool = True) -> None:
+        self.sim, self.kin = sim, kin
+        m = sim.model
+        ex = sim.scene.extras
+        if ex.get("rig") != "arm":
+            raise ConfigError("scene", sim.scene.name, "a scene with the arm rig (robotic_palpation)")
+        self.joints, self.actuators = tuple(ex["joints"]), tuple(ex["actuators"])
+        self.home_key = m.key(ex["home_key"]).id
+        self.phantom_top = np.array(ex["phantom_top"], float)
+        self.feedforward = feedforward
+        self.ft = dict(ft_sensors or {})
+        mounts = sim.scene.ft_sensors
+        for name in self.ft:
+            if name not in mounts:
+                raise ConfigError("ft_sensors", name, f"a sensor of the scene: {sorted(mounts)}")
+        # sensordata slices of each F/T site (a name lookup per step costs more than the read)
+        self._ft_adr = {n: (int(m.sensor(mounts[n].force_sensor).adr[0]), int(m.sensor(mounts[n].torque_sensor).adr[0]))
+                        for n in self.ft}
+        self._site = sim.probe_site_id
+        self.servo: ArmServo | None = None
+        self.site_is_tcp = False
+
+    def home(self) -> ArmServo:
+        """Reset MjData to the home keyframe and make a fresh servo."""
+        m, d = self.sim.model, self.sim.data
+        mujoco.mj_resetDataKeyframe(m, d, self.home_key)
+        mujoco.mj_forward(m, d)
+        self.servo = ArmServo(m, d, self.kin, self.joints, self.actuators, self.feedforward)
+        return self.servo
+
+    def check_tcp(self) -> bool:
+        """Whether MuJoCo's probe site is the TCP (equals Pinocchio FK of the measured
+        joints to 1e-9); :meth:`tcp` reads the site when it is (cheaper than an FK)."""
+        d = self.sim.data
+        p_fk, r_fk = self.kin.fk(self.servo.measured())
+        self.site_is_tcp = bool(np.abs(d.site_xpos[self._site] - p_fk).max() < 1e-9
+                                and np.abs(d.site_xmat[self._site].reshape(3, 3) - r_fk).max() < 1e-9)
+        return self.site_is_tcp
+
+    def site_point(self, site_xy: tuple[float, float]) -> np.ndarray:
+        """(3,) the point of the undeformed phantom surface above ``site_xy`` (phantom frame) [m]."""
+        return self.phantom_top + np.array([site_xy[0], site_xy[1], 0.0])
+
+    def tcp(self) -> tuple[np.ndarray, np.ndarray]:
+        """(position (3,), rotation (3, 3)) of the TCP now (arm base frame = world)."""
+        d = self.sim.data
+        if self.site_is_tcp:
+            return d.site_xpos[self._site].copy(), d.site_xmat[self._site].reshape(3, 3).copy()
+        return self.kin.fk(self.servo.measured())
+
+    def sample_ft(self) -> dict[str, list[FTSample]]:
+        """Feed every F/T model the current wrench; the new samples per sensor."""
+        sd = self.sim.data.sensordata
+        t = self.sim.time
+        out = {}
+        for n, s in self.ft.items():
+            fa, ta = self._ft_adr[n]
+            F, T = mujoco_to_ati(sd[fa:fa + 3], sd[ta:ta + 3])
+            out[n] = s.sample(t, np.concatenate([F, T]))
+        return out
