@@ -25,7 +25,11 @@ import mujoco
 from .errors import ConfigError
 from .tissue.types import ProbeShape
 
-__all__ = ["FTMount", "Scene", "SCENES", "register_scene", "build_scene"]
+__all__ = ["FTMount", "Scene", "SCENES", "register_scene", "build_scene", "SURFACE_MESH"]
+
+SURFACE_MESH = "phantom_surface"
+"""Name of the mesh asset and geom that show the deformed top surface (the scene contract:
+scene builders add it, :meth:`palpsim.sim.Simulation.sync_surface_mesh` moves it)."""
 
 
 @dataclass(frozen=True)

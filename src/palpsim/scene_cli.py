@@ -11,7 +11,7 @@ import time
 import mujoco
 import numpy as np
 
-from .bench._table import emit, print_table
+from .tables import emit, print_table
 from .scene import SCENES, Scene, _load_builtin_scenes, build_scene
 
 __all__ = ["add_arguments", "run", "check_scene", "exercise_ctrl", "warning_count"]

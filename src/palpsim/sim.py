@@ -191,7 +191,7 @@ class Simulation:
         per physics step (a viewer then uploads it: ``handle.update_mesh(id)``). Returns
         the mesh id, or None when the scene has no such mesh or no phantom.
         """
-        from .scenes._common import SURFACE_MESH
+        from .scene import SURFACE_MESH
 
         m = self.model
         if self.phantom is None:

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..bench._table import print_table
+from ..tables import print_table
 from .. import jsonio
 from ..errors import ConfigError
 

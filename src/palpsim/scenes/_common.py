@@ -7,14 +7,13 @@ import math
 import mujoco
 import numpy as np
 
-from ..scene import FTMount
+from ..scene import SURFACE_MESH, FTMount
 from ..tissue.spec import PhantomSpec
 from ..assets import model_path
 
 __all__ = ["load_part", "attach_at_site", "add_world", "add_phantom", "add_ati", "set_gravcomp", "quat_from_matrix",
            "add_surface_mesh", "SURFACE_MESH"]
 
-SURFACE_MESH = "phantom_surface"  # mesh asset and geom showing the deformed top surface
 
 ALUMINIUM_DENSITY = 2700.0  # kg/m^3, handbook value for base plates and stands
 
