@@ -288,3 +288,8 @@ def test_high_attenuation_stops_early_without_artefacts():
     I = vol.intensity()[..., 300:]
     assert np.isfinite(vol.data).all()
     assert I.mean() == pytest.approx(cfg.noise_floor, rel=0.05)
+
+
+def test_scanner_needs_an_explicit_generator():
+    with pytest.raises(ConfigError, match="oct.rng"):
+        OCTScanner(OCTConfig())

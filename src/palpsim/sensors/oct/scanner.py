@@ -147,7 +147,10 @@ class OCTScanner:
             same seed and the same sequence of states give identical volumes.
     """
 
-    def __init__(self, config: OCTConfig | None = None, rng: np.random.Generator | int = 0):
+    def __init__(self, config: OCTConfig | None = None, rng: np.random.Generator | int | None = None):
+        if rng is None or isinstance(rng, bool):
+            # no silent default seed: every random draw comes from a generator (or seed) the caller owns
+            raise ConfigError("oct.rng", rng, "a numpy.random.Generator or an int seed")
         self.config = config or OCTConfig()
         avail = _available_bytes()
         need = self.config.working_bytes()
