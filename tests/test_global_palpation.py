@@ -34,12 +34,12 @@ def test_site_operators_equal_the_phantom_built_for_that_site():
         sc.close()
 
 
-def test_raster_finds_one_large_shallow_nodule():
+def test_raster_finds_one_large_shallow_nodule(tmp_path):
     kind = get_trial_kind("global_palpation")
     p = kind.params_model.model_validate(
         {"nodules": [{"x_mm": 5.0, "y_mm": -4.0, "depth_mm": 3.0, "diameter_mm": 12.0}], "strategy": "raster",
          "budget": 9, "size_mm": 40.0, "thickness_mm": 20.0, "mesh_size_mm": 2.0})
-    res = kind.run_fn(p, np.random.default_rng(0), TrialContext("t0", 0, 1, 0, None, None, None))
+    res = kind.run_fn(p, np.random.default_rng(0), TrialContext("t0", 0, 1, 0, None, None, tmp_path))
     s = {k: v[0] for k, v in res.scalars.items()}
     # measured: found, 2.2 mm from its centre, cell sensitivity 0.76, specificity 0.95
     assert s["n_found"] == 1 and s["n_nodules"] == 1 and s["n_false"] == 0
