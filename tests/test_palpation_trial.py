@@ -27,3 +27,15 @@ def test_short_static_trial(tmp_path):
     assert 5e3 < E < 1e6  # between the RTV6166 matrix (~15 kPa) and a stiffened nodule site
     assert res.scalars["max_true_indentation"][0] < 2.3e-3
     assert "ground_truth/force" in res.arrays and "ft/nano17/force" in res.arrays
+
+
+def test_ar_mean_field_validated_and_passed():
+    from palpsim.trials.konstantinova2017 import make_controller
+
+    with pytest.raises(ValidationError, match="ar_mean"):
+        KonstantinovaParams(location="d3", ar_mean="mean")
+    with pytest.raises(ValidationError, match="ar_mean_window"):
+        KonstantinovaParams(location="d3", ar_mean="running", ar_mean_window=1)
+    for strategy in ("combined", "lateral_only", "normal_only"):
+        c = make_controller(KonstantinovaParams(location="d3", strategy=strategy, ar_mean="running", ar_mean_window=7))
+        assert (c.cfg.mode, c.cfg.ar_mean, c.cfg.ar_mean_window) == (strategy, "running", 7)

@@ -7,13 +7,24 @@ Sequence, each step from the paper unless marked assumed:
    the 6 mm limit 1.5 mm away); its stiffness by eq. 2 is the *stiffness threshold*;
 2. the second-order AR model is initialised by the forces of *two 0.25 mm indentations*;
 3. the *palpation loop*, one iteration every 120 ms: read the force, predict the desired
-   force with the reactive AR(2) model ``F_des[k] = -a1 F[k-1] - a2 F[k-2]``
-   (a1 = -1.706, a2 = 0.721), then move along the normal in +-0.25 mm increments until
+   force with the reactive AR(2) model ``F_des[k] = mu - a1 (F[k-1] - mu) - a2 (F[k-2] - mu)``
+   (a1 = -1.706, a2 = 0.721; ``mu`` per ``ar_mean``, below), then move along the normal in +-0.25 mm increments until
    ``|F - F_des| <= 0.01 N`` or the 120 ms pass; the force at the end of the iteration
    (the last measured one when F_des was not reached) is the AR model's next input and,
    with the kinematic indentation, gives the iteration's Young's modulus by eq. 2
    (nu = 0.5, r = 4 mm);
 4. throughout the loop a lateral sinusoid of 2 mm range at 22.3 Hz.
+
+Reading of the AR's mean (``ar_mean``): the paper writes eq. 1 with the constant c = 0,
+and fits the coefficients to demonstration forces with their mean removed (docs/analysis.md).
+Read literally (``"zero"``, mu = 0) the recursion's gain is -a1 - a2 = 0.985 < 1 and the
+desired force decays towards zero; read as an AR on deviations from an operating force,
+``"initial"`` takes mu = the force at the end of the initialisation (the second 0.25 mm
+indentation's) and ``"running"`` the mean of the last ``ar_mean_window`` AR inputs
+(default 50 iterations = 6 s: over three time constants of the AR's slowest pole, 0.934 ->
+14.6 iterations, so mu barely follows the AR's own modulation, and well inside the 55 s
+trial so it follows the relaxing tissue). ``lateral_only`` has no AR: the option is
+accepted and recorded there, and changes nothing.
 
 Modes: ``"combined"`` (as above), ``"lateral_only"`` (sinusoid at a fixed 5 mm
 indentation, the paper's ablation), ``"normal_only"`` (AR normal motion, no sinusoid).
@@ -35,9 +46,11 @@ from ..contact_theory import hertz_stiffness_konstantinova
 from ..errors import ConfigError, check_range
 from .base import Command, Observation
 
-__all__ = ["ARPalpationConfig", "ARPalpationController", "MODES", "Iteration", "min_jerk"]
+__all__ = ["ARPalpationConfig", "ARPalpationController", "MODES", "AR_MEANS", "Iteration", "min_jerk"]
 
 MODES = ("combined", "lateral_only", "normal_only")
+AR_MEANS = ("zero", "initial", "running")
+"""``ar_mean`` readings: the literal c = 0, the force at the end of initialisation, a running mean."""
 
 
 def min_jerk(s: float) -> float:
@@ -54,6 +67,9 @@ class ARPalpationConfig:
         mode: one of :data:`MODES`.
         loop_period_s: palpation loop interval [s] (paper: 120 ms).
         a1, a2: reactive AR(2) coefficients (paper: -1.706, 0.721; a0 = 1).
+        ar_mean: the AR's mean ``mu`` [N], one of :data:`AR_MEANS` (see module; default
+            ``"zero"``, the paper's text read literally).
+        ar_mean_window: iterations of the ``"running"`` mean [-] (default 50, 6 s; see module).
         increment: normal motion step [m] (paper: 0.25 mm).
         force_tolerance: |F - F_des| that ends an iteration's motion [N] (paper: 0.01 N).
         lateral_range: peak-to-peak lateral motion [m] (paper: 2 mm).
@@ -77,6 +93,8 @@ class ARPalpationConfig:
     loop_period_s: float = 0.120
     a1: float = PAPER_REACTIVE_AR2[1]
     a2: float = PAPER_REACTIVE_AR2[2]
+    ar_mean: str = "zero"
+    ar_mean_window: int = 50
     increment: float = 0.25e-3
     force_tolerance: float = 0.01
     lateral_range: float = 2.0e-3
@@ -96,6 +114,11 @@ class ARPalpationConfig:
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ConfigError("controller.mode", self.mode, f"one of {list(MODES)}")
+        if self.ar_mean not in AR_MEANS:
+            raise ConfigError("controller.ar_mean", self.ar_mean, f"one of {list(AR_MEANS)}")
+        if isinstance(self.ar_mean_window, bool) or not isinstance(self.ar_mean_window, int) \
+                or not 2 <= self.ar_mean_window <= 100_000:
+            raise ConfigError("controller.ar_mean_window", self.ar_mean_window, "an integer in [2, 100000] iterations")
         check_range("controller.loop_period_s", self.loop_period_s, 0.0, 10.0, lo_inclusive=False, unit="s")
         check_range("controller.increment", self.increment, 0.0, 2e-3, lo_inclusive=False, unit="m")
         check_range("controller.force_tolerance", self.force_tolerance, 0.0, 1.0, lo_inclusive=False, unit="N")
@@ -121,7 +144,8 @@ class ARPalpationConfig:
 @dataclass(frozen=True)
 class Iteration:
     """One palpation-loop iteration: start time [s], desired force [N], force at its end
-    [N], kinematic indentation at its end [m], Young's modulus by eq. 2 [Pa], increments."""
+    [N], kinematic indentation at its end [m], Young's modulus by eq. 2 [Pa], increments,
+    the AR's mean mu used for its desired force [N] (NaN in ``lateral_only``)."""
 
     t: float
     f_desired: float
@@ -129,12 +153,14 @@ class Iteration:
     indentation: float
     E: float
     increments: int
+    mu: float = math.nan
 
 
 class ARPalpationController:
     """The paper's autonomous palpation on the :class:`~palpsim.control.base.Controller` interface.
 
-    After a run: ``threshold_E`` [Pa] (the first indentation's stiffness), ``iterations``
+    After a run: ``threshold_E`` [Pa] (the first indentation's stiffness), ``mu_initial``
+    [N] (the force at the end of initialisation), ``iterations``
     (list of :class:`Iteration`), ``depth_steps`` (every commanded depth change [m]).
     """
 
@@ -150,12 +176,20 @@ class ARPalpationController:
         self._done = False
         self._reason = ""
         self.threshold_E = math.nan
+        self.mu_initial = math.nan
+        self._mu = math.nan
         self.iterations: list[Iteration] = []
         self.depth_steps: list[float] = []
         self._forces: list[float] = []
         self._move: tuple[float, float, float, float] | None = None  # t0, T, d0, d1
         self._depth = 0.0
         self._t_loop0 = math.nan
+
+    @property
+    def ar_inputs(self) -> tuple[float, ...]:
+        """Every force fed to the AR so far [N]: the two initialising indentations', then one
+        per closed iteration (empty in ``lateral_only``)."""
+        return tuple(self._forces)
 
     @property
     def done(self) -> bool:
@@ -217,8 +251,21 @@ class ARPalpationController:
     def _moving(self, t: float) -> bool:
         return self._move is not None and t < self._move[0] + self._move[1] - 1e-9
 
+    def _ar_mean(self) -> float:
+        """The AR's mean mu [N] for the next desired force (see ``ar_mean``)."""
+        c = self.cfg
+        if c.ar_mean == "zero":
+            return 0.0
+        if c.ar_mean == "initial":
+            return self._mu_init
+        return float(np.mean(self._forces[-c.ar_mean_window:]))
+
     def _begin_loop(self, t: float) -> None:
         self._phase = "loop"
+        # the force at the end of initialisation (the second 0.25 mm indentation's), the
+        # "initial" reading's mu (NaN in lateral_only, which has no AR)
+        self._mu_init = self._forces[-1] if self._forces else math.nan
+        self.mu_initial = self._mu_init
         self._t_loop0 = t
         self._k = -1
         self._next_iter = t
@@ -230,7 +277,8 @@ class ARPalpationController:
             if self._k >= 0:  # close the previous iteration
                 f = obs.normal_force
                 E = self._E(obs)
-                self.iterations.append(Iteration(self._iter_t, self._f_des, f, obs.indentation, E, self._n_inc))
+                self.iterations.append(Iteration(self._iter_t, self._f_des, f, obs.indentation, E, self._n_inc,
+                                                 self._mu))
                 state.update(E=E, force_iteration=f, indentation_iteration=obs.indentation)
                 if c.mode != "lateral_only":
                     self._forces.append(f)
@@ -240,12 +288,15 @@ class ARPalpationController:
             self._n_inc = 0
             if c.mode == "lateral_only":
                 self._f_des = math.nan
+                self._mu = math.nan
             else:
                 f1, f2 = self._forces[-1], self._forces[-2]
-                self._f_des = -c.a1 * f1 - c.a2 * f2
+                self._mu = self._ar_mean()
+                self._f_des = self._mu - c.a1 * (f1 - self._mu) - c.a2 * (f2 - self._mu)
                 self._reached = False
                 self._t_check = t
             state["F_desired"] = self._f_des
+            state["F_ar_mean"] = self._mu
             state["iteration"] = float(self._k)
         if c.mode == "lateral_only" or self._reached or self._moving(t) or t < self._t_check - 1e-9:
             return

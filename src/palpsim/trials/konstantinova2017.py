@@ -60,6 +60,10 @@ class KonstantinovaParams(PalpationRigParams):
     static_depth_mm: float = Field(5.0, gt=0, le=10, description="static baseline depth [mm] (paper: 5 mm)")
     max_indentation_mm: float = Field(6.0, gt=0, le=10, description="safety limit [mm] (paper: 6 mm)")
     force_limit_N: float = Field(10.0, gt=0, le=17, description="safety force limit [N] (Nano17 Fz range 17 N)")
+    ar_mean: Literal["zero", "initial", "running"] = Field(
+        "zero", description="AR mean: 'zero' (paper's c = 0, literal), 'initial' (force at the end of "
+                            "initialisation), 'running' (mean of the last ar_mean_window AR inputs)")
+    ar_mean_window: int = Field(50, ge=2, le=100_000, description="iterations of the 'running' AR mean [-] (6 s)")
 
     @model_validator(mode="before")
     @classmethod
@@ -95,7 +99,7 @@ def make_controller(p: KonstantinovaParams):
         return StaticIndentationController(StaticIndentationConfig(depth=p.static_depth_mm * 1e-3))
     return ARPalpationController(ARPalpationConfig(
         mode=p.strategy, first_indentation=p.first_indentation_mm * 1e-3, max_depth=p.max_depth_mm * 1e-3,
-        fixed_depth=p.fixed_depth_mm * 1e-3))
+        fixed_depth=p.fixed_depth_mm * 1e-3, ar_mean=p.ar_mean, ar_mean_window=p.ar_mean_window))
 
 
 def run_konstantinova2017(p: KonstantinovaParams, rng: np.random.Generator, ctx: TrialContext) -> TrialResult:
@@ -112,7 +116,7 @@ def run_konstantinova2017(p: KonstantinovaParams, rng: np.random.Generator, ctx:
                          on_step=rerun_observer(ctx, ft["nano17"]))
     res = TrialResult()
     res.attrs.update(stop_reason=log.reason, location=p.location, strategy=p.strategy,
-                     nodule_mm=LOCATIONS[p.location][2])
+                     nodule_mm=LOCATIONS[p.location][2], ar_mean=p.ar_mean)
     add_palpation_outputs(res, p, log, ctrl)
     return res
 
@@ -180,6 +184,9 @@ def add_palpation_outputs(res: TrialResult, p: KonstantinovaParams, log, ctrl, f
         res.add("controller/iterations/f_desired", np.array([i.f_desired for i in it], float), "N", allow_nan=True)
         res.add("controller/iterations/indentation", np.array([i.indentation for i in it], float), "m")
         res.add("controller/iterations/increments", np.array([i.increments for i in it], np.int64), "1")
+        res.add("controller/iterations/mu", np.array([i.mu for i in it], float), "N", allow_nan=True,
+                description=f"AR mean (ar_mean = {ctrl.cfg.ar_mean})")
+        res.add_scalar("mu_initial", ctrl.mu_initial, "N")
         res.add_scalar("E_threshold", ctrl.threshold_E, "Pa")
         ok = np.isfinite(E)
         res.add_scalar("E_mean", float(E[ok].mean()) if ok.any() else math.nan, "Pa")
