@@ -22,8 +22,9 @@ K = 4.0 / 3.0 * E0 / (1 - NU**2) * math.sqrt(R)
 
 
 class Plant:
-    def __init__(self, span=21, m=0.0, relax=0.0, relax_tau=0.5):
+    def __init__(self, span=21, m=0.0, relax=0.0, relax_tau=0.5, gain=None):
         self.span, self.m, self.relax, self.tau = span, m, relax, relax_tau
+        self.gain = gain  # optional g(t): the tissue's stiffness scale over time [-]
         self.hist: list[float] = []
         self.log: list[tuple[float, float, float]] = []  # t, filtered force, commanded depth
         self._d_prev = 0.0
@@ -33,6 +34,8 @@ class Plant:
         if abs(d - self._d_prev) > 1e-12:
             self._t_change, self._d_prev = t, d
         f = K * max(d, 0.0) ** 1.5 * (1.0 + self.m * math.sin(2 * math.pi * 22.3 * t))
+        if self.gain is not None:
+            f *= self.gain(t)
         # relaxation: the force falls by ``relax`` (fraction) with time constant tau after each move
         return f * (1.0 - self.relax * (1.0 - math.exp(-(t - self._t_change) / self.tau)))
 
@@ -105,3 +108,40 @@ def test_lateral_only_accepts_ar_mean_and_has_no_ar():
     c = ARPalpationController(_cfg(mode="lateral_only", ar_mean="initial"))
     Plant(m=0.05).run(c, 1.5)
     assert c.iterations and all(math.isnan(i.f_desired) and math.isnan(i.mu) for i in c.iterations)
+
+
+def test_paper_init_static_indentation_is_threshold_then_two_increments():
+    c = ARPalpationController(_cfg(mode="combined", init="paper", ar_mean="initial"))
+    log = Plant().run(c, 4.0)
+    t, d = log[:, 0], log[:, 2]
+    t_first = c.cfg.static_ramp_s + c.cfg.hold_s
+    assert d[t < t_first - 1e-3].max() == pytest.approx(5.0e-3, abs=1e-12)  # the static 5 mm indentation
+    assert c.threshold_indentation == pytest.approx(5.0e-3, abs=1e-12)
+    assert c.threshold_E == pytest.approx(E0, rel=2e-3)  # eq. 2 inverts Hertz at the settled 5 mm
+    np.testing.assert_allclose(c.depth_steps[:2], [0.25e-3, 0.25e-3], atol=1e-15)  # two 0.25 mm indentations
+    assert d[np.searchsorted(t, c.iterations[0].t)] == pytest.approx(5.5e-3, abs=1e-12)  # then the loop
+    assert c.iterations[0].t > t_first
+
+
+def test_floor_and_cap_hits_are_logged():
+    # the tissue stiffens 11x: holding the initial force needs less depth than the floor
+    c = ARPalpationController(_cfg(mode="normal_only", ar_mean="initial", first_indentation=0.25e-3))
+    Plant(gain=lambda t: 1.0 + 10.0 * min(max(t - 1.0, 0.0) / 2.0, 1.0)).run(c, 5.0)
+    it = c.iterations
+    assert min(i.depth_command for i in it) == pytest.approx(c.cfg.increment)
+    assert any(i.at_floor for i in it) and any(i.blocked_floor for i in it)
+    assert not any(i.at_cap or i.blocked_cap for i in it)
+    # the tissue softens 11x: holding the 5.5 mm force needs more depth than the cap
+    c = ARPalpationController(_cfg(mode="normal_only", ar_mean="initial", init="paper"))
+    Plant(gain=lambda t: 1.0 / (1.0 + 10.0 * min(max(t - 2.5, 0.0) / 2.0, 1.0))).run(c, 7.0)
+    it = c.iterations
+    assert max(i.depth_command for i in it) == pytest.approx(c.cfg.max_depth)
+    assert any(i.at_cap for i in it) and any(i.blocked_cap for i in it)
+    assert not any(i.at_floor or i.blocked_floor for i in it)
+
+
+def test_init_config_errors_name_the_field():
+    with pytest.raises(ConfigError, match="controller.init"):
+        ARPalpationConfig(init="surface")
+    with pytest.raises(ConfigError, match="controller.static_depth"):
+        ARPalpationConfig(init="paper", static_depth=5.6e-3)  # no room for the two increments under 5.75 mm

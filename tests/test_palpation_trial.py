@@ -39,3 +39,13 @@ def test_ar_mean_field_validated_and_passed():
     for strategy in ("combined", "lateral_only", "normal_only"):
         c = make_controller(KonstantinovaParams(location="d3", strategy=strategy, ar_mean="running", ar_mean_window=7))
         assert (c.cfg.mode, c.cfg.ar_mean, c.cfg.ar_mean_window) == (strategy, "running", 7)
+
+
+def test_init_field_validated_and_passed():
+    from palpsim.trials.konstantinova2017 import make_controller
+
+    with pytest.raises(ValidationError, match="init"):
+        KonstantinovaParams(location="d3", init="surface")
+    c = make_controller(KonstantinovaParams(location="d3", init="paper", static_depth_mm=5.0))
+    assert (c.cfg.init, c.cfg.static_depth) == ("paper", 5.0e-3)
+    assert (c.cfg.static_ramp_s, c.cfg.hold_s) == (2.0, 0.120)  # the static baseline's protocol

@@ -2,9 +2,14 @@
 
 Sequence, each step from the paper unless marked assumed:
 
-1. *first indentation* to ``first_indentation`` (assumed 4 mm: the paper gives no depth;
-   4 mm puts the AR loop's start at 4.5 mm, near the 5 mm of the static baseline, with
-   the 6 mm limit 1.5 mm away); its stiffness by eq. 2 is the *stiffness threshold*;
+1. *first indentation*, per ``init``: ``"project"`` (the default, the project's earlier
+   reading) indents to ``first_indentation`` (assumed 4 mm: the paper gives no depth; 4 mm
+   puts the AR loop's start at 4.5 mm, near the 5 mm of the static baseline, with the 6 mm
+   limit 1.5 mm away) in ``first_indentation_s``; ``"paper"`` performs the paper's static
+   indentation at the location, ``static_depth`` (paper: 5 mm) in ``static_ramp_s``
+   (the static baseline's ramp, so both are the same measurement): the paper's threshold
+   "was measured during simple force indentation test" (Results); either way its stiffness
+   by eq. 2 after ``hold_s`` is the trial's *stiffness threshold* (``threshold_E``);
 2. the second-order AR model is initialised by the forces of *two 0.25 mm indentations*;
 3. the *palpation loop*, one iteration every 120 ms: read the force, predict the desired
    force with the reactive AR(2) model ``F_des[k] = mu - a1 (F[k-1] - mu) - a2 (F[k-2] - mu)``
@@ -46,9 +51,11 @@ from ..contact_theory import hertz_stiffness_konstantinova
 from ..errors import ConfigError, check_range
 from .base import Command, Observation
 
-__all__ = ["ARPalpationConfig", "ARPalpationController", "MODES", "AR_MEANS", "Iteration", "min_jerk"]
+__all__ = ["ARPalpationConfig", "ARPalpationController", "MODES", "AR_MEANS", "INITS", "Iteration", "min_jerk"]
 
 MODES = ("combined", "lateral_only", "normal_only")
+INITS = ("project", "paper")
+"""``init`` options: the project's 4 mm first indentation, the paper's 5 mm static indentation."""
 AR_MEANS = ("zero", "initial", "running")
 """``ar_mean`` readings: the literal c = 0, the force at the end of initialisation, a running mean."""
 
@@ -76,7 +83,11 @@ class ARPalpationConfig:
         lateral_frequency_hz: lateral sinusoid frequency [Hz] (paper: 22.3 Hz).
         lateral_direction: (x, y) unit direction of the sinusoid (assumed: x, along the
             phantom's long side; the paper does not say).
-        first_indentation: depth of the first indentation [m] (assumed 4 mm, see module).
+        init: first-indentation protocol, one of :data:`INITS` (see module).
+        first_indentation: depth of the ``"project"`` first indentation [m] (assumed 4 mm).
+        static_depth: depth of the ``"paper"`` first (static) indentation [m] (paper: 5 mm).
+        static_ramp_s: duration of the ``"paper"`` static indentation move [s] (assumed 2 s,
+            :class:`~palpsim.control.static_indentation.StaticIndentationConfig`'s ramp).
         fixed_depth: depth of the ``lateral_only`` ablation [m] (paper: 5 mm).
         max_depth: deepest commanded indentation [m] (assumed 5.75 mm, see module).
         first_indentation_s: duration of the first indentation move [s] (assumed 1 s).
@@ -100,7 +111,10 @@ class ARPalpationConfig:
     lateral_range: float = 2.0e-3
     lateral_frequency_hz: float = 22.3
     lateral_direction: tuple[float, float] = (1.0, 0.0)
+    init: str = "project"
     first_indentation: float = 4.0e-3
+    static_depth: float = 5.0e-3
+    static_ramp_s: float = 2.0
     fixed_depth: float = 5.0e-3
     max_depth: float = 5.75e-3
     first_indentation_s: float = 1.0
@@ -129,6 +143,12 @@ class ARPalpationConfig:
         check_range("controller.max_depth", self.max_depth, self.increment, 30e-3, unit="m")
         check_range("controller.first_indentation", self.first_indentation, self.increment,
                     self.max_depth - 2 * self.increment, unit="m (room for the two AR-initialising increments)")
+        if self.init not in INITS:
+            raise ConfigError("controller.init", self.init, f"one of {list(INITS)}")
+        if self.init == "paper":
+            check_range("controller.static_depth", self.static_depth, self.increment,
+                        self.max_depth - 2 * self.increment, unit="m (room for the two AR-initialising increments)")
+        check_range("controller.static_ramp_s", self.static_ramp_s, 0.0, 60.0, lo_inclusive=False, unit="s")
         check_range("controller.fixed_depth", self.fixed_depth, 0.0, self.max_depth, lo_inclusive=False, unit="m")
         check_range("controller.first_indentation_s", self.first_indentation_s, 0.0, 60.0, lo_inclusive=False, unit="s")
         check_range("controller.increment_s", self.increment_s, 0.0, self.loop_period_s, lo_inclusive=False, unit="s")
@@ -145,7 +165,9 @@ class ARPalpationConfig:
 class Iteration:
     """One palpation-loop iteration: start time [s], desired force [N], force at its end
     [N], kinematic indentation at its end [m], Young's modulus by eq. 2 [Pa], increments,
-    the AR's mean mu used for its desired force [N] (NaN in ``lateral_only``)."""
+    the AR's mean mu used for its desired force [N] (NaN in ``lateral_only``), the commanded
+    depth at its end [m], whether that depth is the floor (``increment``) or the cap
+    (``max_depth``), and whether a step past the floor / cap was wanted and refused."""
 
     t: float
     f_desired: float
@@ -154,12 +176,18 @@ class Iteration:
     E: float
     increments: int
     mu: float = math.nan
+    depth_command: float = math.nan
+    at_floor: bool = False
+    at_cap: bool = False
+    blocked_floor: bool = False
+    blocked_cap: bool = False
 
 
 class ARPalpationController:
     """The paper's autonomous palpation on the :class:`~palpsim.control.base.Controller` interface.
 
-    After a run: ``threshold_E`` [Pa] (the first indentation's stiffness), ``mu_initial``
+    After a run: ``threshold_E`` [Pa] (the first indentation's stiffness), ``threshold_force``
+    [N] and ``threshold_indentation`` [m] (its force and kinematic depth), ``mu_initial``
     [N] (the force at the end of initialisation), ``iterations``
     (list of :class:`Iteration`), ``depth_steps`` (every commanded depth change [m]).
     """
@@ -177,6 +205,8 @@ class ARPalpationController:
         self._reason = ""
         self.threshold_E = math.nan
         self.mu_initial = math.nan
+        self.threshold_force = math.nan
+        self.threshold_indentation = math.nan
         self._mu = math.nan
         self.iterations: list[Iteration] = []
         self.depth_steps: list[float] = []
@@ -205,13 +235,16 @@ class ARPalpationController:
         if self._phase == "start":
             self._origin = np.array([obs.setpoint[0], obs.setpoint[1]])
             self._z0 = obs.contact_height
-            first = c.fixed_depth if c.mode == "lateral_only" else c.first_indentation
-            self._start_move(t, first, c.first_indentation_s, quantised=False)
+            first = c.fixed_depth if c.mode == "lateral_only" else (
+                c.static_depth if c.init == "paper" else c.first_indentation)
+            ramp = c.static_ramp_s if c.init == "paper" else c.first_indentation_s
+            self._start_move(t, first, ramp, quantised=False)
             self._phase = "first"
-            self._t_wait = t + c.first_indentation_s + c.hold_s
+            self._t_wait = t + ramp + c.hold_s
         state: dict[str, float] = {}
         if self._phase == "first" and t >= self._t_wait - 1e-9:
             self.threshold_E = self._E(obs)
+            self.threshold_force, self.threshold_indentation = obs.normal_force, obs.indentation
             state["threshold_E"] = self.threshold_E
             if c.mode == "lateral_only":
                 self._begin_loop(t)
@@ -277,8 +310,10 @@ class ARPalpationController:
             if self._k >= 0:  # close the previous iteration
                 f = obs.normal_force
                 E = self._E(obs)
-                self.iterations.append(Iteration(self._iter_t, self._f_des, f, obs.indentation, E, self._n_inc,
-                                                 self._mu))
+                self.iterations.append(Iteration(
+                    self._iter_t, self._f_des, f, obs.indentation, E, self._n_inc, self._mu, self._depth,
+                    self._depth <= c.increment + 1e-12, self._depth >= c.max_depth - 1e-12,
+                    self._blocked_floor, self._blocked_cap))
                 state.update(E=E, force_iteration=f, indentation_iteration=obs.indentation)
                 if c.mode != "lateral_only":
                     self._forces.append(f)
@@ -286,6 +321,7 @@ class ARPalpationController:
             self._iter_t = t
             self._next_iter = self._t_loop0 + (self._k + 1) * c.loop_period_s
             self._n_inc = 0
+            self._blocked_floor = self._blocked_cap = False
             if c.mode == "lateral_only":
                 self._f_des = math.nan
                 self._mu = math.nan
@@ -309,7 +345,12 @@ class ARPalpationController:
         step = c.increment if err > 0 else -c.increment
         target = self._depth + step
         if target > c.max_depth + 1e-12 or target < c.increment - 1e-12:
-            return  # at the workspace edge: wait for the iteration to end
+            # at the workspace edge: wait for the iteration to end (logged once per iteration)
+            if target > c.max_depth + 1e-12:
+                self._blocked_cap = True
+            else:
+                self._blocked_floor = True
+            return
         self._start_move(t, target, c.increment_s)
         self._n_inc += 1
         self._t_check = t + c.increment_s + c.check_delay_s

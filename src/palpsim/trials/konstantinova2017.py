@@ -63,6 +63,9 @@ class KonstantinovaParams(PalpationRigParams):
     ar_mean: Literal["zero", "initial", "running"] = Field(
         "zero", description="AR mean: 'zero' (paper's c = 0, literal), 'initial' (force at the end of "
                             "initialisation), 'running' (mean of the last ar_mean_window AR inputs)")
+    init: Literal["project", "paper"] = Field(
+        "project", description="first indentation: 'project' (first_indentation_mm, 1 s) or 'paper' (the static "
+                               "static_depth_mm indentation at the location, the static baseline's ramp)")
     ar_mean_window: int = Field(50, ge=2, le=100_000, description="iterations of the 'running' AR mean [-] (6 s)")
 
     @model_validator(mode="before")
@@ -97,9 +100,11 @@ def make_controller(p: KonstantinovaParams):
 
     if p.strategy == "static":
         return StaticIndentationController(StaticIndentationConfig(depth=p.static_depth_mm * 1e-3))
+    static = StaticIndentationConfig()
     return ARPalpationController(ARPalpationConfig(
         mode=p.strategy, first_indentation=p.first_indentation_mm * 1e-3, max_depth=p.max_depth_mm * 1e-3,
-        fixed_depth=p.fixed_depth_mm * 1e-3, ar_mean=p.ar_mean, ar_mean_window=p.ar_mean_window))
+        fixed_depth=p.fixed_depth_mm * 1e-3, ar_mean=p.ar_mean, ar_mean_window=p.ar_mean_window, init=p.init,
+        static_depth=p.static_depth_mm * 1e-3, static_ramp_s=static.ramp_s, hold_s=static.hold_s))
 
 
 def run_konstantinova2017(p: KonstantinovaParams, rng: np.random.Generator, ctx: TrialContext) -> TrialResult:
@@ -116,7 +121,7 @@ def run_konstantinova2017(p: KonstantinovaParams, rng: np.random.Generator, ctx:
                          on_step=rerun_observer(ctx, ft["nano17"]))
     res = TrialResult()
     res.attrs.update(stop_reason=log.reason, location=p.location, strategy=p.strategy,
-                     nodule_mm=LOCATIONS[p.location][2], ar_mean=p.ar_mean)
+                     nodule_mm=LOCATIONS[p.location][2], ar_mean=p.ar_mean, init=p.init)
     add_palpation_outputs(res, p, log, ctrl)
     return res
 
@@ -187,6 +192,16 @@ def add_palpation_outputs(res: TrialResult, p: KonstantinovaParams, log, ctrl, f
         res.add("controller/iterations/mu", np.array([i.mu for i in it], float), "N", allow_nan=True,
                 description=f"AR mean (ar_mean = {ctrl.cfg.ar_mean})")
         res.add_scalar("mu_initial", ctrl.mu_initial, "N")
+        res.add("controller/iterations/depth_command", np.array([i.depth_command for i in it], float), "m")
+        for k in ("at_floor", "at_cap", "blocked_floor", "blocked_cap"):
+            res.add(f"controller/iterations/{k}", np.array([getattr(i, k) for i in it], np.int8), "1")
+        n = max(1, len(it))
+        res.add_scalar("floor_fraction", sum(i.at_floor for i in it) / n, "1")
+        res.add_scalar("cap_fraction", sum(i.at_cap for i in it) / n, "1")
+        res.add_scalar("floor_hits", float(sum(i.blocked_floor for i in it)), "1")
+        res.add_scalar("cap_hits", float(sum(i.blocked_cap for i in it)), "1")
+        res.add_scalar("threshold_force", ctrl.threshold_force, "N")
+        res.add_scalar("threshold_indentation", ctrl.threshold_indentation, "m")
         res.add_scalar("E_threshold", ctrl.threshold_E, "Pa")
         ok = np.isfinite(E)
         res.add_scalar("E_mean", float(E[ok].mean()) if ok.any() else math.nan, "Pa")
