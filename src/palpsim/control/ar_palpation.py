@@ -14,9 +14,13 @@ Sequence, each step from the paper unless marked assumed:
 3. the *palpation loop*, one iteration every 120 ms: read the force, predict the desired
    force with the reactive AR(2) model ``F_des[k] = mu - a1 (F[k-1] - mu) - a2 (F[k-2] - mu)``
    (a1 = -1.706, a2 = 0.721; ``mu`` per ``ar_mean``, below), then move along the normal in +-0.25 mm increments until
-   ``|F - F_des| <= 0.01 N`` or the 120 ms pass; the force at the end of the iteration
-   (the last measured one when F_des was not reached) is the AR model's next input and,
-   with the kinematic indentation, gives the iteration's Young's modulus by eq. 2
+   ``|F - F_des| <= 0.01 N`` or the 120 ms pass. The force is compared once per settled
+   depth: at the iteration's start and after each increment once the move has ended and
+   the moving average holds only later samples (``settle_s``, 21 ms for MA-21); a step
+   that could not settle before the iteration ends is not started (so at most 3 steps per
+   iteration with 10 ms moves). The force at which the target was reached is the AR's next
+   input; when it was not reached, the last measured force (at the iteration's end). The
+   iteration's Young's modulus is eq. 2 of the force and kinematic indentation at its end
    (nu = 0.5, r = 4 mm);
 4. throughout the loop a lateral sinusoid of 2 mm range at 22.3 Hz.
 
@@ -92,8 +96,13 @@ class ARPalpationConfig:
         max_depth: deepest commanded indentation [m] (assumed 5.75 mm, see module).
         first_indentation_s: duration of the first indentation move [s] (assumed 1 s).
         increment_s: duration of one 0.25 mm move [s] (assumed 10 ms, 25 mm/s mean).
-        check_delay_s: wait after a move before the force is compared [s] (assumed 10 ms,
-            the group delay of the 21-sample moving average at 1 kHz).
+        check_delay_s: wait after a move ends before the force is compared [s]; None (the
+            default) = ``filter_span / sensor_rate_hz`` (21 ms), the time after which the
+            causal moving average holds only samples taken after the move (the old fixed
+            10 ms, the filter's group delay, saw about half of a step).
+        filter_span: moving-average span of the force the controller reads [samples]
+            (human study: 21, the ``FTSensor`` filter; 1 = unfiltered).
+        sensor_rate_hz: sample rate of that force [Hz] (assumed 1 kHz, the Nano17 stream).
         hold_s: hold before the threshold force is read [s] (assumed 120 ms, one loop).
         nu: Poisson's ratio in eq. 2 (paper: 0.5).
         radius: indenter radius in eq. 2 [m] (paper: 4 mm).
@@ -119,7 +128,9 @@ class ARPalpationConfig:
     max_depth: float = 5.75e-3
     first_indentation_s: float = 1.0
     increment_s: float = 0.010
-    check_delay_s: float = 0.010
+    check_delay_s: float | None = None
+    filter_span: int = 21
+    sensor_rate_hz: float = 1000.0
     hold_s: float = 0.120
     nu: float = 0.5
     radius: float = 4.0e-3
@@ -152,7 +163,15 @@ class ARPalpationConfig:
         check_range("controller.fixed_depth", self.fixed_depth, 0.0, self.max_depth, lo_inclusive=False, unit="m")
         check_range("controller.first_indentation_s", self.first_indentation_s, 0.0, 60.0, lo_inclusive=False, unit="s")
         check_range("controller.increment_s", self.increment_s, 0.0, self.loop_period_s, lo_inclusive=False, unit="s")
-        check_range("controller.check_delay_s", self.check_delay_s, 0.0, self.loop_period_s, unit="s")
+        if isinstance(self.filter_span, bool) or not isinstance(self.filter_span, int) or not 1 <= self.filter_span <= 1000:
+            raise ConfigError("controller.filter_span", self.filter_span, "an integer in [1, 1000] samples")
+        check_range("controller.sensor_rate_hz", self.sensor_rate_hz, 1.0, 7000.0, unit="Hz")
+        if self.check_delay_s is not None:
+            check_range("controller.check_delay_s", self.check_delay_s, 0.0, self.loop_period_s, unit="s")
+        if self.increment_s + self.settle_s > self.loop_period_s + 1e-12:
+            raise ConfigError("controller.increment_s", self.increment_s,
+                              f"increment_s + settle ({self.settle_s:g} s) <= loop_period_s = {self.loop_period_s:g} s "
+                              "(a step must settle within one iteration)")
         check_range("controller.hold_s", self.hold_s, 0.0, 10.0, unit="s")
         check_range("controller.nu", self.nu, 0.0, 0.5, unit="-")
         check_range("controller.radius", self.radius, 0.0, 0.05, lo_inclusive=False, unit="m")
@@ -161,13 +180,22 @@ class ARPalpationConfig:
             raise ConfigError("controller.increment_s", self.increment_s, f">= 2 ticks (2 / rate_hz = {2 / self.rate_hz:g} s)")
 
 
+    @property
+    def settle_s(self) -> float:
+        """Wait after a move ends before its force is compared [s] (``check_delay_s`` or
+        the moving average's full span)."""
+        return self.check_delay_s if self.check_delay_s is not None else self.filter_span / self.sensor_rate_hz
+
+
 @dataclass(frozen=True)
 class Iteration:
     """One palpation-loop iteration: start time [s], desired force [N], force at its end
     [N], kinematic indentation at its end [m], Young's modulus by eq. 2 [Pa], increments,
     the AR's mean mu used for its desired force [N] (NaN in ``lateral_only``), the commanded
     depth at its end [m], whether that depth is the floor (``increment``) or the cap
-    (``max_depth``), and whether a step past the floor / cap was wanted and refused."""
+    (``max_depth``), whether a step past the floor / cap was wanted and refused, whether the
+    desired force was reached (within ``force_tolerance`` at a settled check), when [s], and
+    the force fed to the AR [N] (the reached force, else the force at the end)."""
 
     t: float
     f_desired: float
@@ -181,6 +209,9 @@ class Iteration:
     at_cap: bool = False
     blocked_floor: bool = False
     blocked_cap: bool = False
+    reached: bool = False
+    t_reached: float = math.nan
+    f_input: float = math.nan
 
 
 class ARPalpationController:
@@ -211,6 +242,10 @@ class ARPalpationController:
         self.iterations: list[Iteration] = []
         self.depth_steps: list[float] = []
         self._forces: list[float] = []
+        self.checks: list[tuple[float, float, float]] = []  # (t [s], force [N], F_des [N]) of every check
+        self.move_starts: list[float] = []  # start time of every loop increment [s]
+        self._reached = False
+        self._t_reached = self._f_reached = math.nan
         self._move: tuple[float, float, float, float] | None = None  # t0, T, d0, d1
         self._depth = 0.0
         self._t_loop0 = math.nan
@@ -251,12 +286,12 @@ class ARPalpationController:
             else:
                 self._phase = "init"
                 self._start_move(t, self._depth + c.increment, c.increment_s)
-                self._t_wait = t + c.increment_s + c.check_delay_s
+                self._t_wait = t + c.increment_s + c.settle_s
         elif self._phase == "init" and t >= self._t_wait - 1e-9:
             self._forces.append(obs.normal_force)
             if len(self._forces) < 2:
                 self._start_move(t, self._depth + c.increment, c.increment_s)
-                self._t_wait = t + c.increment_s + c.check_delay_s
+                self._t_wait = t + c.increment_s + c.settle_s
             else:
                 self._begin_loop(t)
         if self._phase == "loop":  # also on the tick that began the loop
@@ -309,14 +344,19 @@ class ARPalpationController:
         if t >= self._next_iter - 1e-9:
             if self._k >= 0:  # close the previous iteration
                 f = obs.normal_force
-                E = self._E(obs)
+                E = self._E(obs)  # eq. 2 "at the end of each iteration"
+                reached = c.mode != "lateral_only" and self._reached
+                # the AR's next input: the force at which the target was reached, else the
+                # last measured one ("last measured force value is used for the prediction")
+                f_in = self._f_reached if reached else (f if c.mode != "lateral_only" else math.nan)
                 self.iterations.append(Iteration(
                     self._iter_t, self._f_des, f, obs.indentation, E, self._n_inc, self._mu, self._depth,
                     self._depth <= c.increment + 1e-12, self._depth >= c.max_depth - 1e-12,
-                    self._blocked_floor, self._blocked_cap))
+                    self._blocked_floor, self._blocked_cap, reached,
+                    self._t_reached if reached else math.nan, f_in))
                 state.update(E=E, force_iteration=f, indentation_iteration=obs.indentation)
                 if c.mode != "lateral_only":
-                    self._forces.append(f)
+                    self._forces.append(f_in)
             self._k += 1
             self._iter_t = t
             self._next_iter = self._t_loop0 + (self._k + 1) * c.loop_period_s
@@ -330,6 +370,7 @@ class ARPalpationController:
                 self._mu = self._ar_mean()
                 self._f_des = self._mu - c.a1 * (f1 - self._mu) - c.a2 * (f2 - self._mu)
                 self._reached = False
+                self._t_reached = self._f_reached = math.nan
                 self._t_check = t
             state["F_desired"] = self._f_des
             state["F_ar_mean"] = self._mu
@@ -337,11 +378,17 @@ class ARPalpationController:
         if c.mode == "lateral_only" or self._reached or self._moving(t) or t < self._t_check - 1e-9:
             return
         err = self._f_des - obs.normal_force
+        self.checks.append((t, obs.normal_force, self._f_des))
         if abs(err) <= c.force_tolerance:
+            # the force at which the target was reached is the AR's next input
             self._reached = True
+            self._t_reached, self._f_reached = t, obs.normal_force
             return
-        if t + c.increment_s > self._next_iter + 1e-9:
-            return  # no room for another increment in this iteration
+        # one check per settled depth ("at every indentation it is checked"): a check that
+        # neither reaches the target nor starts a step is the iteration's last
+        self._t_check = math.inf
+        if t + c.increment_s + c.settle_s > self._next_iter + 1e-9:
+            return  # a step now could not settle through the filter before the iteration ends
         step = c.increment if err > 0 else -c.increment
         target = self._depth + step
         if target > c.max_depth + 1e-12 or target < c.increment - 1e-12:
@@ -353,7 +400,8 @@ class ARPalpationController:
             return
         self._start_move(t, target, c.increment_s)
         self._n_inc += 1
-        self._t_check = t + c.increment_s + c.check_delay_s
+        self._t_check = t + c.increment_s + c.settle_s
+        self.move_starts.append(t)
 
     def _command(self, obs: Observation, t: float, state: dict[str, float]) -> Command:
         c = self.cfg

@@ -104,7 +104,8 @@ def make_controller(p: KonstantinovaParams):
     return ARPalpationController(ARPalpationConfig(
         mode=p.strategy, first_indentation=p.first_indentation_mm * 1e-3, max_depth=p.max_depth_mm * 1e-3,
         fixed_depth=p.fixed_depth_mm * 1e-3, ar_mean=p.ar_mean, ar_mean_window=p.ar_mean_window, init=p.init,
-        static_depth=p.static_depth_mm * 1e-3, static_ramp_s=static.ramp_s, hold_s=static.hold_s))
+        static_depth=p.static_depth_mm * 1e-3, static_ramp_s=static.ramp_s, hold_s=static.hold_s,
+        filter_span=p.filter_span))
 
 
 def run_konstantinova2017(p: KonstantinovaParams, rng: np.random.Generator, ctx: TrialContext) -> TrialResult:
@@ -192,6 +193,12 @@ def add_palpation_outputs(res: TrialResult, p: KonstantinovaParams, log, ctrl, f
         res.add("controller/iterations/mu", np.array([i.mu for i in it], float), "N", allow_nan=True,
                 description=f"AR mean (ar_mean = {ctrl.cfg.ar_mean})")
         res.add_scalar("mu_initial", ctrl.mu_initial, "N")
+        res.add("controller/iterations/reached", np.array([i.reached for i in it], np.int8), "1")
+        res.add("controller/iterations/t_reached", np.array([i.t_reached for i in it], float), "s", allow_nan=True)
+        res.add("controller/iterations/f_input", np.array([i.f_input for i in it], float), "N", allow_nan=True,
+                description="force fed to the AR: the force at which F_des was reached, else the force at the end")
+        res.add_scalar("reached_fraction", sum(i.reached for i in it) / max(1, len(it)), "1")
+        res.add_scalar("settle_s", ctrl.cfg.settle_s, "s")
         res.add("controller/iterations/depth_command", np.array([i.depth_command for i in it], float), "m")
         for k in ("at_floor", "at_cap", "blocked_floor", "blocked_cap"):
             res.add(f"controller/iterations/{k}", np.array([getattr(i, k) for i in it], np.int8), "1")

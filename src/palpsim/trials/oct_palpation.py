@@ -337,7 +337,8 @@ class OCTPalpationParams(KonstantinovaParams):
         "modelled processing latency of one estimate [ms] (features C + GRNN; measured ~10-15 ms on the 2-core dev box)"))
     check_delay_ms: float = Field(0.0, ge=0, le=120, description=(
         "AR wait after an increment before the force is compared [ms]; 0 = the OCT's worst-case age "
-        "(period + acquisition / 2 + compute) for force_source = 'oct', the seed 001 10 ms for 'ft'"))
+        "(period + acquisition / 2 + compute) for force_source = 'oct', the seed 001 settle through the moving "
+        "average (filter_span / 1 kHz, 21 ms) for 'ft'"))
     spread: float = Field(0.0, ge=0, le=10, description="GRNN spread [z units]; 0 = RRSV search on the training data")
     oct_offset_y_mm: float = Field(6.0, ge=2, le=12, description="field centre beside the probe axis along +y [mm] (assumed: the surface beside the 4 mm sphere, not occluded, docs/oct_palpation.md)")
     oct_top_mm: float = Field(0.3, ge=0, le=3, description="image top plane above the undeformed phantom top [mm] (assumed; fixed over the phantom: the surface beside the probe leaves the 3.5 mm depth range beyond ~4.5 mm of indentation)")
@@ -432,9 +433,11 @@ def run_oct_ar_palpation(p: OCTPalpationParams, rng: np.random.Generator, ctx: T
     acq = acquisition_s(p.pattern)
     period, compute = p.period_ms * 1e-3, p.compute_ms * 1e-3
     check = p.check_delay_ms * 1e-3
-    if check == 0.0:
-        check = math.ceil((period + 0.5 * acq + compute) * 1e3) * 1e-3 if p.force_source == "oct" else 0.010
     ctrl = make_controller(p)
+    if check == 0.0:
+        # the OCT estimate's worst-case age; the F/T: the seed 001 settle through its moving average
+        check = math.ceil((period + 0.5 * acq + compute) * 1e3) * 1e-3 if p.force_source == "oct" else (
+            ctrl.cfg.settle_s if isinstance(ctrl, ARPalpationController) else 0.0)
     if isinstance(ctrl, ARPalpationController):
         ctrl = ARPalpationController(replace(ctrl.cfg, check_delay_s=check))
     nano = FTSensor("nano17", 1000.0, p.noise_scale, rng=rng, filter_span=p.filter_span)
