@@ -49,3 +49,33 @@ def test_init_field_validated_and_passed():
     c = make_controller(KonstantinovaParams(location="d3", init="paper", static_depth_mm=5.0))
     assert (c.cfg.init, c.cfg.static_depth) == ("paper", 5.0e-3)
     assert (c.cfg.static_ramp_s, c.cfg.hold_s) == (2.0, 0.120)  # the static baseline's protocol
+
+
+def test_resolved_depth_is_where_the_hertz_contact_spans_two_elements():
+    from palpsim.contact_theory import hertz_contact_radius
+    from palpsim.trials.konstantinova2017 import resolved_depth
+
+    d = resolved_depth(1.5e-3, 4e-3)
+    assert d == pytest.approx(0.5625e-3)
+    assert 2 * hertz_contact_radius(4e-3, d) == pytest.approx(2 * 1.5e-3)  # diameter = two elements
+    assert hertz_contact_radius(4e-3, 0.25e-3) == pytest.approx(1.0e-3)  # the 1 mm at 0.25 mm
+
+
+def test_short_combined_trial_flags_unresolved_samples_and_names_contact_model(tmp_path):
+    from palpsim.trials.konstantinova2017 import CONTACT_MODEL, make_controller
+
+    assert make_controller(KonstantinovaParams(location="d3", filter_span=1)).cfg.settle_s == pytest.approx(1e-3)
+    p = KonstantinovaParams(location="d9", strategy="combined", friction=0.0, duration_s=2.3, first_indentation_mm=0.5,
+                            ar_mean="zero")
+    ctx = TrialContext("t0", 0, 1, 0, None, None, tmp_path)
+    res = run_konstantinova2017(p, np.random.default_rng(2), ctx)
+    assert res.attrs["contact_model"] == CONTACT_MODEL
+    a, sc = res.arrays, res.scalars
+    ind = a["controller/iterations/indentation"].data
+    f = a["controller/iterations/force"].data
+    flag = a["controller/iterations/resolved"].data.astype(bool)
+    assert len(ind) >= 8 and len(flag) == len(ind)  # every sample kept, flagged or not
+    np.testing.assert_array_equal(flag, (ind >= sc["resolved_depth"][0]) & (f >= sc["force_resolution"][0]))
+    assert sc["force_resolution"][0] == pytest.approx(1 / 320)
+    assert sc["n_unresolved"][0] == np.sum(~flag)
+    assert 0.0 <= sc["reached_fraction"][0] <= 1.0

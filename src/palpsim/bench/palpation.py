@@ -25,6 +25,14 @@ def add_arguments(parser: argparse.ArgumentParser, command: str = "palpation") -
     parser.add_argument("--strategy", default="combined", help="combined, lateral_only, normal_only")
     parser.add_argument("--mesh-size-mm", type=float, default=1.5, help="FE element size at the site [mm]")
     parser.add_argument("--seed", type=int, default=0, help="generator seed")
+    parser.add_argument("--ar-mean", default="zero", help="AR mean: zero (literal), initial, running")
+    parser.add_argument("--init", default="project", help="first indentation: project (4 mm) or paper (static 5 mm)")
+    parser.add_argument("--filter-span", type=int, default=21, help="Nano17 moving-average span [samples]")
+
+
+def _median_mm(ctrl) -> float | None:
+    it = getattr(ctrl, "iterations", [])
+    return float(np.median([i.indentation for i in it]) * 1e3) if it else None
 
 
 def run(args) -> int:
@@ -35,7 +43,8 @@ def run(args) -> int:
 
     check_range("--duration-s", args.duration_s, 0.0, 600.0, lo_inclusive=False, unit="s")
     p = KonstantinovaParams(location=args.location, strategy=args.strategy, duration_s=float(args.duration_s),
-                            mesh_size_mm=float(args.mesh_size_mm))
+                            mesh_size_mm=float(args.mesh_size_mm), ar_mean=args.ar_mean, init=args.init,
+                            filter_span=args.filter_span)
     t0 = time.perf_counter()
     sim, site = build_location(p)
     build_s = time.perf_counter() - t0
@@ -58,6 +67,10 @@ def run(args) -> int:
         "location": p.location,
         "strategy": p.strategy,
         "fe_candidates": int(sim.phantom.nc),
+        "ar_mean": p.ar_mean,
+        "init": p.init,
+        "filter_span": p.filter_span,
+        "depth_median_mm": _median_mm(ctrl),
     }
 
     def table(d):

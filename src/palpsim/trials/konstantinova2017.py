@@ -21,7 +21,26 @@ from pydantic import Field, model_validator
 from ..campaign.trials import merge_case, TrialContext, TrialParams, TrialResult, register_trial_kind
 
 __all__ = ["PalpationRigParams", "KonstantinovaParams", "run_konstantinova2017", "LOCATIONS", "STRATEGIES", "build_location",
-           "add_palpation_outputs", "rerun_observer"]
+           "add_palpation_outputs", "rerun_observer", "resolved_depth", "contact_model_name", "CONTACT_MODEL"]
+
+CONTACT_MODEL = "signorini_vertical_gap_small_strain"
+"""The tissue contact model the trials ran on, recorded with every result: the current
+``palpsim.tissue.phantom`` formulation (node-to-rigid-surface small-deformation Signorini,
+vertical gap at each node's reference (x, y), Coulomb stick/slip, Prony viscoelasticity).
+A phantom that names its own model (a ``contact_model`` attribute) overrides it."""
+
+
+def contact_model_name(sim) -> str:
+    """The contact model of ``sim``'s phantom (its ``contact_model`` attribute, else :data:`CONTACT_MODEL`)."""
+    return str(getattr(sim.phantom, "contact_model", CONTACT_MODEL))
+
+
+def resolved_depth(element_size: float, radius: float) -> float:
+    """Shallowest indentation [m] whose contact the local mesh resolves: the Hertz contact
+    diameter 2 sqrt(R d) spans two elements of size h, d = h^2 / R (0.5625 mm for the 1.5 mm
+    mesh and the 4 mm sphere; at 0.25 mm the contact radius is 1 mm). Eq. 2 samples below
+    it (or below the sensor's force resolution) are flagged, never dropped."""
+    return element_size**2 / radius
 
 # location -> (nodule diameters of its phantom [mm] at x = -25, +25 mm; site (x, y) [mm]; nodule under the site [mm] or 0)
 LOCATIONS: dict[str, tuple[tuple[float, float], tuple[float, float], float]] = {
@@ -123,7 +142,8 @@ def run_konstantinova2017(p: KonstantinovaParams, rng: np.random.Generator, ctx:
     res = TrialResult()
     res.attrs.update(stop_reason=log.reason, location=p.location, strategy=p.strategy,
                      nodule_mm=LOCATIONS[p.location][2], ar_mean=p.ar_mean, init=p.init)
-    add_palpation_outputs(res, p, log, ctrl)
+    res.attrs["contact_model"] = contact_model_name(sim)
+    add_palpation_outputs(res, p, log, ctrl, sim=sim, ft=ft["nano17"])
     return res
 
 
@@ -156,9 +176,15 @@ def rerun_observer(ctx: TrialContext, ft, period_s: float = 0.05):
     return observe
 
 
-def add_palpation_outputs(res: TrialResult, p: KonstantinovaParams, log, ctrl, ft_attrs: dict | None = None) -> None:
+def add_palpation_outputs(res: TrialResult, p: KonstantinovaParams, log, ctrl, ft_attrs: dict | None = None,
+                          sim=None, ft=None) -> None:
     """Store a palpation run: Nano17, TCP poses, controller state and iterations, FE ground
-    truth and the stiffness scalars the seed 001 report reads (shared with oct_ar_palpation)."""
+    truth and the stiffness scalars the seed 001 report reads (shared with oct_ar_palpation).
+
+    With ``sim`` and ``ft`` (the Simulation and the Nano17 model) every iteration's eq. 2
+    sample is flagged ``resolved`` when its kinematic indentation is at least
+    :func:`resolved_depth` of the phantom's local element size and the probe radius and its
+    force at least the sensor's Fz resolution; the contact model is recorded."""
     f = log.ft["nano17"]
     res.set_group_attrs("ft/nano17", sensor="ATI Nano17 SI-12-0.12", frame="sensing (ATI convention)",
                         rate_hz=1000.0, filter_span=p.filter_span, noise_scale=p.noise_scale, **(ft_attrs or {}))
@@ -213,6 +239,21 @@ def add_palpation_outputs(res: TrialResult, p: KonstantinovaParams, log, ctrl, f
         ok = np.isfinite(E)
         res.add_scalar("E_mean", float(E[ok].mean()) if ok.any() else math.nan, "Pa")
         res.add_scalar("E_var", float(E[ok].var()) if ok.sum() > 1 else math.nan, "Pa2")
+        if sim is not None and ft is not None:
+            d_res = resolved_depth(float(sim.phantom.mesh_spec.size_local), float(sim.scene.probe.radius))
+            f_res = float(ft.calibration.force_resolution_N[2])
+            ind = np.array([i.indentation for i in it], float)
+            frc = np.array([i.force for i in it], float)
+            resolved = (ind >= d_res) & (frc >= f_res)
+            res.add("controller/iterations/resolved", resolved.astype(np.int8), "1",
+                    description=f"eq. 2 sample in resolved contact: indentation >= {d_res * 1e3:.4g} mm "
+                                f"(contact diameter >= 2 elements) and force >= {f_res:.4g} N (Fz resolution)")
+            res.add_scalar("resolved_depth", d_res, "m")
+            res.add_scalar("force_resolution", f_res, "N")
+            res.add_scalar("n_unresolved", float(np.sum(~resolved)), "1")
+            res.add_scalar("unresolved_fraction", float(np.mean(~resolved)) if len(it) else math.nan, "1")
+            okr = ok & resolved
+            res.add_scalar("E_var_resolved", float(E[okr].var()) if okr.sum() > 1 else math.nan, "Pa2")
 
 
 

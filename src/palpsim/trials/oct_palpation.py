@@ -406,12 +406,12 @@ def _check_training_match(p: OCTPalpationParams, params: list[dict]) -> None:
                 raise ConfigError(k, v, f"the training campaign's value {got!r} (same OCT placement)")
 
 
-def _add_k2017_outputs(res: TrialResult, p, log, ctrl) -> None:
+def _add_k2017_outputs(res: TrialResult, p, log, ctrl, sim=None, ft=None) -> None:
     """The arrays and scalars konstantinova2017_palpation stores (the seed 001 report reads them)."""
     from .konstantinova2017 import add_palpation_outputs
 
     add_palpation_outputs(res, p, log, ctrl, ft_attrs={
-        "role": "ground truth and safety" if p.force_source == "oct" else "controller input and safety"})
+        "role": "ground truth and safety" if p.force_source == "oct" else "controller input and safety"}, sim=sim, ft=ft)
 
 
 def run_oct_ar_palpation(p: OCTPalpationParams, rng: np.random.Generator, ctx: TrialContext) -> TrialResult:
@@ -460,7 +460,10 @@ def run_oct_ar_palpation(p: OCTPalpationParams, rng: np.random.Generator, ctx: T
                      check_delay_s=float(check),
                      oct_pattern=f"{p.pattern}: {PATTERNS[p.pattern][0]}^2 A-scans, {PATTERNS[p.pattern][1]:g} um, "
                                  f"{acq * 1e3:.1f} ms per volume at 76 kA/s, one per {p.period_ms:g} ms")
-    _add_k2017_outputs(res, p, log, ctrl)
+    from .konstantinova2017 import contact_model_name
+
+    res.attrs["contact_model"] = contact_model_name(sim)
+    _add_k2017_outputs(res, p, log, ctrl, sim=sim, ft=nano)
     a = src.arrays()
     res.set_group_attrs("estimator", role="controller input" if p.force_source == "oct" else "open loop (recorded only)",
                         period_s=period, acquisition_s=acq, modelled_compute_s=compute)
