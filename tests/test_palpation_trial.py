@@ -79,3 +79,24 @@ def test_short_combined_trial_flags_unresolved_samples_and_names_contact_model(t
     assert sc["force_resolution"][0] == pytest.approx(1 / 320)
     assert sc["n_unresolved"][0] == np.sum(~flag)
     assert 0.0 <= sc["reached_fraction"][0] <= 1.0
+
+
+def test_seed001_campaign_files_run_both_readings():
+    from pathlib import Path
+
+    from palpsim.campaign import load_campaign
+    from palpsim.report.konstantinova2017 import reading_name
+
+    root = Path(__file__).resolve().parents[1] / "scenes"
+    for name, reps in (("konstantinova2017.toml", 5), ("konstantinova2017_reduced.toml", 2)):
+        camp = load_campaign(root / name)
+        ps = [camp.validated_params(t) for t in camp.trials]
+        assert camp.spec.repetitions == reps
+        ar = [p for p in ps if p.strategy in ("combined", "normal_only")]
+        assert all(p.init == "paper" for p in ps)
+        names = {reading_name(p.model_dump()) for p in ar}
+        assert names == {"literal", "operating_force", "operating_force_ma1"}
+        for reading in ("literal", "operating_force"):
+            locs = {p.location for p in ar if p.strategy == "combined" and reading_name(p.model_dump()) == reading}
+            assert locs == {"none", "d3", "d6", "d9", "d12", "d15"}
+        assert {p.location for p in ps if p.strategy == "static"} == {"none", "d3", "d6", "d9", "d12", "d15"}

@@ -90,9 +90,10 @@ class KonstantinovaParams(PalpationRigParams):
     @model_validator(mode="before")
     @classmethod
     def _case(cls, data):
-        """``case = {location = ..., strategy = ...}``: sweep both together (a campaign's
-        sweep is a cartesian product; the ablations run on two locations only)."""
-        return merge_case(data, {"location", "strategy"})
+        """``case = {location = ..., strategy = ..., ar_mean = ..., init = ..., filter_span = ...}``:
+        sweep them together (a campaign's sweep is a cartesian product; the ablations run on
+        two locations only, the filter case on a few)."""
+        return merge_case(data, {"location", "strategy", "ar_mean", "init", "filter_span"})
 
 
 def build_location(p: KonstantinovaParams):
