@@ -298,13 +298,14 @@ def _reading_summary(pts: list[dict], failed: list[dict]) -> dict:
         locs = {}
         for loc in ORDER:
             q = [p for p in pts if p["location"] == loc and p["strategy"] == strat]
-            if not q:
-                continue
+            nf = sum(1 for f in failed if f["location"] == loc and f["strategy"] == strat)
+            if not q and not nf:
+                continue  # not run: left out
             e = {k: _mean(pts, loc, strat, k)[0] for k in LOC_KEYS}
             e["variance_kPa2_std_over_trials"] = _mean(pts, loc, strat, "variance_kPa2")[1]
             e["difference_kPa_std_over_trials"] = _mean(pts, loc, strat, "difference_kPa")[1]
             e["n_trials"] = len(q)
-            e["n_failed"] = sum(1 for f in failed if f["location"] == loc and f["strategy"] == strat)
+            e["n_failed"] = nf
             locs[loc] = e
         if locs:
             out[strat] = locs
@@ -423,7 +424,8 @@ def write_report(campaign_dir: str | Path, out_dir: str | Path) -> dict:
     readings, rsum, claims, classifier = {}, {}, {}, {}
     for n in names:
         rr = _reading_rows(rows, n) if n != "lateral_only" else [r for r in rows if r["strategy"] == "lateral_only"]
-        ff = [f for f in failed if f["reading"] == n or f["strategy"] == "lateral_only"]
+        ff = [f for f in failed if (f["strategy"] in ("combined", "normal_only") and f["reading"] == n)
+              or f["strategy"] == "lateral_only"]
         pts = _pts(rr, base)
         readings[n] = pts
         rsum[n] = _reading_summary(pts, ff)
@@ -477,7 +479,7 @@ def _markdown(s: dict, figs: list[str]) -> str:
             md.append(f"| {n} | {t} | {v['n']} | {_f(v['Z'])} | {_f(v['p'])} |")
     cols = [("depth_median_mm", "depth med [mm]"), ("depth_p5_mm", "p5"), ("depth_p95_mm", "p95"),
             ("floor_fraction", "at floor"), ("cap_fraction", "at cap"), ("reached_fraction", "reached"),
-            ("variance_kPa2", "var 55 s [kPa²]"), ("std_kPa", "std [kPa]"), ("variance_late_kPa2", "var t>15 s"),
+            ("variance_kPa2", "var all [kPa²]"), ("std_kPa", "std [kPa]"), ("variance_late_kPa2", "var t>15 s"),
             ("std_late_kPa", "std t>15 s"), ("variance_resolved_kPa2", "var resolved"), ("unresolved_fraction", "unresolved"),
             ("E_mean_kPa", "E mean [kPa]"), ("threshold_kPa", "threshold"), ("difference_threshold_kPa", "diff vs threshold"),
             ("difference_kPa", "diff vs static"), ("n_trials", "n"), ("n_failed", "failed")]

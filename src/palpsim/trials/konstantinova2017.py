@@ -19,6 +19,7 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from ..campaign.trials import merge_case, TrialContext, TrialParams, TrialResult, register_trial_kind
+from ..errors import SimulationDiverged
 
 __all__ = ["PalpationRigParams", "KonstantinovaParams", "run_konstantinova2017", "LOCATIONS", "STRATEGIES", "build_location",
            "add_palpation_outputs", "rerun_observer", "resolved_depth", "contact_model_name", "CONTACT_MODEL"]
@@ -138,8 +139,14 @@ def run_konstantinova2017(p: KonstantinovaParams, rng: np.random.Generator, ctx:
     ft = {"nano17": FTSensor("nano17", 1000.0, p.noise_scale, rng=rng, filter_span=p.filter_span)}
     cfg = RunnerConfig(max_indentation=p.max_indentation_mm * 1e-3, force_limit=p.force_limit_N)
     duration = 60.0 if p.strategy == "static" else p.duration_s
-    log = run_controller(sim, ctrl, duration, ft, arm_kinematics(), site_xy=site, rng=rng, config=cfg,
-                         on_step=rerun_observer(ctx, ft["nano17"]))
+    try:
+        log = run_controller(sim, ctrl, duration, ft, arm_kinematics(), site_xy=site, rng=rng, config=cfg,
+                             on_step=rerun_observer(ctx, ft["nano17"]))
+    except SimulationDiverged as exc:  # say where: the depth and phase the controller was at
+        depth = getattr(ctrl, "_depth", getattr(ctrl, "indentation", math.nan))
+        phase = getattr(ctrl, "_phase", "static")
+        raise SimulationDiverged(f"{exc} (commanded depth {1e3 * float(depth):.3g} mm, phase {phase}, "
+                                 f"contact model {contact_model_name(sim)})") from exc
     res = TrialResult()
     res.attrs.update(stop_reason=log.reason, location=p.location, strategy=p.strategy,
                      nodule_mm=LOCATIONS[p.location][2], ar_mean=p.ar_mean, init=p.init)
