@@ -178,6 +178,23 @@ def _pts(rows: list[dict], base: dict[str, float]) -> list[dict]:
     return pts
 
 
+def _stats(rows: list[dict]) -> tuple[dict[str, float], list[dict]]:
+    """(static baseline per site [Pa], per-trial points with ``variance_kPa2`` and
+    ``difference_kPa``) for rows with ``location``, ``strategy``, ``E``, ``E_static`` (the
+    OCT-palpation report's rows too)."""
+    base = _baselines(rows)
+    pts = []
+    for r in rows:
+        if r["strategy"] == "static" or r["location"] not in base:
+            continue
+        E = np.asarray(r["E"], float)
+        E = E[np.isfinite(E)]
+        if len(E) < 2:
+            continue
+        pts.append({**r, "variance_kPa2": float(np.var(E / 1e3)), "difference_kPa": float(E.mean() / 1e3 - base[r["location"]] / 1e3)})
+    return base, pts
+
+
 def classify_loo(pts: list[dict]) -> tuple[float, float]:
     """Sensitivity, specificity of nearest-centroid on (variance, difference), leave one
     repetition out (a palpsim metric, not the paper's)."""
