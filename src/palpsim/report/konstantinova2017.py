@@ -238,9 +238,19 @@ def _ranksum(a: list[float], b: list[float]) -> dict:
     return {"n": [len(a), len(b)], "Z": float(z), "p": float(p)}
 
 
-def _claims(pts) -> dict:
-    """{claim: {holds, numbers..., why}} for one reading's trials."""
+def _claims(pts, failed: list[dict] | None = None) -> dict:
+    """{claim: {holds, numbers..., why}} for one reading's trials (``failed``: its failed
+    trials, named where they leave a claim without data)."""
     out: dict = {}
+
+    def missing(locs, strategies=("combined",)) -> str:
+        n = {}
+        for f in failed or []:
+            if f["location"] in locs and f["strategy"] in strategies:
+                key = f"{f['location']} {f['strategy']}"
+                n[key] = n.get(key, 0) + 1
+        return ("; failed: " + ", ".join(f"{k} x{v}" for k, v in sorted(n.items()))) if n else ""
+
     diff = {loc: _mean(pts, loc, "combined", "difference_kPa")[0] for loc in ORDER}
     var = {loc: _mean(pts, loc, "combined", "variance_kPa2")[0] for loc in ORDER}
     nod = {loc: diff[loc] for loc in ORDER[1:] if np.isfinite(diff[loc])}
@@ -249,9 +259,9 @@ def _claims(pts) -> dict:
         c["holds"] = bool(diff["none"] < 0 and all(d > 0 for d in nod.values()))
         bad = ([] if diff["none"] < 0 else [f"none {diff['none']:+.3g} kPa (not negative)"]) + [
             f"{k} {v:+.3g} kPa (not positive)" for k, v in nod.items() if v <= 0]
-        c["why"] = "all signs as the paper" if c["holds"] else "; ".join(bad)
+        c["why"] = ("all signs as the paper" if c["holds"] else "; ".join(bad)) + missing(ORDER)
     else:
-        c["holds"], c["why"] = None, "needs combined trials at none and at a nodule, and static baselines"
+        c["holds"], c["why"] = None, "needs combined trials at none and at a nodule, and static baselines" + missing(ORDER)
     out["difference_negative_only_without_nodule"] = c
 
     v_none = _vals(pts, "none", "combined", "variance_kPa2")
@@ -265,9 +275,10 @@ def _claims(pts) -> dict:
         larger = all(v > var["none"] for v in big)
         c["holds"] = bool(larger and pooled["p"] < 0.05)
         c["why"] = (f"mean variance none {var['none']:.3g} vs d12 {var['d12']:.3g}, d15 {var['d15']:.3g} kPa^2; "
-                    f"rank-sum none vs 12+15 mm Z = {pooled['Z']:.3g}, p = {pooled['p']:.3g}")
+                    f"rank-sum none vs 12+15 mm Z = {pooled['Z']:.3g}, p = {pooled['p']:.3g}"
+                    + missing(("none", "d12", "d15")))
     else:
-        c["holds"], c["why"] = None, "needs >= 2 combined trials at none and at d12 / d15"
+        c["holds"], c["why"] = None, "needs >= 2 combined trials at none and at d12 / d15" + missing(("none", "d12", "d15"))
     out["variance_larger_for_big_nodules"] = c
 
     cmp, res = {}, []
@@ -283,7 +294,8 @@ def _claims(pts) -> dict:
         c["holds"] = bool(all(ok for _, ok in res))
         c["why"] = "combined larger everywhere" if c["holds"] else "combined not larger: " + ", ".join(k for k, ok in res if not ok)
     else:
-        c["holds"], c["why"] = None, "needs combined, lateral_only and normal_only trials at d3 / d9"
+        c["holds"], c["why"] = None, "needs combined, lateral_only and normal_only trials at d3 / d9" + missing(
+            ("d3", "d9"), ("combined", "lateral_only", "normal_only"))
     out["combined_beats_either_alone"] = c
     return out
 
@@ -446,7 +458,7 @@ def write_report(campaign_dir: str | Path, out_dir: str | Path) -> dict:
         pts = _pts(rr, base)
         readings[n] = pts
         rsum[n] = _reading_summary(pts, ff)
-        cl = _claims(pts)
+        cl = _claims(pts, ff)
         claims[n] = {"holds": {k: v["holds"] for k, v in cl.items()}, "evidence": cl}
         sens, spec = classify_loo(pts)
         classifier[n] = {"sensitivity": sens, "specificity": spec}
