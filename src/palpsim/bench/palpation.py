@@ -41,7 +41,15 @@ def run(args) -> int:
     from ..sensors.ft import FTSensor
     from ..trials.konstantinova2017 import KonstantinovaParams, build_location, make_controller
 
+    from ..control.ar_palpation import AR_MEANS, INITS
+    from ..errors import ConfigError
+
     check_range("--duration-s", args.duration_s, 0.0, 600.0, lo_inclusive=False, unit="s")
+    if args.ar_mean not in AR_MEANS:
+        raise ConfigError("--ar-mean", args.ar_mean, f"one of {list(AR_MEANS)}")
+    if args.init not in INITS:
+        raise ConfigError("--init", args.init, f"one of {list(INITS)}")
+    check_range("--filter-span", args.filter_span, 1, 201, unit="samples")
     p = KonstantinovaParams(location=args.location, strategy=args.strategy, duration_s=float(args.duration_s),
                             mesh_size_mm=float(args.mesh_size_mm), ar_mean=args.ar_mean, init=args.init,
                             filter_span=args.filter_span)
