@@ -108,6 +108,7 @@ def collect(campaign_dir: str | Path) -> tuple[list[dict], list[dict]]:
             "E_threshold": td.summary.get("E_threshold", (math.nan, ""))[0],
             "floor_hits": td.summary.get("floor_hits", (math.nan, ""))[0],
             "cap_hits": td.summary.get("cap_hits", (math.nan, ""))[0],
+            "resolved_depth": td.summary.get("resolved_depth", (math.nan, ""))[0],
         })
     return rows, failed
 
@@ -380,6 +381,9 @@ def _figures(rows, base, readings: dict[str, list[dict]], out: Path) -> list[str
             if q:
                 ax.scatter(np.concatenate([p["indentation"] for p in q]) * 1e3, np.concatenate([p["E"] for p in q]) / 1e3,
                            s=2, marker=mk, alpha=0.4, label=s)
+        dres = [r["resolved_depth"] for r in rows if np.isfinite(r.get("resolved_depth", math.nan))]
+        if dres:
+            ax.axvline(dres[0] * 1e3, color="k", ls=":", lw=0.8, label="resolved contact (h²/R)")
         ax.set_xlabel("kinematic indentation at the iteration's end [mm]")
         ax.set_ylabel("E (eq. 2) [kPa]")
         ax.legend(markerscale=5)
