@@ -100,3 +100,14 @@ def test_seed001_campaign_files_run_both_readings():
             locs = {p.location for p in ar if p.strategy == "combined" and reading_name(p.model_dump()) == reading}
             assert locs == {"none", "d3", "d6", "d9", "d12", "d15"}
         assert {p.location for p in ps if p.strategy == "static"} == {"none", "d3", "d6", "d9", "d12", "d15"}
+
+
+def test_bench_palpation_bad_reading_names_the_field():
+    import subprocess
+    import sys
+
+    for args, field in ((["--ar-mean", "mean"], "--ar-mean"), (["--init", "surface"], "--init"),
+                        (["--filter-span", "0"], "--filter-span")):
+        out = subprocess.run([sys.executable, "-m", "palpsim.cli", "bench", "palpation", *args],
+                             capture_output=True, text=True, timeout=120)
+        assert out.returncode == 2 and field in out.stderr
