@@ -42,3 +42,87 @@ def test_short_static_trial(tmp_path):
     # the 9 mm RTV615 nodule 5 mm below stiffens the site (measured E_static 22.0 vs 18.2 kPa)
     assert out["d9"].scalars["E_static"][0] > 1.1 * s["E_static"]
     assert "ground_truth/force" in res.arrays and "ft/nano17/force" in res.arrays
+
+
+def test_ar_mean_field_validated_and_passed():
+    from palpsim.trials.konstantinova2017 import make_controller
+
+    with pytest.raises(ValidationError, match="ar_mean"):
+        KonstantinovaParams(location="d3", ar_mean="mean")
+    with pytest.raises(ValidationError, match="ar_mean_window"):
+        KonstantinovaParams(location="d3", ar_mean="running", ar_mean_window=1)
+    for strategy in ("combined", "lateral_only", "normal_only"):
+        c = make_controller(KonstantinovaParams(location="d3", strategy=strategy, ar_mean="running", ar_mean_window=7))
+        assert (c.cfg.mode, c.cfg.ar_mean, c.cfg.ar_mean_window) == (strategy, "running", 7)
+
+
+def test_init_field_validated_and_passed():
+    from palpsim.trials.konstantinova2017 import make_controller
+
+    with pytest.raises(ValidationError, match="init"):
+        KonstantinovaParams(location="d3", init="surface")
+    c = make_controller(KonstantinovaParams(location="d3", init="paper", static_depth_mm=5.0))
+    assert (c.cfg.init, c.cfg.static_depth) == ("paper", 5.0e-3)
+    assert (c.cfg.static_ramp_s, c.cfg.hold_s) == (2.0, 0.120)  # the static baseline's protocol
+
+
+def test_resolved_depth_is_where_the_hertz_contact_spans_two_elements():
+    from palpsim.contact_theory import hertz_contact_radius
+    from palpsim.trials.konstantinova2017 import resolved_depth
+
+    d = resolved_depth(1.5e-3, 4e-3)
+    assert d == pytest.approx(0.5625e-3)
+    assert 2 * hertz_contact_radius(4e-3, d) == pytest.approx(2 * 1.5e-3)  # diameter = two elements
+    assert hertz_contact_radius(4e-3, 0.25e-3) == pytest.approx(1.0e-3)  # the 1 mm at 0.25 mm
+
+
+def test_short_combined_trial_flags_unresolved_samples_and_names_contact_model(tmp_path):
+    from palpsim.trials.konstantinova2017 import CONTACT_MODEL, make_controller
+
+    assert make_controller(KonstantinovaParams(location="d3", filter_span=1)).cfg.settle_s == pytest.approx(1e-3)
+    p = KonstantinovaParams(location="d9", strategy="combined", friction=0.0, duration_s=2.3, first_indentation_mm=0.5,
+                            ar_mean="zero")
+    ctx = TrialContext("t0", 0, 1, 0, None, None, tmp_path)
+    res = run_konstantinova2017(p, np.random.default_rng(2), ctx)
+    assert res.attrs["contact_model"] == CONTACT_MODEL
+    a, sc = res.arrays, res.scalars
+    ind = a["controller/iterations/indentation"].data
+    f = a["controller/iterations/force"].data
+    flag = a["controller/iterations/resolved"].data.astype(bool)
+    assert len(ind) >= 8 and len(flag) == len(ind)  # every sample kept, flagged or not
+    np.testing.assert_array_equal(flag, (ind >= sc["resolved_depth"][0]) & (f >= sc["force_resolution"][0]))
+    assert sc["force_resolution"][0] == pytest.approx(1 / 320)
+    assert sc["n_unresolved"][0] == np.sum(~flag)
+    assert 0.0 <= sc["reached_fraction"][0] <= 1.0
+
+
+def test_seed001_campaign_files_run_both_readings():
+    from pathlib import Path
+
+    from palpsim.campaign import load_campaign
+    from palpsim.report.konstantinova2017 import reading_name
+
+    root = Path(__file__).resolve().parents[1] / "scenes"
+    for name, reps in (("konstantinova2017.toml", 5), ("konstantinova2017_reduced.toml", 2)):
+        camp = load_campaign(root / name)
+        ps = [camp.validated_params(t) for t in camp.trials]
+        assert camp.spec.repetitions == reps
+        ar = [p for p in ps if p.strategy in ("combined", "normal_only")]
+        assert all(p.init == "paper" for p in ps)
+        names = {reading_name(p.model_dump()) for p in ar}
+        assert names == {"literal", "operating_force", "operating_force_ma1"}
+        for reading in ("literal", "operating_force"):
+            locs = {p.location for p in ar if p.strategy == "combined" and reading_name(p.model_dump()) == reading}
+            assert locs == {"none", "d3", "d6", "d9", "d12", "d15"}
+        assert {p.location for p in ps if p.strategy == "static"} == {"none", "d3", "d6", "d9", "d12", "d15"}
+
+
+def test_bench_palpation_bad_reading_names_the_field():
+    import subprocess
+    import sys
+
+    for args, field in ((["--ar-mean", "mean"], "--ar-mean"), (["--init", "surface"], "--init"),
+                        (["--filter-span", "0"], "--filter-span")):
+        out = subprocess.run([sys.executable, "-m", "palpsim.cli", "bench", "palpation", *args],
+                             capture_output=True, text=True, timeout=120)
+        assert out.returncode == 2 and field in out.stderr

@@ -19,9 +19,29 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from ..campaign.trials import merge_case, TrialContext, TrialParams, TrialResult, register_trial_kind
+from ..errors import SimulationDiverged
 
 __all__ = ["PalpationRigParams", "KonstantinovaParams", "run_konstantinova2017", "LOCATIONS", "STRATEGIES", "build_location",
-           "add_palpation_outputs", "rerun_observer"]
+           "add_palpation_outputs", "rerun_observer", "resolved_depth", "contact_model_name", "CONTACT_MODEL"]
+
+CONTACT_MODEL = "signorini_vertical_gap_small_strain"
+"""The tissue contact model the trials ran on, recorded with every result: the current
+``palpsim.tissue.phantom`` formulation (node-to-rigid-surface small-deformation Signorini,
+vertical gap at each node's reference (x, y), Coulomb stick/slip, Prony viscoelasticity).
+A phantom that names its own model (a ``contact_model`` attribute) overrides it."""
+
+
+def contact_model_name(sim) -> str:
+    """The contact model of ``sim``'s phantom (its ``contact_model`` attribute, else :data:`CONTACT_MODEL`)."""
+    return str(getattr(sim.phantom, "contact_model", CONTACT_MODEL))
+
+
+def resolved_depth(element_size: float, radius: float) -> float:
+    """Shallowest indentation [m] whose contact the local mesh resolves: the Hertz contact
+    diameter 2 sqrt(R d) spans two elements of size h, d = h^2 / R (0.5625 mm for the 1.5 mm
+    mesh and the 4 mm sphere; at 0.25 mm the contact radius is 1 mm). Eq. 2 samples below
+    it (or below the sensor's force resolution) are flagged, never dropped."""
+    return element_size**2 / radius
 
 # location -> (nodule diameters of its phantom [mm] at x = -25, +25 mm; site (x, y) [mm]; nodule under the site [mm] or 0)
 LOCATIONS: dict[str, tuple[tuple[float, float], tuple[float, float], float]] = {
@@ -60,13 +80,21 @@ class KonstantinovaParams(PalpationRigParams):
     static_depth_mm: float = Field(5.0, gt=0, le=10, description="static baseline depth [mm] (paper: 5 mm)")
     max_indentation_mm: float = Field(6.0, gt=0, le=10, description="safety limit [mm] (paper: 6 mm)")
     force_limit_N: float = Field(10.0, gt=0, le=17, description="safety force limit [N] (Nano17 Fz range 17 N)")
+    ar_mean: Literal["zero", "initial", "running"] = Field(
+        "zero", description="AR mean: 'zero' (paper's c = 0, literal), 'initial' (force at the end of "
+                            "initialisation), 'running' (mean of the last ar_mean_window AR inputs)")
+    init: Literal["project", "paper"] = Field(
+        "project", description="first indentation: 'project' (first_indentation_mm, 1 s) or 'paper' (the static "
+                               "static_depth_mm indentation at the location, the static baseline's ramp)")
+    ar_mean_window: int = Field(50, ge=2, le=100_000, description="iterations of the 'running' AR mean [-] (6 s)")
 
     @model_validator(mode="before")
     @classmethod
     def _case(cls, data):
-        """``case = {location = ..., strategy = ...}``: sweep both together (a campaign's
-        sweep is a cartesian product; the ablations run on two locations only)."""
-        return merge_case(data, {"location", "strategy"})
+        """``case = {location = ..., strategy = ..., ar_mean = ..., init = ..., filter_span = ...}``:
+        sweep them together (a campaign's sweep is a cartesian product; the ablations run on
+        two locations only, the filter case on a few)."""
+        return merge_case(data, {"location", "strategy", "ar_mean", "init", "filter_span"})
 
 
 def build_location(p: KonstantinovaParams):
@@ -93,9 +121,12 @@ def make_controller(p: KonstantinovaParams):
 
     if p.strategy == "static":
         return StaticIndentationController(StaticIndentationConfig(depth=p.static_depth_mm * 1e-3))
+    static = StaticIndentationConfig()
     return ARPalpationController(ARPalpationConfig(
         mode=p.strategy, first_indentation=p.first_indentation_mm * 1e-3, max_depth=p.max_depth_mm * 1e-3,
-        fixed_depth=p.fixed_depth_mm * 1e-3))
+        fixed_depth=p.fixed_depth_mm * 1e-3, ar_mean=p.ar_mean, ar_mean_window=p.ar_mean_window, init=p.init,
+        static_depth=p.static_depth_mm * 1e-3, static_ramp_s=static.ramp_s, hold_s=static.hold_s,
+        filter_span=p.filter_span))
 
 
 def run_konstantinova2017(p: KonstantinovaParams, rng: np.random.Generator, ctx: TrialContext) -> TrialResult:
@@ -108,12 +139,19 @@ def run_konstantinova2017(p: KonstantinovaParams, rng: np.random.Generator, ctx:
     ft = {"nano17": FTSensor("nano17", 1000.0, p.noise_scale, rng=rng, filter_span=p.filter_span)}
     cfg = RunnerConfig(max_indentation=p.max_indentation_mm * 1e-3, force_limit=p.force_limit_N)
     duration = 60.0 if p.strategy == "static" else p.duration_s
-    log = run_controller(sim, ctrl, duration, ft, arm_kinematics(), site_xy=site, rng=rng, config=cfg,
-                         on_step=rerun_observer(ctx, ft["nano17"]))
+    try:
+        log = run_controller(sim, ctrl, duration, ft, arm_kinematics(), site_xy=site, rng=rng, config=cfg,
+                             on_step=rerun_observer(ctx, ft["nano17"]))
+    except SimulationDiverged as exc:  # say where: the depth and phase the controller was at
+        depth = getattr(ctrl, "_depth", getattr(ctrl, "indentation", math.nan))
+        phase = getattr(ctrl, "_phase", "static")
+        raise SimulationDiverged(f"{exc} (commanded depth {1e3 * float(depth):.3g} mm, phase {phase}, "
+                                 f"contact model {contact_model_name(sim)})") from exc
     res = TrialResult()
     res.attrs.update(stop_reason=log.reason, location=p.location, strategy=p.strategy,
-                     nodule_mm=LOCATIONS[p.location][2])
-    add_palpation_outputs(res, p, log, ctrl)
+                     nodule_mm=LOCATIONS[p.location][2], ar_mean=p.ar_mean, init=p.init)
+    res.attrs["contact_model"] = contact_model_name(sim)
+    add_palpation_outputs(res, p, log, ctrl, sim=sim, ft=ft["nano17"])
     return res
 
 
@@ -146,9 +184,15 @@ def rerun_observer(ctx: TrialContext, ft, period_s: float = 0.05):
     return observe
 
 
-def add_palpation_outputs(res: TrialResult, p: KonstantinovaParams, log, ctrl, ft_attrs: dict | None = None) -> None:
+def add_palpation_outputs(res: TrialResult, p: KonstantinovaParams, log, ctrl, ft_attrs: dict | None = None,
+                          sim=None, ft=None) -> None:
     """Store a palpation run: Nano17, TCP poses, controller state and iterations, FE ground
-    truth and the stiffness scalars the seed 001 report reads (shared with oct_ar_palpation)."""
+    truth and the stiffness scalars the seed 001 report reads (shared with oct_ar_palpation).
+
+    With ``sim`` and ``ft`` (the Simulation and the Nano17 model) every iteration's eq. 2
+    sample is flagged ``resolved`` when its kinematic indentation is at least
+    :func:`resolved_depth` of the phantom's local element size and the probe radius and its
+    force at least the sensor's Fz resolution; the contact model is recorded."""
     f = log.ft["nano17"]
     res.set_group_attrs("ft/nano17", sensor="ATI Nano17 SI-12-0.12", frame="sensing (ATI convention)",
                         rate_hz=1000.0, filter_span=p.filter_span, noise_scale=p.noise_scale, **(ft_attrs or {}))
@@ -180,10 +224,44 @@ def add_palpation_outputs(res: TrialResult, p: KonstantinovaParams, log, ctrl, f
         res.add("controller/iterations/f_desired", np.array([i.f_desired for i in it], float), "N", allow_nan=True)
         res.add("controller/iterations/indentation", np.array([i.indentation for i in it], float), "m")
         res.add("controller/iterations/increments", np.array([i.increments for i in it], np.int64), "1")
+        res.add("controller/iterations/mu", np.array([i.mu for i in it], float), "N", allow_nan=True,
+                description=f"AR mean (ar_mean = {ctrl.cfg.ar_mean})")
+        res.add_scalar("mu_initial", ctrl.mu_initial, "N")
+        res.add("controller/iterations/reached", np.array([i.reached for i in it], np.int8), "1")
+        res.add("controller/iterations/t_reached", np.array([i.t_reached for i in it], float), "s", allow_nan=True)
+        res.add("controller/iterations/f_input", np.array([i.f_input for i in it], float), "N", allow_nan=True,
+                description="force fed to the AR: the force at which F_des was reached, else the force at the end")
+        res.add_scalar("reached_fraction", sum(i.reached for i in it) / max(1, len(it)), "1")
+        res.add_scalar("settle_s", ctrl.cfg.settle_s, "s")
+        res.add("controller/iterations/depth_command", np.array([i.depth_command for i in it], float), "m")
+        for k in ("at_floor", "at_cap", "blocked_floor", "blocked_cap"):
+            res.add(f"controller/iterations/{k}", np.array([getattr(i, k) for i in it], np.int8), "1")
+        n = max(1, len(it))
+        res.add_scalar("floor_fraction", sum(i.at_floor for i in it) / n, "1")
+        res.add_scalar("cap_fraction", sum(i.at_cap for i in it) / n, "1")
+        res.add_scalar("floor_hits", float(sum(i.blocked_floor for i in it)), "1")
+        res.add_scalar("cap_hits", float(sum(i.blocked_cap for i in it)), "1")
+        res.add_scalar("threshold_force", ctrl.threshold_force, "N")
+        res.add_scalar("threshold_indentation", ctrl.threshold_indentation, "m")
         res.add_scalar("E_threshold", ctrl.threshold_E, "Pa")
         ok = np.isfinite(E)
         res.add_scalar("E_mean", float(E[ok].mean()) if ok.any() else math.nan, "Pa")
         res.add_scalar("E_var", float(E[ok].var()) if ok.sum() > 1 else math.nan, "Pa2")
+        if sim is not None and ft is not None:
+            d_res = resolved_depth(float(sim.phantom.mesh_spec.size_local), float(sim.scene.probe.radius))
+            f_res = float(ft.calibration.force_resolution_N[2])
+            ind = np.array([i.indentation for i in it], float)
+            frc = np.array([i.force for i in it], float)
+            resolved = (ind >= d_res) & (frc >= f_res)
+            res.add("controller/iterations/resolved", resolved.astype(np.int8), "1",
+                    description=f"eq. 2 sample in resolved contact: indentation >= {d_res * 1e3:.4g} mm "
+                                f"(contact diameter >= 2 elements) and force >= {f_res:.4g} N (Fz resolution)")
+            res.add_scalar("resolved_depth", d_res, "m")
+            res.add_scalar("force_resolution", f_res, "N")
+            res.add_scalar("n_unresolved", float(np.sum(~resolved)), "1")
+            res.add_scalar("unresolved_fraction", float(np.mean(~resolved)) if len(it) else math.nan, "1")
+            okr = ok & resolved
+            res.add_scalar("E_var_resolved", float(E[okr].var()) if okr.sum() > 1 else math.nan, "Pa2")
 
 
 
