@@ -23,6 +23,7 @@ COMMANDS: dict[str, dict[str, tuple[str, str]]] = {
     "bench": {
         "hertz": ("palpsim.bench.hertz", "FE sphere indentation vs Hertz x Dimitriadis, through MuJoCo"),
         "contact": ("palpsim.bench.contact", "time per coupled physics step, held indentation + 22.3 Hz lateral"),
+        "contact-physics": ("palpsim.bench.contact_physics", "deformed-configuration contact checks (issue 13): deep, sliding, nodule, capsule"),
         "oct": ("palpsim.bench.oct", "OCT emulator speed and physics checks"),
         "campaign": ("palpsim.bench.campaign", "campaign throughput with 1 and 2 workers"),
         "grnn": ("palpsim.bench.grnn", "GRNN spread search with RRSV (seed 000)"),

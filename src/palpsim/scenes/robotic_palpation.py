@@ -37,6 +37,24 @@ def arm_kinematics() -> ArmKinematics:
 
 
 @register_scene("robotic_palpation")
+def sphere_probe_from_model(model: mujoco.MjModel, sphere: str, stem: str, site: str) -> SphereProbe:
+    """The contact shape of a spherical indenter from the compiled model: the sphere geom's
+    radius and the stem (a cylinder geom in the same body) as a capsule segment in the
+    site's frame (the sphere centre), so the tissue contact sees the stem the model has."""
+    g, s_ = model.geom(sphere), model.site(site)
+    if model.geom(stem).bodyid[0] != g.bodyid[0] or s_.bodyid[0] != g.bodyid[0]:
+        raise ValueError(f"{sphere}, {stem} and {site} must share one body")
+    st = model.geom(stem)
+    Rg, Rs = np.zeros(9), np.zeros(9)
+    mujoco.mju_quat2Mat(Rg, st.quat)
+    mujoco.mju_quat2Mat(Rs, s_.quat)
+    Rg, Rs = Rg.reshape(3, 3), Rs.reshape(3, 3)
+    half = float(st.size[1])
+    ends = [st.pos + Rg[:, 2] * sgn * half for sgn in (-1.0, 1.0)]  # body frame
+    a, b = ((e - s_.pos) @ Rs for e in ends)  # site frame
+    return SphereProbe(float(g.size[0]), shaft=(tuple(a), tuple(b), float(st.size[0])))
+
+
 def build_robotic_palpation(phantom: PhantomSpec | None = None, mini40: bool = True) -> Scene:
     """Build the seed 001 scene.
 
@@ -82,7 +100,7 @@ def build_robotic_palpation(phantom: PhantomSpec | None = None, mini40: bool = T
     return Scene(
         name="robotic_palpation", spec=spec, model=model, phantom=phantom,
         phantom_body="phantom", probe_body="probe/probe", probe_site="probe/tip_centre",
-        probe=SphereProbe(float(model.geom("probe/sphere").size[0])), ft_sensors=ft,
+        probe=sphere_probe_from_model(model, "probe/sphere", "probe/stem", "probe/tip_centre"), ft_sensors=ft,
         sites_of_interest=[(n.x, n.y) for n in phantom.nodules] or [(0.0, 0.0)],
         extras={
             "rig": "arm",

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["contact_step", "wrench"]
+__all__ = ["contact_step", "contact_step_current", "wrench"]
 
 INF = np.inf
 
@@ -447,3 +447,413 @@ def wrench(X, u, f, p, Rb):
             acc += Rb[k, 3 * i] * f[i, 0] + Rb[k, 3 * i + 1] * f[i, 1] + Rb[k, 3 * i + 2] * f[i, 2]
         base[k] = acc
     return F, T, base
+
+
+# ---------------------------------------------------------------------------------------
+# Contact in the deformed configuration (geometry="current"): the compiled twin of
+# ``Phantom._solve_numpy``. The probe is a union of capsules ``parts`` (k, 7): segment end
+# points a, b (probe frame) and radius; kind 2 is the upright paraboloid (vertical gap).
+
+
+@njit(cache=True)
+def _sdist(kind, parts, radius, p, Rm, x, g, nrm, cp):
+    """Signed distance g, outward probe normal nrm and closest probe point cp of points x
+    (phantom frame), as ``probes.probe_signed_distance``."""
+    n = x.shape[0]
+    for i in range(n):
+        if kind == 2:
+            rho2 = (x[i, 0] - p[0]) ** 2 + (x[i, 1] - p[1]) ** 2
+            nrm[i, 0] = 0.0
+            nrm[i, 1] = 0.0
+            nrm[i, 2] = -1.0
+            cp[i, 0] = x[i, 0]
+            cp[i, 1] = x[i, 1]
+            if rho2 <= radius * radius:
+                hz = p[2] - radius + rho2 / (2.0 * radius)
+                g[i] = hz - x[i, 2]
+                cp[i, 2] = hz
+            else:
+                g[i] = INF
+                cp[i, 2] = x[i, 2]
+            continue
+        d0 = x[i, 0] - p[0]
+        d1 = x[i, 1] - p[1]
+        d2 = x[i, 2] - p[2]
+        q0 = d0 * Rm[0, 0] + d1 * Rm[1, 0] + d2 * Rm[2, 0]
+        q1 = d0 * Rm[0, 1] + d1 * Rm[1, 1] + d2 * Rm[2, 1]
+        q2 = d0 * Rm[0, 2] + d1 * Rm[1, 2] + d2 * Rm[2, 2]
+        best = INF
+        n0 = n1 = n2 = 0.0
+        c0 = c1 = c2 = 0.0
+        for k in range(parts.shape[0]):
+            a0, a1, a2 = parts[k, 0], parts[k, 1], parts[k, 2]
+            e0, e1, e2 = parts[k, 3] - a0, parts[k, 4] - a1, parts[k, 5] - a2
+            r = parts[k, 6]
+            L2 = e0 * e0 + e1 * e1 + e2 * e2
+            t = 0.0
+            if L2 > 0.0:
+                t = ((q0 - a0) * e0 + (q1 - a1) * e1 + (q2 - a2) * e2) / L2
+                t = min(1.0, max(0.0, t))
+            s0, s1, s2 = a0 + t * e0, a1 + t * e1, a2 + t * e2
+            w0, w1, w2 = q0 - s0, q1 - s1, q2 - s2
+            rho = np.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+            gk = rho - r
+            if gk < best:
+                best = gk
+                inv = 1.0 / max(rho, 1e-300)
+                n0, n1, n2 = w0 * inv, w1 * inv, w2 * inv
+                c0, c1, c2 = s0 + r * n0, s1 + r * n1, s2 + r * n2
+        g[i] = best
+        for j in range(3):
+            nrm[i, j] = Rm[j, 0] * n0 + Rm[j, 1] * n1 + Rm[j, 2] * n2
+            cp[i, j] = p[j] + Rm[j, 0] * c0 + Rm[j, 1] * c1 + Rm[j, 2] * c2
+
+
+@njit(cache=True)
+def _basis(nv, T):
+    """Tangent basis (3, 2) of unit normal nv: t1 = n x e_k (k: least aligned axis), t2 = n x t1."""
+    k = 0
+    if abs(nv[1]) < abs(nv[k]):
+        k = 1
+    if abs(nv[2]) < abs(nv[k]):
+        k = 2
+    e = np.zeros(3)
+    e[k] = 1.0
+    t0 = nv[1] * e[2] - nv[2] * e[1]
+    t1 = nv[2] * e[0] - nv[0] * e[2]
+    t2 = nv[0] * e[1] - nv[1] * e[0]
+    nn = np.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+    T[0, 0], T[1, 0], T[2, 0] = t0 / nn, t1 / nn, t2 / nn
+    T[0, 1] = nv[1] * T[2, 0] - nv[2] * T[1, 0]
+    T[1, 1] = nv[2] * T[0, 0] - nv[0] * T[2, 0]
+    T[2, 1] = nv[0] * T[1, 0] - nv[1] * T[0, 0]
+
+
+@njit(cache=True)
+def _tresca_w(W, b, lim, t):
+    """Tresca discs |t_a| <= lim_a for W t = b (W: 2m x 2m SPD): stick trial, radial return
+    (as ``phantom._tresca_numpy``). t (m, 2) in/out; returns the number of solves."""
+    m = lim.shape[0]
+    slide = np.zeros(m, dtype=np.bool_)
+    solves = 0
+    for i in range(m):
+        if lim[i] <= 0.0:
+            t[i, 0] = 0.0
+            t[i, 1] = 0.0
+    for _ in range(m + 1):
+        ns = 0
+        for i in range(m):
+            if lim[i] > 0.0 and not slide[i]:
+                ns += 1
+        if ns == 0:
+            break
+        S = np.empty(ns, dtype=np.int64)
+        k = 0
+        for i in range(m):
+            if lim[i] > 0.0 and not slide[i]:
+                S[k] = i
+                k += 1
+        M = np.empty((2 * ns, 2 * ns))
+        r = np.empty(2 * ns)
+        for a in range(ns):
+            i = S[a]
+            for c in range(2):
+                acc = b[2 * i + c]
+                for j in range(m):
+                    if slide[j]:
+                        acc -= W[2 * i + c, 2 * j] * t[j, 0] + W[2 * i + c, 2 * j + 1] * t[j, 1]
+                r[2 * a + c] = acc
+                for bb in range(ns):
+                    j = S[bb]
+                    M[2 * a + c, 2 * bb] = W[2 * i + c, 2 * j]
+                    M[2 * a + c, 2 * bb + 1] = W[2 * i + c, 2 * j + 1]
+        z = _spd_solve(M, r)
+        solves += 1
+        over = False
+        for a in range(ns):
+            i = S[a]
+            x0 = z[2 * a]
+            x1 = z[2 * a + 1]
+            nn = np.sqrt(x0 * x0 + x1 * x1)
+            if nn > lim[i] * (1.0 + 1e-9):
+                over = True
+                slide[i] = True
+                x0 *= lim[i] / nn
+                x1 *= lim[i] / nn
+            t[i, 0] = x0
+            t[i, 1] = x1
+        if not over:
+            break
+    return solves
+
+
+@njit(cache=True)
+def _dot3(a, i, b, j):
+    return a[i, 0] * b[j, 0] + a[i, 1] * b[j, 1] + a[i, 2] * b[j, 2]
+
+
+@njit(cache=True)
+def contact_step_current(kind, parts, radius, p, Rm, X, Ce, u0, active, xi, f, mu, tol, max_pen,
+                         max_it, friction_passes, force_tol, normal_tol):
+    """One contact solve in the deformed configuration (arrays modified in place); the same
+    algorithm as ``Phantom._solve_numpy``. Returns (status, passes, residual, rounds, u, g):
+    status 0 ok, 1 the normal problem did not converge, 2 residual above max_pen."""
+    n = X.shape[0]
+    u = np.zeros((n, 3))
+    x = np.empty((n, 3))
+    g = np.empty(n)
+    nrm = np.empty((n, 3))
+    cp = np.empty((n, 3))
+    released = np.zeros(n, dtype=np.bool_)
+    slide = np.zeros(n, dtype=np.bool_)
+    t = np.zeros((n, 3))
+    sdir = np.zeros((n, 3))
+    neff = np.zeros((n, 3))
+    T = np.empty((3, 2))
+    for i in range(n):
+        if not active[i]:
+            f[i, 0] = 0.0
+            f[i, 1] = 0.0
+            f[i, 2] = 0.0
+    _disp(Ce, u0, f, u)
+    for i in range(n):
+        for c in range(3):
+            x[i, c] = X[i, c] + u[i, c]
+    _sdist(kind, parts, radius, p, Rm, x, g, nrm, cp)
+    passes = 0
+    rounds = 0
+    final = False
+    final_done = False
+    converged = False
+    for outer in range(max_it):
+        final_done = final
+        for i in range(n):
+            slide[i] = False
+            for c in range(3):
+                t[i, c] = 0.0
+                sdir[i, c] = 0.0
+            if active[i] and mu > 0.0:  # frictionless: no tangential force is held
+                lam = _dot3(f, i, nrm, i)
+                for c in range(3):
+                    t[i, c] = f[i, c] - lam * nrm[i, c]
+                tn = np.sqrt(t[i, 0] ** 2 + t[i, 1] ** 2 + t[i, 2] ** 2)
+                if mu > 0.0 and tn > 0.0 and tn >= mu * max(lam, 0.0) * (1.0 - 1e-6):
+                    slide[i] = True
+                    for c in range(3):
+                        sdir[i, c] = t[i, c] / tn
+        normal_ok = False
+        for _ in range(max_it):
+            passes += 1
+            for i in range(n):
+                thr = -0.5 * max_pen if released[i] else -tol
+                if (not active[i]) and g[i] < thr:
+                    active[i] = True
+                    slide[i] = False
+                    for c in range(3):
+                        t[i, c] = 0.0
+                    c0 = cp[i, 0] - p[0]
+                    c1 = cp[i, 1] - p[1]
+                    c2 = cp[i, 2] - p[2]
+                    for k in range(3):
+                        xi[i, k] = c0 * Rm[0, k] + c1 * Rm[1, k] + c2 * Rm[2, k]
+            na = 0
+            for i in range(n):
+                if active[i]:
+                    na += 1
+            if na == 0:
+                for i in range(n):
+                    f[i, 0] = 0.0
+                    f[i, 1] = 0.0
+                    f[i, 2] = 0.0
+                normal_ok = True
+                break
+            A = np.empty(na, dtype=np.int64)
+            k = 0
+            for i in range(n):
+                if active[i]:
+                    A[k] = i
+                    k += 1
+            for a in range(na):
+                i = A[a]
+                # held forces / slide directions in the current tangent plane
+                tp = _dot3(t, i, nrm, i)
+                sp = _dot3(sdir, i, nrm, i)
+                for c in range(3):
+                    t[i, c] -= tp * nrm[i, c]
+                    sdir[i, c] -= sp * nrm[i, c]
+                sn = np.sqrt(sdir[i, 0] ** 2 + sdir[i, 1] ** 2 + sdir[i, 2] ** 2)
+                for c in range(3):
+                    if sn > 0.0:
+                        sdir[i, c] /= sn
+                    neff[i, c] = nrm[i, c] + (mu * sdir[i, c] if slide[i] else 0.0)
+            M = np.empty((na, na))
+            rhs = np.empty(na)
+            for a in range(na):
+                i = A[a]
+                acc = 0.0
+                for c in range(3):
+                    acc += nrm[i, c] * (cp[i, c] - X[i, c] - u0[3 * i + c])
+                for b in range(na):
+                    j = A[b]
+                    mab = 0.0
+                    for kk in range(3):
+                        row = 3 * i + kk
+                        nk = nrm[i, kk]
+                        cn = Ce[row, 3 * j] * neff[j, 0] + Ce[row, 3 * j + 1] * neff[j, 1] + Ce[row, 3 * j + 2] * neff[j, 2]
+                        mab += nk * cn
+                        if not slide[j]:
+                            acc -= nk * (Ce[row, 3 * j] * t[j, 0] + Ce[row, 3 * j + 1] * t[j, 1] + Ce[row, 3 * j + 2] * t[j, 2])
+                    M[a, b] = mab
+                rhs[a] = acc
+            lamA = np.linalg.solve(M, rhs)
+            for i in range(n):
+                f[i, 0] = 0.0
+                f[i, 1] = 0.0
+                f[i, 2] = 0.0
+            nold = np.empty((na, 3))
+            for a in range(na):
+                for c in range(3):
+                    nold[a, c] = nrm[A[a], c]
+            lmax = 1.0
+            for a in range(na):
+                lmax = max(lmax, abs(lamA[a]))
+            for a in range(na):
+                i = A[a]
+                for c in range(3):
+                    f[i, c] = lamA[a] * neff[i, c] + (0.0 if slide[i] else t[i, c])
+            _disp(Ce, u0, f, u)
+            for i in range(n):
+                for c in range(3):
+                    x[i, c] = X[i, c] + u[i, c]
+            _sdist(kind, parts, radius, p, Rm, x, g, nrm, cp)
+            any_rel = False
+            for a in range(na):
+                if lamA[a] < -1e-12 * lmax:
+                    i = A[a]
+                    any_rel = True
+                    released[i] = True
+                    active[i] = False
+                    slide[i] = False
+                    for c in range(3):
+                        f[i, c] = 0.0
+                        t[i, c] = 0.0
+            if any_rel:
+                continue
+            pend = False
+            gmax = 0.0
+            for i in range(n):
+                if active[i]:
+                    gmax = max(gmax, abs(g[i]))
+                else:
+                    thr = -0.5 * max_pen if released[i] else -tol
+                    if g[i] < thr:
+                        pend = True
+            turn = 0.0
+            for a in range(na):
+                for c in range(3):
+                    turn = max(turn, abs(nrm[A[a], c] - nold[a, c]))
+            if not pend and gmax <= tol and turn <= normal_tol:
+                normal_ok = True
+                break
+        if not normal_ok:
+            return 1, passes, 0.0, rounds, u, g
+        if mu <= 0.0 or final_done:
+            converged = True
+            break
+        # tangential Coulomb problem in the tangent planes, normal forces held
+        na = 0
+        for i in range(n):
+            if active[i]:
+                na += 1
+        if na == 0:
+            converged = True
+            break
+        A = np.empty(na, dtype=np.int64)
+        k = 0
+        for i in range(n):
+            if active[i]:
+                A[k] = i
+                k += 1
+        TT = np.empty((na, 3, 2))
+        lamv = np.empty(na)
+        lim = np.empty(na)
+        fn = np.zeros((n, 3))
+        for a in range(na):
+            i = A[a]
+            lamv[a] = max(_dot3(f, i, nrm, i), 0.0)
+            lim[a] = mu * lamv[a]
+            _basis(nrm[i], T)
+            TT[a] = T
+            for c in range(3):
+                fn[i, c] = lamv[a] * nrm[i, c]
+        W = np.empty((2 * na, 2 * na))
+        bvec = np.empty(2 * na)
+        tau = np.empty((na, 2))
+        for a in range(na):
+            i = A[a]
+            # stick target minus the displacement of u0 and the normal forces
+            r3 = np.empty(3)
+            for c in range(3):
+                tg = p[c] + Rm[c, 0] * xi[i, 0] + Rm[c, 1] * xi[i, 1] + Rm[c, 2] * xi[i, 2]
+                acc = tg - X[i, c] - u0[3 * i + c]
+                for b in range(na):
+                    j = A[b]
+                    acc -= Ce[3 * i + c, 3 * j] * fn[j, 0] + Ce[3 * i + c, 3 * j + 1] * fn[j, 1] + Ce[3 * i + c, 3 * j + 2] * fn[j, 2]
+                r3[c] = acc
+            for q in range(2):
+                bvec[2 * a + q] = TT[a, 0, q] * r3[0] + TT[a, 1, q] * r3[1] + TT[a, 2, q] * r3[2]
+                tau[a, q] = TT[a, 0, q] * f[i, 0] + TT[a, 1, q] * f[i, 1] + TT[a, 2, q] * f[i, 2]
+            for b in range(na):
+                j = A[b]
+                for q in range(2):
+                    for s in range(2):
+                        acc = 0.0
+                        for kk in range(3):
+                            row = 3 * i + kk
+                            cb = Ce[row, 3 * j] * TT[b, 0, s] + Ce[row, 3 * j + 1] * TT[b, 1, s] + Ce[row, 3 * j + 2] * TT[b, 2, s]
+                            acc += TT[a, kk, q] * cb
+                        W[2 * a + q, 2 * b + s] = acc
+        rounds += _tresca_w(W, bvec, lim, tau)
+        dz = 0.0
+        fmax = 1e-12
+        for a in range(na):
+            i = A[a]
+            fmax = max(fmax, lamv[a])
+            for c in range(3):
+                tc = TT[a, c, 0] * tau[a, 0] + TT[a, c, 1] * tau[a, 1]
+                dz = max(dz, abs(tc - (f[i, c] - fn[i, c])))
+                f[i, c] = fn[i, c] + tc
+        _disp(Ce, u0, f, u)
+        for i in range(n):
+            for c in range(3):
+                x[i, c] = X[i, c] + u[i, c]
+        _sdist(kind, parts, radius, p, Rm, x, g, nrm, cp)
+        if dz <= force_tol * fmax or outer + 1 >= friction_passes:
+            final = True
+        if final_done:
+            converged = True
+            break
+    if not converged:
+        return 1, passes, 0.0, rounds, u, g
+    res = 0.0
+    for i in range(n):
+        if active[i]:
+            res = max(res, abs(g[i]))
+        elif g[i] < 0.0:
+            res = max(res, -g[i])
+    if mu > 0.0:
+        for i in range(n):
+            if active[i]:
+                lam = _dot3(f, i, nrm, i)
+                tn2 = 0.0
+                for c in range(3):
+                    tn2 += (f[i, c] - lam * nrm[i, c]) ** 2
+                tn = np.sqrt(tn2)
+                if tn > 0.0 and tn >= mu * lam * (1.0 - 1e-6):
+                    c0 = cp[i, 0] - p[0]
+                    c1 = cp[i, 1] - p[1]
+                    c2 = cp[i, 2] - p[2]
+                    for k in range(3):
+                        xi[i, k] = c0 * Rm[0, k] + c1 * Rm[1, k] + c2 * Rm[2, k]
+    status = 2 if res > max_pen else 0
+    return status, passes, res, rounds, u, g

@@ -271,6 +271,7 @@ class AxisymIndentation:
         h_max: float = 2e-3,
         max_step: float = 1.5e-4,
         friction: str = "frictionless",
+        shaft_radius: float = 0.0,
     ) -> None:
         from skfem import Basis, ElementTriP2, ElementVector, MeshTri
 
@@ -281,12 +282,15 @@ class AxisymIndentation:
         contact = contact or ("current" if model == "neo-hookean" else "reference")
         if contact not in ("current", "reference"):
             raise ValueError(f"contact must be 'current' or 'reference', got {contact!r}")
-        if model == "linear" and contact != "reference":
-            raise ValueError("the linear model uses the reference-configuration (vertical) gap")
         if contact == "current" and gap != "sphere":
             raise ValueError("the current-configuration contact uses the exact sphere")
         if friction not in ("frictionless", "no-slip"):
             raise ValueError(f"friction must be 'frictionless' or 'no-slip', got {friction!r}")
+        if shaft_radius and (contact != "current" or not 0.0 < shaft_radius <= R):
+            raise ValueError(f"shaft_radius must be in (0, R] with contact='current', got {shaft_radius!r}")
+        if shaft_radius and friction != "frictionless":
+            raise ValueError("the shaft is implemented for frictionless contact only")
+        self.shaft_radius = float(shaft_radius)
         self.contact = contact
         self.friction = friction
         self.E, self.nu, self.R, self.H, self.Ro = float(E), float(nu), float(R), float(H), float(Ro)
@@ -453,7 +457,16 @@ class AxisymIndentation:
         x = X + np.vstack([ur, uz])
         dx = x - np.array([[0.0], [R - depth]])
         rho = np.sqrt((dx * dx).sum(axis=0))
-        return rho - R, dx / rho, 1.0 / rho
+        g, n, kap = rho - R, dx / rho, 1.0 / rho
+        if self.shaft_radius:
+            # the stem: a cylinder of radius Rs on the axis above the sphere centre (its end
+            # inside the sphere); distance to the union = the smaller of the two distances
+            gs = np.where(dx[1] > 0, x[0] - self.shaft_radius, np.inf)
+            use = gs < g
+            g = np.where(use, gs, g)
+            n = np.where(use, np.array([[1.0], [0.0]]), n)
+            kap = np.where(use, 0.0, kap)  # (hoop curvature of the cylinder left out, as the sphere's)
+        return g, n, kap
 
     # ---------------------------------------------------------------- Newton
     def _residual(self, u, lam, n):

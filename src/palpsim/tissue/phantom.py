@@ -45,7 +45,7 @@ import numpy as np
 from ..errors import ConfigError, SimulationDiverged, check_range
 from ..materials import get_material
 from .fe import CondensedFE, build_condensed_fe
-from .probes import probe_lowest_z, probe_vertical_gap
+from .probes import probe_lowest_z, probe_shadow_distance, probe_signed_distance, probe_vertical_gap
 from .spec import MeshSpec, PhantomSpec
 from .types import CapsuleProbe, ContactResult, ParaboloidProbe, ProbeShape, SphereProbe, SurfaceState
 
@@ -62,8 +62,10 @@ class ContactOptions:
         gap_tol: geometric tolerance on the gap [m].
         max_iterations: active-set passes per step before the step is declared failed.
         max_penetration: a converged state penetrating more than this is divergence [m].
-        work_margin: nodes closer than this to the probe (vertically) join the step's
-            working set [m]; must exceed the probe's motion per step.
+        work_margin: candidates whose reference (x, y) is closer than this to the probe's
+            vertical shadow join the step's working set [m]; must exceed the probe's motion
+            per step plus the tissue's lateral displacement (an active node beyond it fails
+            the step, so too small a margin is reported, never silent).
         work_reuse: extra margin of a rebuilt working set, so it serves many steps [m].
         engine: "numba" (compiled kernel, default) or "numpy" (readable reference).
         force_tol: tangential convergence tolerance, relative to the largest nodal normal
@@ -71,6 +73,14 @@ class ContactOptions:
         friction_passes: normal/tangential alternations per step; the last normal solve
             always closes the gaps exactly, and the tangential forces, warm started, keep
             converging over the following steps (quasi-static loading changes slowly).
+        geometry: "current" (default): each candidate's deformed position X + u against
+            the probe's signed distance, force along the probe normal, friction in its
+            tangent plane; "reference": the small-deformation vertical gap at the node's
+            reference (x, y) with vertical normal force and horizontal friction (the
+            model of version 1, kept to compare with Hertz-type theory).
+        normal_tol: ("current") the normal problem is re-linearised until every active
+            gap is within gap_tol and the normals moved by less than this since the forces
+            were set along them [rad], so the converged forces are normal to the probe.
     """
 
     friction: float = 0.0
@@ -78,19 +88,24 @@ class ContactOptions:
     gap_tol: float = 1e-7
     max_iterations: int = 60
     max_penetration: float = 1e-5
-    work_margin: float = 0.5e-3
+    work_margin: float = 1.0e-3
     work_reuse: float = 1.0e-3
     engine: str = "numba"
     force_tol: float = 1e-4
     friction_passes: int = 1
+    geometry: str = "current"
+    normal_tol: float = 1e-4
 
     def __post_init__(self) -> None:
+        if self.geometry not in ("current", "reference"):
+            raise ConfigError("contact.geometry", self.geometry, "'current' or 'reference'")
         check_range("contact.friction", self.friction, 0.0, 5.0)
         check_range("contact.gap_tol", self.gap_tol, 1e-12, 1e-4, unit="m")
         check_range("contact.max_iterations", self.max_iterations, 1, 10_000)
         if self.engine not in ("numba", "numpy"):
             raise ConfigError("contact.engine", self.engine, "'numba' or 'numpy'")
         check_range("contact.force_tol", self.force_tol, 1e-12, 1e-1)
+        check_range("contact.normal_tol", self.normal_tol, 1e-12, 1e-1, unit="rad")
         check_range("contact.friction_passes", self.friction_passes, 1, 1000)
         check_range("contact.max_penetration", self.max_penetration, 0.0, 1e-3, lo_inclusive=False, unit="m")
 
@@ -135,6 +150,11 @@ class Phantom:
         self.X = fe.top_nodes[fe.cand]  # (nc, 3) reference positions of the candidates
         self._upright_only = isinstance(probe, ParaboloidProbe)
         self.nc = len(fe.cand)
+        # the rim of the condensed region: candidates within half an element (one P2 node
+        # spacing) of contact_radius; contact there means the patch may be clipped
+        sites = np.asarray(self.mesh_spec.sites, dtype=float)
+        dxy = np.linalg.norm(self.X[:, None, :2] - sites[None, :, :], axis=2).min(axis=1)
+        self._rim = dxy > self.mesh_spec.contact_radius - 0.5 * self.mesh_spec.size_local
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -175,6 +195,7 @@ class Phantom:
         Cw = self._cw
         u0w = self._memory_displacement(widx, b, alpha) if b is not None else np.zeros(3 * len(widx))
         f, it, res = self._solve(p, Rm, widx, Cw, u0w)
+        self._check_coverage(p, Rm)
         self._touched |= self.active
         # viscoelastic memory update
         f_el_new = (f.ravel() - (b if b is not None else 0.0)) / alpha
@@ -189,6 +210,27 @@ class Phantom:
         self._pose = (p, Rm)
         self.last = self._result(p, Rm, it, res)
         return self.last
+
+    def _check_coverage(self, p, Rm) -> None:
+        """The candidates and the working set must hold the whole contact patch: an active
+        node on the rim of the condensed region, or farther than ``work_margin`` from the
+        probe's shadow, means nodes left out could touch the probe (a clipped patch, a
+        wrong force), so the step is a failure, with the reason."""
+        act = self.active
+        if not act.any():
+            return
+        if (act & self._rim).any():
+            raise SimulationDiverged(
+                f"contact patch reaches the edge of the condensed region (mesh.contact_radius = "
+                f"{self.mesh_spec.contact_radius:g} m) at t = {self.time:.6f} s: enlarge mesh.contact_radius"
+            )
+        ia = np.nonzero(act)[0]
+        dist = probe_shadow_distance(self.probe, p, Rm, self.X[ia, :2], z_top=self.options.work_margin)
+        if dist.max() >= self.options.work_margin:
+            raise SimulationDiverged(
+                f"contact {dist.max():.3g} m outside the probe's shadow (>= contact.work_margin = "
+                f"{self.options.work_margin:g} m) at t = {self.time:.6f} s: enlarge contact.work_margin"
+            )
 
     def _memory_displacement(self, widx: np.ndarray, b: np.ndarray, alpha: float) -> np.ndarray:
         """Working-set displacement of the viscoelastic memory forces b [m]: -C[w, s] b[s] / alpha.
@@ -273,24 +315,24 @@ class Phantom:
         return self._R_w
 
     def _under_footprint(self, p, Rm, margin: float) -> np.ndarray:
-        if isinstance(self.probe, (SphereProbe, ParaboloidProbe)):  # a disc: sphere, upright paraboloid
-            d2 = (self.X[:, 0] - p[0]) ** 2 + (self.X[:, 1] - p[1]) ** 2
-            return d2 < (self.probe.radius + margin) ** 2
-        from dataclasses import replace
-
-        wide = replace(self.probe, radius=self.probe.radius + margin)
-        q = self.X.copy()
-        q[:, 2] = -1.0  # any point below the probe: only whether the vertical ray hits matters
-        phi, _, _ = probe_vertical_gap(wide, p, Rm, q)
-        return np.isfinite(phi)
+        """Candidates whose reference (x, y) lies within ``margin`` [m] of the vertical shadow
+        of the probe's part below z = work_margin (tissue near a deep probe moves inward
+        and down by millimetres but laterally by less than the margin: checked per step,
+        see :meth:`_check_coverage`)."""
+        return probe_shadow_distance(self.probe, p, Rm, self.X[:, :2], z_top=self.options.work_margin) < margin
 
     def _solve(self, p, Rm, widx, Ce, u0w):
+        current = self.options.geometry == "current"
         if self.options.engine == "numpy":
-            return self._solve_numpy(p, Rm, widx, Ce, u0w)
+            if current:
+                return self._solve_numpy(p, Rm, widx, Ce, u0w)
+            return self._solve_numpy_reference(p, Rm, widx, Ce, u0w)
         if self._kernel is None:
             from . import _kernel  # numba: imported on first use, then kept (an import statement per step costs ~60 us)
 
             self._kernel = _kernel
+        if current:
+            return self._solve_kernel_current(p, Rm, widx, Ce, u0w)
         contact_step = self._kernel.contact_step
         opt = self.options
         if getattr(self, "_X_key", None) is not widx:
@@ -317,8 +359,185 @@ class Phantom:
         self._u0w = u0w
         return self._store(widx, active, xi, f, u, rounds), it, res
 
+    def _solve_kernel_current(self, p, Rm, widx, Ce, u0w):
+        opt = self.options
+        if getattr(self, "_X_key", None) is not widx:
+            self._Xw = np.ascontiguousarray(self.X[widx])
+            self._X_key = widx
+        if getattr(self, "_parts", None) is None:
+            if isinstance(self.probe, ParaboloidProbe):
+                self._parts = np.zeros((0, 7))
+            else:
+                from .probes import probe_parts
+
+                self._parts = np.array([np.concatenate([a, b, [r]]) for a, b, r in probe_parts(self.probe)])
+        kind = 2 if isinstance(self.probe, ParaboloidProbe) else 0
+        active = self.active[widx].copy()
+        xi = np.ascontiguousarray(self.xi[widx])
+        f = np.ascontiguousarray(self.f[widx])
+        status, it, res, rounds, u, g = self._kernel.contact_step_current(
+            kind, self._parts, float(self.probe.radius), p, np.ascontiguousarray(Rm), self._Xw,
+            np.ascontiguousarray(Ce), np.ascontiguousarray(u0w), active, xi, f, float(opt.friction),
+            float(opt.gap_tol), float(opt.max_penetration), int(opt.max_iterations),
+            int(opt.friction_passes), float(opt.force_tol), float(opt.normal_tol),
+        )
+        if status == 1:
+            raise SimulationDiverged(
+                f"contact did not converge in {opt.max_iterations} passes at t = {self.time:.6f} s"
+            )
+        if status == 2 or not math.isfinite(float(f.sum())):
+            raise SimulationDiverged(f"contact residual {res:.3g} m at t = {self.time:.6f} s")
+        self._u0w = u0w
+        return self._store(widx, active, xi, f, u, rounds), it, res
+
     def _solve_numpy(self, p: np.ndarray, Rm: np.ndarray, widx: np.ndarray, Ce: np.ndarray, u0w: np.ndarray):
-        """Quasi-static contact on the working set.
+        """Quasi-static contact on the working set, in the deformed configuration.
+
+        Node i is at x_i = X_i + u_i, u = u0 + C f; its gap g_i is the signed distance of
+        x_i to the probe (``probe_signed_distance``), n_i the probe's outward normal at the
+        closest point cp_i, and the force on the node f_i = lambda_i n_i + t_i with
+        lambda_i >= 0 and t_i in the tangent plane of n_i (|t_i| <= mu lambda_i).
+
+        Alternates (i) the normal problem with the tangential forces held: a primal-dual
+        active set on the gap linearised at the current positions, n_a . x_a = n_a . cp_a
+        for the active nodes (M_ab = n_a^T C_ab n_b, SPD), re-linearised (new normals and
+        closest points) after every solve until every active gap is within ``gap_tol``, no
+        inactive node penetrates and no force is tensile; (ii) the tangential Coulomb
+        problem in each node's tangent plane (basis T_i) with the normal forces held: stick
+        to the probe point the node touched (probe-frame xi) or slide on the cone
+        (Tresca solve with radial return, W_ab = T_a^T C_ab T_b). Repeats as in the vertical
+        formulation (``friction_passes``, warm started over steps).
+        """
+        mu = self.options.friction
+        tol = self.options.gap_tol
+        opt = self.options
+        X = self.X[widx]
+        nw = len(widx)
+        self._u0w = u0w
+        u0 = u0w.reshape(-1, 3)
+        C4 = Ce.reshape(nw, 3, nw, 3)
+        active = self.active[widx].copy()
+        xi = self.xi[widx].copy()
+        f = self.f[widx].copy()
+        f[~active] = 0.0
+        released = np.zeros(nw, dtype=bool)
+        u = self._displacement_w(Ce, np.arange(nw), f)
+        g, nrm, cp = self._gap(p, Rm, X + u)
+        it = 0
+        rounds = 0
+        final = final_done = False
+        for outer in range(opt.max_iterations):
+            final_done = final
+            # split the forces at the current normals; sliding nodes (on the cone) keep their
+            # direction s (re-projected on each new tangent plane), sticking nodes their t
+            lam = np.einsum("ij,ij->i", f, nrm)
+            t = np.where(active[:, None] & (mu > 0), f - lam[:, None] * nrm, 0.0)  # frictionless: none held
+            tn = np.linalg.norm(t, axis=1)
+            slide = active & (mu > 0) & (tn > 0) & (tn >= mu * np.maximum(lam, 0.0) * (1 - 1e-6))
+            sdir = np.where(slide[:, None], t / np.maximum(tn, 1e-300)[:, None], 0.0)
+            normal_ok = False
+            for _ in range(opt.max_iterations):
+                it += 1
+                thr = np.where(released, -0.5 * opt.max_penetration, -tol)
+                new = (~active) & (g < thr)
+                if new.any():
+                    active |= new
+                    xi[new] = (cp[new] - p) @ Rm  # attachment point on the probe (probe frame)
+                    t[new] = 0.0
+                    slide[new] = False
+                A = np.nonzero(active)[0]
+                if len(A) == 0:
+                    f[:] = 0.0
+                    normal_ok = True
+                    break
+                nA = nrm[A]
+                # keep the held tangential forces / slide directions in the current tangent planes
+                t[A] -= np.einsum("ij,ij->i", t[A], nA)[:, None] * nA
+                sdir[A] -= np.einsum("ij,ij->i", sdir[A], nA)[:, None] * nA
+                sn = np.linalg.norm(sdir[A], axis=1)
+                sdir[A] = np.where((sn > 0)[:, None], sdir[A] / np.maximum(sn, 1e-300)[:, None], 0.0)
+                neff = nA + np.where(slide[A][:, None], mu * sdir[A], 0.0)  # force per unit lambda
+                t_hold = np.where((active & ~slide)[:, None], t, 0.0)
+                v = (Ce @ t_hold.ravel()).reshape(-1, 3)
+                CAA = C4[A][:, :, A, :]
+                M = np.einsum("ak,akbl,bl->ab", nA, CAA, neff)
+                rhs = np.einsum("ij,ij->i", nA, cp[A] - X[A] - u0[A] - v[A])
+                lamA = np.linalg.solve(M, rhs)
+                f[:] = 0.0
+                f[A] = lamA[:, None] * neff + t_hold[A]
+                u = self._displacement_w(Ce, np.arange(nw), f)
+                g, nrm, cp = self._gap(p, Rm, X + u)
+                rel = lamA < -1e-12 * max(1.0, np.abs(lamA).max())
+                if rel.any():
+                    gone = A[rel]
+                    released[gone] = True
+                    active[gone] = False
+                    f[gone] = 0.0
+                    t[gone] = 0.0
+                    slide[gone] = False
+                    continue
+                thr = np.where(released, -0.5 * opt.max_penetration, -tol)
+                pending = (~active) & (g < thr)
+                turn = np.abs(nrm[A] - nA).max()  # change of the normals the forces act along
+                if not pending.any() and np.abs(g[A]).max() <= tol and turn <= opt.normal_tol:
+                    normal_ok = True
+                    break
+            if not normal_ok:
+                raise SimulationDiverged(
+                    f"contact normal problem did not converge in {opt.max_iterations} passes at t = "
+                    f"{self.time:.6f} s (largest active gap {np.abs(g[active]).max(initial=0.0):.3g} m)"
+                )
+            if mu <= 0 or final_done:
+                break
+            # ---- tangential: Coulomb discs in each node's tangent plane, normal forces held
+            A = np.nonzero(active)[0]
+            if len(A) == 0:
+                break
+            nA = nrm[A]
+            lamA = np.maximum(np.einsum("ij,ij->i", f[A], nA), 0.0)
+            T = _tangent_basis(nA)  # (na, 3, 2)
+            fn = np.zeros((nw, 3))
+            fn[A] = lamA[:, None] * nA  # the held normal forces
+            vN = (Ce @ fn.ravel()).reshape(-1, 3)
+            target = p + xi[A] @ Rm.T  # stick: back to the probe point first touched
+            b = np.einsum("aki,ak->ai", T, target - X[A] - u0[A] - vN[A]).ravel()
+            W = np.einsum("aki,akbl,blj->aibj", T, C4[A][:, :, A, :], T).reshape(2 * len(A), 2 * len(A))
+            tau = np.einsum("aki,ak->ai", T, f[A]).ravel()
+            t_old = f[A] - fn[A]
+            rounds += _tresca_numpy(W, b, mu * lamA, tau, np.ones(len(A), dtype=bool))
+            tA = np.einsum("aki,ai->ak", T, tau.reshape(-1, 2))
+            f[A] = lamA[:, None] * nA + tA
+            u = self._displacement_w(Ce, np.arange(nw), f)
+            g, nrm, cp = self._gap(p, Rm, X + u)
+            dz = np.abs(tA - t_old).max(initial=0.0)
+            scale = max(lamA.max(initial=0.0), 1e-12)
+            if dz <= opt.force_tol * scale or outer + 1 >= opt.friction_passes:
+                final = True  # one more normal solve below makes the gaps exact again
+            if final_done:
+                break
+        else:
+            raise SimulationDiverged(
+                f"contact did not converge in {opt.max_iterations} outer passes at t = {self.time:.6f} s"
+            )
+        inact = ~active
+        pen = max(0.0, -g[inact].min()) if inact.any() else 0.0
+        res = float(max(pen, np.abs(g[active]).max() if active.any() else 0.0))
+        if res > opt.max_penetration or not np.all(np.isfinite(f)):
+            raise SimulationDiverged(
+                f"contact residual {res:.3g} m at t = {self.time:.6f} s (penetration {pen:.3g} m, "
+                f"{int(active.sum())} active, {it} passes)"
+            )
+        if mu > 0:
+            # sliding nodes (on the cone) re-attach where they now touch the probe
+            lam = np.einsum("ij,ij->i", f, nrm)
+            tn = np.linalg.norm(f - lam[:, None] * nrm, axis=1)
+            sliding = active & (tn > 0) & (tn >= mu * lam * (1 - 1e-6))
+            xi[sliding] = (cp[sliding] - p) @ Rm
+        return self._store(widx, active, xi, f, u, rounds), it, res
+
+    def _solve_numpy_reference(self, p: np.ndarray, Rm: np.ndarray, widx: np.ndarray, Ce: np.ndarray, u0w: np.ndarray):
+        """Quasi-static contact on the working set, reference-configuration (vertical) gap
+        (``geometry="reference"``, the small-deformation Signorini model of version 1).
 
         Alternates (i) the exact normal problem (vertical Signorini gap, primal-dual active
         set, tangential forces held) and (ii) the tangential Coulomb problem with the
@@ -346,7 +565,7 @@ class Phantom:
             Wzt = Ce[np.ix_(zd, td)]
         released = np.zeros(nw, dtype=bool)
         u = self._displacement_w(Ce, np.arange(nw), f)
-        phi, _, cp = self._gap(p, Rm, X, X + u)
+        phi, _, cp = self._gap_vertical(p, Rm, X, X + u)
         it = 0
         rounds = 0
         final = final_done = False
@@ -388,7 +607,7 @@ class Phantom:
                 if mu > 0:
                     f[slide, :2] = mu * np.maximum(-f[slide, 2], 0.0)[:, None] * tau[slide]
                 u = self._displacement_w(Ce, np.arange(nw), f)
-                phi, _, cp = self._gap(p, Rm, X, X + u)
+                phi, _, cp = self._gap_vertical(p, Rm, X, X + u)
                 rel = lam < -1e-12 * max(1.0, np.abs(lam).max())
                 pending = (~active) & (phi < np.where(released, -0.5 * opt.max_penetration, -tol))
                 if rel.any():
@@ -411,7 +630,7 @@ class Phantom:
             rounds += _tresca_numpy(Wtt, b, lim, t, active)
             f[:, :2] = t.reshape(-1, 2)
             u = self._displacement_w(Ce, np.arange(nw), f)
-            phi, _, cp = self._gap(p, Rm, X, X + u)
+            phi, _, cp = self._gap_vertical(p, Rm, X, X + u)
             dz = np.abs(f[:, :2] - t_old).max(initial=0.0)
             scale = max(np.abs(f[:, 2]).max(initial=0.0), 1e-12)
             if dz <= opt.force_tol * scale or outer + 1 >= opt.friction_passes:
@@ -437,6 +656,14 @@ class Phantom:
             xi[sliding] = (np.column_stack([X[sliding, :2] + u[sliding, :2], cp[sliding, 2]]) - p) @ Rm
         return self._store(widx, active, xi, f, u, rounds), it, res
 
+    def _gap_vertical(self, p, Rm, X, x):
+        """Vertical gap at the node's reference (x, y) (Signorini, small deformation: well
+        posed also where the probe wall is steep, e.g. past a sphere's equator)."""
+        q = np.column_stack([X[:, 0], X[:, 1], x[:, 2]])
+        phi, nrm, cp = probe_vertical_gap(self.probe, p, Rm, q)
+        cp[:, :2] = x[:, :2]  # contact point above the node's current lateral position
+        return phi, nrm, cp
+
     def _store(self, widx, active, xi, f, u, rounds) -> np.ndarray:
         """Write the working set's contact state back; returns forces on all candidates."""
         self.active = np.zeros(self.nc, dtype=bool)
@@ -449,13 +676,9 @@ class Phantom:
         self._tangential_rounds = rounds
         return f_full
 
-    def _gap(self, p, Rm, X, x):
-        """Vertical gap at the node's reference (x, y) (Signorini, small deformation: well
-        posed also where the probe wall is steep, e.g. past a sphere's equator)."""
-        q = np.column_stack([X[:, 0], X[:, 1], x[:, 2]])
-        phi, nrm, cp = probe_vertical_gap(self.probe, p, Rm, q)
-        cp[:, :2] = x[:, :2]  # contact point above the node's current lateral position
-        return phi, nrm, cp
+    def _gap(self, p, Rm, x):
+        """Signed distance g, probe normal and closest probe point of current positions x."""
+        return probe_signed_distance(self.probe, p, Rm, x)
 
     def _displacement_w(self, Ce: np.ndarray, idx: np.ndarray, fA: np.ndarray) -> np.ndarray:
         """u (nw, 3) of the working-set nodes given forces on working-set nodes idx."""
@@ -530,6 +753,18 @@ class Phantom:
             fnorm = np.linalg.norm(self.f, axis=1)
             pressure[fe.cand] = fnorm / fe.top_area[fe.cand]
         return SurfaceState(verts, tri, vn, pressure, fe.top_nodes)
+
+
+def _tangent_basis(n: np.ndarray) -> np.ndarray:
+    """(n, 3, 2) orthonormal tangent bases of unit normals n (n, 3): t1 = normalised cross
+    of n with the coordinate axis least aligned with it, t2 = n x t1 (numba: same rule)."""
+    e = np.zeros_like(n)
+    k = np.argmin(np.abs(n), axis=1)
+    e[np.arange(len(n)), k] = 1.0
+    t1 = np.cross(n, e)
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    t2 = np.cross(n, t1)
+    return np.stack([t1, t2], axis=2)
 
 
 def _tresca_numpy(W, b, lim, t, active) -> int:

@@ -23,12 +23,29 @@ class SphereProbe:
 
     Attributes:
         radius: sphere radius [m] (seed 001 indenter: 4 mm).
+        shaft: optional stem carrying the sphere, as a capsule in the probe frame:
+            ``((ax, ay, az), (bx, by, bz), radius)`` [m] (segment end points and radius;
+            read from the compiled model's stem geom, e.g. ``probe_sphere8mm``). The
+            contact sees the union of sphere and shaft, so tissue wrapping past the
+            sphere's equator can press on the stem.
     """
 
     radius: float
+    shaft: tuple | None = None
 
     def __post_init__(self) -> None:
         check_positive("probe.radius", self.radius, "m")
+        if self.shaft is not None:
+            try:
+                a, b, rs = self.shaft
+                a, b, rs = tuple(float(v) for v in a), tuple(float(v) for v in b), float(rs)
+                ok = len(a) == 3 and len(b) == 3
+            except (TypeError, ValueError):
+                ok = False
+            if not ok:
+                raise ConfigError("probe.shaft", self.shaft, "((ax, ay, az), (bx, by, bz), radius) in metres")
+            check_positive("probe.shaft.radius", rs, "m")
+            object.__setattr__(self, "shaft", (a, b, rs))
 
 
 @dataclass(frozen=True)
