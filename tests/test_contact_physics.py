@@ -15,13 +15,14 @@ from palpsim.tissue.types import CapsuleProbe
 R = 0.004
 SHAFT = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.03), 2e-3)
 WIDE = MeshSpec(size_local=1.2e-3, size_far=6e-3, local_radius=7e-3, contact_radius=7e-3)
+CUR = ContactOptions(geometry="current")
 TILT = np.deg2rad(45.0)
 RX = np.array([[1.0, 0.0, 0.0], [0.0, np.cos(TILT), -np.sin(TILT)], [0.0, np.sin(TILT), np.cos(TILT)]])
 
 
 @pytest.fixture(scope="module")
 def gel():
-    return Phantom(otte2016_phantom(38.0), SphereProbe(R, shaft=SHAFT), WIDE)
+    return Phantom(otte2016_phantom(38.0), SphereProbe(R, shaft=SHAFT), WIDE, CUR)
 
 
 def indent(ph, depth, x=0.0, n=30):
@@ -58,8 +59,8 @@ def test_signed_distance_of_sphere_shaft_and_capsule():
 @pytest.mark.parametrize("mu", [0.0, 0.5])
 def test_numba_matches_numpy_reference_in_deformed_configuration(mu):
     spec = otte2016_phantom(38.0)
-    a = Phantom(spec, SphereProbe(R, shaft=SHAFT), WIDE, ContactOptions(friction=mu))
-    b = Phantom(spec, SphereProbe(R, shaft=SHAFT), WIDE, ContactOptions(friction=mu, engine="numpy"))
+    a = Phantom(spec, SphereProbe(R, shaft=SHAFT), WIDE, ContactOptions(friction=mu, geometry="current"))
+    b = Phantom(spec, SphereProbe(R, shaft=SHAFT), WIDE, ContactOptions(friction=mu, engine="numpy", geometry="current"))
     for ph in (a, b):
         indent(ph, 2.5e-3, n=15)
     for k in range(1, 11):
@@ -68,8 +69,8 @@ def test_numba_matches_numpy_reference_in_deformed_configuration(mu):
         np.testing.assert_allclose(ra.force_on_probe, rb.force_on_probe, rtol=1e-6, atol=1e-9)
         np.testing.assert_allclose(ra.torque_on_probe, rb.torque_on_probe, rtol=1e-6, atol=1e-12)
         assert ra.n_active == rb.n_active
-    ca = Phantom(spec, CapsuleProbe(1.5e-3, 0.05), WIDE, ContactOptions(friction=mu))
-    cb = Phantom(spec, CapsuleProbe(1.5e-3, 0.05), WIDE, ContactOptions(friction=mu, engine="numpy"))
+    ca = Phantom(spec, CapsuleProbe(1.5e-3, 0.05), WIDE, ContactOptions(friction=mu, geometry="current"))
+    cb = Phantom(spec, CapsuleProbe(1.5e-3, 0.05), WIDE, ContactOptions(friction=mu, engine="numpy", geometry="current"))
     np.testing.assert_allclose(capsule_push(ca, 0.5e-3).force_on_probe, capsule_push(cb, 0.5e-3).force_on_probe,
                                rtol=1e-6, atol=1e-9)
 
@@ -99,7 +100,7 @@ def test_tilted_frictionless_capsule_feels_a_sideways_force():
     # the force gains a horizontal part toward +y (normal to the rod, away from the holder);
     # the small-deformation vertical gap gives none at all
     spec = otte2016_phantom(38.0)
-    cur = capsule_push(Phantom(spec, CapsuleProbe(1.5e-3, 0.05), WIDE), 2e-3, n=20)
+    cur = capsule_push(Phantom(spec, CapsuleProbe(1.5e-3, 0.05), WIDE, CUR), 2e-3, n=20)
     ref = capsule_push(Phantom(spec, CapsuleProbe(1.5e-3, 0.05), WIDE, ContactOptions(geometry="reference")), 2e-3, n=20)
     F = cur.force_on_probe
     assert F[2] > 0 and F[1] > 0.05 * F[2], F
@@ -131,8 +132,8 @@ def test_the_shaft_is_part_of_the_contact():
     # force grow over the sphere's alone, and the stem's forces are normal to it (no x part)
     Ry = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])  # probe z -> phantom x
     spec = otte2016_phantom(38.0)
-    both = Phantom(spec, SphereProbe(R, shaft=((0, 0, 0), (0, 0, 2e-3), R)), WIDE)  # 2 mm stem: inside the region
-    alone = Phantom(spec, SphereProbe(R), WIDE)
+    both = Phantom(spec, SphereProbe(R, shaft=((0, 0, 0), (0, 0, 2e-3), R)), WIDE, CUR)  # 2 mm stem: inside the region
+    alone = Phantom(spec, SphereProbe(R), WIDE, CUR)
     for ph in (both, alone):
         for k in range(1, 11):
             r = ph.step([0.0, 0.0, R - 0.5e-3 * k / 10], Ry)
@@ -148,10 +149,10 @@ def test_the_shaft_is_part_of_the_contact():
 
 def test_clipped_patch_and_nonconvergence_fail_with_a_reason():
     small = MeshSpec(size_local=1.2e-3, size_far=6e-3, local_radius=3e-3, contact_radius=3e-3)
-    ph = Phantom(otte2016_phantom(38.0), SphereProbe(R), small)
+    ph = Phantom(otte2016_phantom(38.0), SphereProbe(R), small, CUR)
     with pytest.raises(SimulationDiverged, match="mesh.contact_radius"):
         indent(ph, 3e-3)
-    ph = Phantom(otte2016_phantom(38.0), SphereProbe(R), WIDE, ContactOptions(max_iterations=1))
+    ph = Phantom(otte2016_phantom(38.0), SphereProbe(R), WIDE, ContactOptions(max_iterations=1, geometry="current"))
     with pytest.raises(SimulationDiverged, match="converge"):
         indent(ph, 3e-3, n=3)
 
@@ -162,7 +163,7 @@ def test_nodule_pushes_the_probe_away():
                        nodules=(Nodule(0.009, 0.003, 0.0, 0.0, "rtv615"),))
     ph = Phantom(spec, SphereProbe(R, shaft=SHAFT),
                  MeshSpec(size_local=1.5e-3, size_far=8e-3, local_radius=7e-3, contact_radius=7e-3,
-                          sites=((-off, 0.0), (off, 0.0))))
+                          sites=((-off, 0.0), (off, 0.0))), CUR)
     Fm = indent(ph, 3e-3, x=-off).force_on_probe
     Fp = indent(ph, 3e-3, x=off).force_on_probe
     assert Fm[0] < -0.01 * Fm[2] and Fp[0] > 0.01 * Fp[2], (Fm, Fp)
@@ -171,7 +172,7 @@ def test_nodule_pushes_the_probe_away():
 def test_viscoelastic_sliding_work_equals_prony_dissipation():
     from palpsim.bench.contact_physics import run_viscoelastic
 
-    (c,) = run_viscoelastic("numba", h=2.0e-3, cycles=2)
+    (c,) = run_viscoelastic("numba", h=2.0e-3, cycles=8)
     for row in c["depths"]:
         assert row["lateral_force_opposes_motion"], row
         assert abs(row["ratio"] - 1) < 0.1, row

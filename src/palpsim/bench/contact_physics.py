@@ -78,7 +78,7 @@ def deep_phantom(h: float, engine: str = "numba", contact_radius: float = 7.5e-3
 
     mesh = MeshSpec(size_local=h, local_radius=contact_radius, contact_radius=contact_radius)
     t0 = time.perf_counter()
-    ph = Phantom(_gel38(), SphereProbe(R, shaft=SHAFT), mesh, ContactOptions(engine=engine))
+    ph = Phantom(_gel38(), SphereProbe(R, shaft=SHAFT), mesh, ContactOptions(engine=engine, geometry="current"))
     return ph, time.perf_counter() - t0
 
 
@@ -160,14 +160,14 @@ def run_translation(ph):
                    direct_indentation_lateral_ratio=float(np.hypot(Fd[0], Fd[1]) / Fd[2]))]
 
 
-def run_viscoelastic(engine: str, h: float = 1.5e-3, dt: float = 1e-3, cycles: int = 3):
+def run_viscoelastic(engine: str, h: float = 1.5e-3, dt: float = 1e-3, cycles: int = 10):
     from ..tissue.phantom import ContactOptions, Phantom
     from ..tissue.spec import MeshSpec, PhantomSpec
     from ..tissue.types import SphereProbe
 
     ph_spec = PhantomSpec(shape="box", size_x=0.06, size_y=0.06, thickness=0.030, material="rtv6166")
     mesh = MeshSpec(size_local=h, local_radius=8e-3, contact_radius=8e-3)
-    ph = Phantom(ph_spec, SphereProbe(R, shaft=SHAFT), mesh, ContactOptions(viscoelastic=True, engine=engine))
+    ph = Phantom(ph_spec, SphereProbe(R, shaft=SHAFT), mesh, ContactOptions(viscoelastic=True, engine=engine, geometry="current"))
     C = ph.fe.C
     g = np.array([gk for gk, _ in ph.prony])
     tau = np.array([tk for _, tk in ph.prony])
@@ -185,35 +185,45 @@ def run_viscoelastic(engine: str, h: float = 1.5e-3, dt: float = 1e-3, cycles: i
         t0 = ph.time
         xs, fx, pw, es = [0.0], [], [], []
 
-        def diss_power():
+        def energies():
+            """(Prony dissipation power [W], stored energy [J]: equilibrium spring
+            1/2 f_el C f_el + branch springs 1/2 g_k h_k C h_k)."""
             touched = np.nonzero(ph._touched)[0]
             dd = (3 * touched[:, None] + np.arange(3)).ravel()
             hk = ph.h[:, dd]
             Cb = C[np.ix_(dd, dd)]
-            return float(sum(g[k] / tau[k] * hk[k] @ Cb @ hk[k] for k in range(len(g)))), hk, Cb, dd
+            q = [float(hk[k] @ Cb @ hk[k]) for k in range(len(g))]
+            fe = ph.f_el[dd]
+            return (float(sum(g[k] / tau[k] * q[k] for k in range(len(g)))),
+                    0.5 * float(fe @ Cb @ fe) + 0.5 * float(sum(g[k] * q[k] for k in range(len(g)))))
 
-        p0, hk, Cb, dd = diss_power()
+        p0, e0 = energies()
         fx.append(float(ph.f[:, 0].sum()))
         pw.append(p0)
+        es.append(e0)
         for k in range(1, cycles * n_cyc + 1):
             x = A * np.sin(2 * np.pi * (k * dt) / T)
             ph.step([x, 0.0, R - d], dt=dt)
             xs.append(x)
             fx.append(float(ph.f[:, 0].sum()))  # force of the probe on the tissue, x
-            pw.append(diss_power()[0])
+            pk, ek = energies()
+            pw.append(pk)
+            es.append(ek)
         xs, fx, pw = np.array(xs), np.array(fx), np.array(pw)
         last = slice((cycles - 1) * n_cyc, cycles * n_cyc + 1)
         xl, fl, pl = xs[last], fx[last], pw[last]
         W = float(np.sum(0.5 * (fl[1:] + fl[:-1]) * np.diff(xl)))  # work on the tissue [J]
         D = float(np.sum(0.5 * (pl[1:] + pl[:-1])) * dt)  # Prony dissipation [J]
+        dE = float(es[cycles * n_cyc] - es[(cycles - 1) * n_cyc])  # stored-energy change over the cycle
         vx = np.gradient(xl, dt)
         opposes = float(np.mean(-fl * vx)) < 0.0  # force on the probe = -fl; opposes: (-fl) . v < 0
-        rows.append({"depth_m": d, "work_J": W, "dissipated_J": D, "ratio": W / D if D > 0 else float("nan"),
+        rows.append({"depth_m": d, "work_J": W, "dissipated_J": D, "ratio": W / D if D > 0 else None,
+                     "stored_energy_change_J": dE, "cycles": cycles,
                      "lateral_force_opposes_motion": bool(W > 0 and opposes),
                      "lateral_force_range_N": [float(-fl.max()), float(-fl.min())], "steps_per_cycle": n_cyc})
-    worst = max(rows, key=lambda r: abs(r["ratio"] - 1.0) if np.isfinite(r["ratio"]) else np.inf)
-    ok = all(np.isfinite(r["ratio"]) and abs(r["ratio"] - 1) <= 0.05 and r["lateral_force_opposes_motion"] for r in rows)
-    return [_check("viscoelastic_energy_ratio", worst["ratio"], 0.05, "-", ok, depths=rows)]
+    worst = max(rows, key=lambda r: abs(r["ratio"] - 1.0) if r["ratio"] is not None else np.inf)
+    ok = all(r["ratio"] is not None and abs(r["ratio"] - 1) <= 0.05 and r["lateral_force_opposes_motion"] for r in rows)
+    return [_check("viscoelastic_energy_ratio", worst["ratio"] if worst["ratio"] is not None else None, 0.05, "-", ok, depths=rows)]
 
 
 def run_nodule(engine: str, h: float = 1.0e-3):
@@ -225,7 +235,7 @@ def run_nodule(engine: str, h: float = 1.0e-3):
     spec = PhantomSpec(shape="box", size_x=0.06, size_y=0.06, thickness=0.030, material="rtv6166",
                        nodules=(Nodule(0.009, 0.003, 0.0, 0.0, "rtv615"),))
     mesh = MeshSpec(size_local=h, local_radius=7e-3, contact_radius=7e-3, sites=((-off, 0.0), (off, 0.0)))
-    ph = Phantom(spec, SphereProbe(R, shaft=SHAFT), mesh, ContactOptions(engine=engine))
+    ph = Phantom(spec, SphereProbe(R, shaft=SHAFT), mesh, ContactOptions(engine=engine, geometry="current"))
     comps = {}
     for side in (-1.0, 1.0):
         ph.reset()
@@ -260,7 +270,7 @@ def run_capsule(engine: str):
 
     spec, mesh, Rm, p0, push, info = capsule_case()
     ref = json.loads((_models() / "capsule_reference" / "results.json").read_text())
-    ph = Phantom(spec, CapsuleProbe(info["radius_m"], info["half_length_m"]), mesh, ContactOptions(engine=engine))
+    ph = Phantom(spec, CapsuleProbe(info["radius_m"], info["half_length_m"]), mesh, ContactOptions(engine=engine, geometry="current"))
     n = info["steps"]
     for k in range(1, n + 1):
         r = ph.step(p0 + push * info["push_m"] * k / n, Rm)

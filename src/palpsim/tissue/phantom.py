@@ -73,11 +73,15 @@ class ContactOptions:
         friction_passes: normal/tangential alternations per step; the last normal solve
             always closes the gaps exactly, and the tangential forces, warm started, keep
             converging over the following steps (quasi-static loading changes slowly).
-        geometry: "current" (default): each candidate's deformed position X + u against
-            the probe's signed distance, force along the probe normal, friction in its
-            tangent plane; "reference": the small-deformation vertical gap at the node's
-            reference (x, y) with vertical normal force and horizontal friction (the
-            model of version 1, kept to compare with Hertz-type theory).
+        geometry: "current": each candidate's deformed position X + u against the
+            probe's signed distance, force along the probe normal at the closest point,
+            friction in its tangent plane (issue 13); "reference" (default): the
+            small-deformation vertical gap at the node's reference (x, y), vertical normal
+            force, horizontal friction (version 1). The default stays "reference" because,
+            with the linear-elastic bulk, "current" is 21 % softer than a neo-Hookean layer
+            at 3 mm (the old model is 7 % stiffer) and its solution branch ends at about
+            4.5 mm for the 4 mm sphere (both the 3-D and the axisymmetric solver), see
+            docs/architecture.md "Contact geometry".
         normal_tol: ("current") the normal problem is re-linearised until every active
             gap is within gap_tol and the normals moved by less than this since the forces
             were set along them [rad], so the converged forces are normal to the probe.
@@ -88,12 +92,12 @@ class ContactOptions:
     gap_tol: float = 1e-7
     max_iterations: int = 60
     max_penetration: float = 1e-5
-    work_margin: float = 1.0e-3
+    work_margin: float = 0.5e-3
     work_reuse: float = 1.0e-3
     engine: str = "numba"
     force_tol: float = 1e-4
     friction_passes: int = 1
-    geometry: str = "current"
+    geometry: str = "reference"
     normal_tol: float = 1e-4
 
     def __post_init__(self) -> None:
