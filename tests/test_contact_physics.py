@@ -176,3 +176,25 @@ def test_viscoelastic_sliding_work_equals_prony_dissipation():
     for row in c["depths"]:
         assert row["lateral_force_opposes_motion"], row
         assert abs(row["ratio"] - 1) < 0.1, row
+
+
+def test_seed001_probe_shape_comes_from_the_compiled_model():
+    import mujoco
+
+    from palpsim.scenes.robotic_palpation import build_robotic_palpation
+
+    s = build_robotic_palpation()
+    m, d = s.model, mujoco.MjData(s.model)
+    mujoco.mj_resetDataKeyframe(m, d, m.key("home").id)
+    mujoco.mj_forward(m, d)
+    pr = s.probe
+    assert pr.radius == m.geom("probe/sphere").size[0] and pr.shaft[2] == m.geom("probe/stem").size[0]
+    # in the world, the stem's ends (from the probe site frame) are the stem geom's ends
+    site = m.site(s.probe_site).id
+    Rs, ps = d.site_xmat[site].reshape(3, 3), d.site_xpos[site]
+    g = m.geom("probe/stem").id
+    Rg, pg, half = d.geom_xmat[g].reshape(3, 3), d.geom_xpos[g], m.geom_size[g][1]
+    ends = sorted([tuple(np.round(ps + Rs @ np.array(e), 9)) for e in pr.shaft[:2]])
+    want = sorted([tuple(np.round(pg + sgn * half * Rg[:, 2], 9)) for sgn in (-1, 1)])
+    np.testing.assert_allclose(ends, want, atol=1e-9)
+    assert min(e[2] for e in ends) > ps[2]  # pointing down at home: the stem is above the sphere

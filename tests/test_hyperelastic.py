@@ -124,3 +124,20 @@ def test_noslip_neo_hookean_sticks_and_balances(mesh):
     ur1 = np.interp(r2.surface_r[inside], r1.surface_r, r1.surface_ur)
     assert np.abs(r2.surface_ur[inside] - ur1).max() < 1e-12  # no radial slip once stuck
     assert np.any(r2.surface_lambda_t != 0.0)  # tangential (sticking) force is carried
+
+
+def test_linear_current_configuration_mode(mesh, curves):
+    # issue 13: small-strain bulk, frictionless sphere in the current configuration. At
+    # 0.1 mm it is the small-deformation problem (within 1.5 % of the vertical gap); by
+    # 0.6 mm the radial push of the true normals makes it measurably softer (~2 %), and the
+    # contact forces act along the sphere normal (reaction = sum of their vertical parts)
+    s = AxisymIndentation(E, NU, R, H, mesh=mesh, model="linear", contact="current", shaft_radius=2e-3)
+    res = s.curve([1e-4, 6e-4])
+    lin = curves["linear"]
+    assert res[0].force == pytest.approx(lin[0].force, rel=0.015)
+    assert res[1].force < 0.995 * lin[2].force
+    for r in res:
+        assert r.force == pytest.approx(r.contact_force, rel=1e-6)
+        assert r.max_penetration < 1e-3 * r.depth
+    with pytest.raises(ValueError, match="shaft_radius"):
+        AxisymIndentation(E, NU, R, H, mesh=mesh, model="linear", contact="reference", shaft_radius=2e-3)

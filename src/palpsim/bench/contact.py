@@ -28,6 +28,8 @@ def add_arguments(parser: argparse.ArgumentParser, command: str = "contact") -> 
     parser.add_argument("--steps", type=int, default=300, help="timed steps (default 300)")
     parser.add_argument("--amplitude-mm", type=float, default=1.0, help="lateral amplitude [mm] (2 mm range)")
     parser.add_argument("--frequency-hz", type=float, default=22.3, help="lateral frequency [Hz]")
+    parser.add_argument("--geometry", choices=["reference", "current"], default="reference",
+                        help="contact geometry (ContactOptions.geometry; default reference)")
 
 
 def run(args) -> int:
@@ -46,7 +48,7 @@ def run(args) -> int:
     mesh = MeshSpec(size_local=h, local_radius=6e-3, contact_radius=6e-3)
     scene = build_minimal_indentation(ph, probe_radius=0.004)
     t_build = time.perf_counter()
-    sim = Simulation(scene, mesh=mesh, contact=ContactOptions(friction=mu, viscoelastic=True))
+    sim = Simulation(scene, mesh=mesh, contact=ContactOptions(friction=mu, viscoelastic=True, geometry=args.geometry))
     t_build = time.perf_counter() - t_build
     xi, zi = scene.model.actuator("probe_x").id, scene.model.actuator("probe_z").id
     for k in range(200):  # 0.2 s ramp to depth, then settle
@@ -72,6 +74,7 @@ def run(args) -> int:
         "mesh_size_m": h, "n_contact_nodes": int(sim.phantom.nc), "mean_active_nodes": float(np.mean(nact)),
         "mean_passes": float(np.mean(passes)), "depth_m": d, "friction": mu,
         "lateral_force_range_N": [float(min(fx)), float(max(fx))], "fe_build_s": t_build,
+        "geometry": args.geometry,
     }
 
     def table(o):
@@ -82,7 +85,7 @@ def run(args) -> int:
             ["contact nodes", o["n_contact_nodes"]], ["mean active nodes", o["mean_active_nodes"]],
             ["mean solver passes", o["mean_passes"]], ["held depth mm", o["depth_m"] * 1e3],
             ["friction mu", o["friction"]], ["Fx min N", o["lateral_force_range_N"][0]],
-            ["Fx max N", o["lateral_force_range_N"][1]],
+            ["Fx max N", o["lateral_force_range_N"][1]], ["contact geometry", o["geometry"]],
         ])
 
     emit(out, args.json, table)

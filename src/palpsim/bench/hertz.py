@@ -35,6 +35,8 @@ def add_arguments(parser: argparse.ArgumentParser, command: str = "hertz") -> No
     parser.add_argument("--diameter-mm", type=float, default=50.0, help="phantom cylinder diameter [mm] (default 50)")
     parser.add_argument("--indenter", choices=["sphere", "paraboloid"], default="sphere",
                         help="rigid sphere (default) or its paraboloid profile z = r^2/2R, the geometry Hertz assumes")
+    parser.add_argument("--geometry", choices=["reference", "current"], default="reference",
+                        help="contact geometry (ContactOptions.geometry; default reference)")
 
 
 def _parse_depths(s: str) -> list[float]:
@@ -47,7 +49,8 @@ def _parse_depths(s: str) -> list[float]:
     return vals
 
 
-def run_hertz(E_pa, nu, R, H, depths, mesh_size, diameter=0.05, ramp_s=0.08, hold_s=0.04, indenter="sphere"):
+def run_hertz(E_pa, nu, R, H, depths, mesh_size, diameter=0.05, ramp_s=0.08, hold_s=0.04, indenter="sphere",
+              geometry="reference"):
     """Run the benchmark for one modulus; returns a list of row dicts (SI units)."""
     from ..materials import Material
     from ..minimal_scene import build_minimal_indentation
@@ -59,7 +62,12 @@ def run_hertz(E_pa, nu, R, H, depths, mesh_size, diameter=0.05, ramp_s=0.08, hol
     contact_r = min(1.25 * np.sqrt(R * max(depths)) + 4 * mesh_size, 0.5 * diameter - 1e-3, R)
     mesh = MeshSpec(size_local=mesh_size, contact_radius=contact_r, local_radius=contact_r)
     scene = build_minimal_indentation(ph, probe_radius=R, indenter=indenter)
-    sim = Simulation(scene, mesh=mesh)
+    from ..tissue.phantom import ContactOptions
+
+    if geometry == "current":  # the true normals reach past r = R: widen the condensed region
+        contact_r = min(1.25 * np.sqrt(R * max(depths)) + 4 * mesh_size, 0.5 * diameter - 1e-3)
+        mesh = MeshSpec(size_local=mesh_size, contact_radius=contact_r, local_radius=contact_r)
+    sim = Simulation(scene, mesh=mesh, contact=ContactOptions(geometry=geometry))
     sim.step(10)
     tare = sim.sensor("nano43_force")[2]
     rows = []
@@ -84,7 +92,7 @@ def run_hertz(E_pa, nu, R, H, depths, mesh_size, diameter=0.05, ramp_s=0.08, hol
             "hertz_N": hz, "dimitriadis_N": dim, "ratio": force / dim,
             "sneddon_dimitriadis_N": sned, "ratio_sphere": force / sned,
             "probe_force_N": float(sim.last.force_on_probe[2]), "n_active": sim.last.n_active,
-            "indenter": indenter,
+            "indenter": indenter, "geometry": geometry,
         })
     return rows, sim.phantom.fe
 
@@ -104,7 +112,8 @@ def run(args) -> int:
     rows, meta = [], {}
     t0 = time.perf_counter()
     for E in E_list:
-        r, fe = run_hertz(E * 1e3, nu, R, H, [d * 1e-3 for d in depths], h, diam, indenter=args.indenter)
+        r, fe = run_hertz(E * 1e3, nu, R, H, [d * 1e-3 for d in depths], h, diam, indenter=args.indenter,
+                          geometry=args.geometry)
         rows += r
         meta = {"mesh_size_m": h, "n_dofs": fe.n_dofs, "n_tets": fe.n_tets, "n_contact_nodes": len(fe.cand)}
     out = {"rows": rows, "mesh": meta, "wall_s": time.perf_counter() - t0}
