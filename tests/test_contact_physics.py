@@ -172,7 +172,8 @@ def test_nodule_pushes_the_probe_away():
 def test_viscoelastic_sliding_work_equals_prony_dissipation():
     from palpsim.bench.contact_physics import run_viscoelastic
 
-    (c,) = run_viscoelastic("numba", h=2.0e-3, cycles=8)
+    # (a 30 s hold relaxes the slow tau = 10 s branch to 5 %; the bench holds 60 s, both depths)
+    (c,) = run_viscoelastic("numba", h=2.0e-3, cycles=10, hold_s=30.0, depths=(3e-3,))
     for row in c["depths"]:
         assert row["lateral_force_opposes_motion"], row
         assert abs(row["ratio"] - 1) < 0.1, row

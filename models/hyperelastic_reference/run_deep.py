@@ -19,6 +19,8 @@ default mesh h_fine 40 um, grade 0.05, h_max 2 mm):
 from __future__ import annotations
 
 import json
+import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -32,6 +34,18 @@ R, H, NU, E, RO = 4e-3, 20e-3, 0.49, 38e3, 0.025
 SHAFT_R = 2e-3  # models/probe_sphere8mm: stem diameter 4 mm (assumed there)
 DEPTHS = [2e-3, 3e-3, 4e-3, 4.5e-3, 5e-3, 6e-3]
 MESH = (4e-5, 0.05, 2e-3)  # h_fine [m], grade [-], h_max [m]
+WALL_LIMIT_S = int(os.environ.get("PALPSIM_DEEP_WALL_S", "900"))  # per depth [s]
+
+
+class _WallLimit(Exception):
+    pass
+
+
+def _on_alarm(signum, frame):
+    raise _WallLimit(f"no converged state within {WALL_LIMIT_S} s (the increment kept shrinking)")
+
+
+signal.signal(signal.SIGALRM, _on_alarm)
 
 
 def run(label, **kw):
@@ -40,12 +54,15 @@ def run(label, **kw):
     s = AxisymIndentation(E, NU, R, H, Ro=RO, mesh=m, **kw)
     rows, failed = [], None
     for d in DEPTHS:
+        signal.alarm(WALL_LIMIT_S)  # per depth: a solve crawling in tiny steps is stopped and recorded
         try:
             r = s.solve_depth(d)
-        except RuntimeError as e:  # the solution branch ends (recorded, never silent)
-            failed = {"depth_m": d, "error": str(e), "last_converged_depth_m": float(s.depth)}
-            print(f"  {label} d = {d * 1e3:g} mm FAILED: {e} (last converged {s.depth * 1e3:.4f} mm)", flush=True)
+        except (RuntimeError, _WallLimit) as e:  # the solution branch ends (recorded, never silent)
+            failed = {"depth_m": d, "error": str(e) or type(e).__name__, "last_converged_depth_m": float(s.depth)}
+            print(f"  {label} d = {d * 1e3:g} mm FAILED: {failed['error']} (last converged {s.depth * 1e3:.4f} mm)", flush=True)
             break
+        finally:
+            signal.alarm(0)
         g, n, _ = s._gap(s.u, d)
         lam = s.lam if s.lam.ndim == 1 else (s.lam * n).sum(axis=0)
         on_shaft = (lam > 0) & (n[0] == 1.0) & (n[1] == 0.0)
@@ -55,7 +72,7 @@ def run(label, **kw):
                      "a_cur_m": r.contact_radius_current, "max_penetration_m": r.max_penetration,
                      "shaft_nodes": int(on_shaft.sum()), "newton_iterations": int(r.newton_iterations),
                      "wall_s": r.wall_s})
-        print(f"  {label} d = {d * 1e3:.0f} mm F = {r.force:.6f} N  F/(Hertz x Dim) = {r.force / dim:.4f} "
+        print(f"  {label} d = {d * 1e3:g} mm F = {r.force:.6f} N  F/(Hertz x Dim) = {r.force / dim:.4f} "
               f"a_ref = {r.contact_radius * 1e3:.3f} mm shaft nodes {int(on_shaft.sum())} ({r.wall_s:.1f} s)", flush=True)
     out = {"label": label, "E_Pa": E, "nu": NU, "h_fine_m": MESH[0], "grade": MESH[1], "h_max_m": MESH[2],
            "Ro_m": RO, "n_tris": int(s.n_tris), "n_dofs": int(s.n_dofs), "wall_s": time.perf_counter() - t0,

@@ -13,8 +13,9 @@ solves are read from their stored results:
 - ``translation_lateral_ratio``: that sphere (elastic, frictionless) held at 3 mm and moved
   1 mm sideways: |F_lateral| / F_normal; limit 1 %.
 - ``viscoelastic_energy_ratio``: RTV6166 with its Prony series, frictionless, held at
-  3 mm and at 5 mm, x = A sin(2 pi f t) (A = 1 mm, f = 22.3 Hz): the work of the lateral
-  force on the tissue over the last cycle over the energy the Prony branches dissipate
+  3 mm and at 5 mm (after a 60 s hold, so that the slow tau = 10 s branch has relaxed and
+  the cycle is periodic), x = A sin(2 pi f t) (A = 1 mm, f = 22.3 Hz, 15 cycles): the work of
+  the lateral force on the tissue over the last cycle over the energy the Prony branches dissipate
   in it, D = sum_k g_k / tau_k int h_k^T C h_k dt (generalised Maxwell branch k: force
   g_k h_k, spring compliance C / g_k; phantom.py); the worse depth; limit 5 %.
 - ``nodule_lateral_sign``: sphere at 3 mm, centre 5 mm beside a 9 mm RTV615 nodule (top 3
@@ -160,7 +161,8 @@ def run_translation(ph):
                    direct_indentation_lateral_ratio=float(np.hypot(Fd[0], Fd[1]) / Fd[2]))]
 
 
-def run_viscoelastic(engine: str, h: float = 1.5e-3, dt: float = 1e-3, cycles: int = 10):
+def run_viscoelastic(engine: str, h: float = 1.5e-3, dt: float = 1e-3, cycles: int = 15, hold_s: float = 60.0,
+                     depths=(3e-3, 5e-3)):
     from ..tissue.phantom import ContactOptions, Phantom
     from ..tissue.spec import MeshSpec, PhantomSpec
     from ..tissue.types import SphereProbe
@@ -173,13 +175,15 @@ def run_viscoelastic(engine: str, h: float = 1.5e-3, dt: float = 1e-3, cycles: i
     tau = np.array([tk for _, tk in ph.prony])
     A, fr = 1e-3, 22.3
     rows = []
-    for d in (3e-3, 5e-3):
+    for d in depths:
         ph.reset()
         n_ramp = int(round(0.2 / dt))
         for k in range(n_ramp):
             ph.step([0.0, 0.0, R - d * (k + 1) / n_ramp], dt=dt)
-        for _ in range(int(round(0.5 / dt))):
-            ph.step([0.0, 0.0, R - d], dt=dt)
+        # hold until the slow branch (tau = 10 s) has relaxed: the cycle is then periodic and
+        # the stored energy returns (the step size is free in a static hold: exact recursion)
+        for _ in range(int(round(hold_s / 0.01))):
+            ph.step([0.0, 0.0, R - d], dt=0.01)
         n_cyc = int(round(1.0 / (fr * dt)))
         T = n_cyc * dt  # the cycle on the step grid
         t0 = ph.time
@@ -197,7 +201,8 @@ def run_viscoelastic(engine: str, h: float = 1.5e-3, dt: float = 1e-3, cycles: i
             return (float(sum(g[k] / tau[k] * q[k] for k in range(len(g)))),
                     0.5 * float(fe @ Cb @ fe) + 0.5 * float(sum(g[k] * q[k] for k in range(len(g)))))
 
-        p0, e0 = energies()
+        start = (cycles - 1) * n_cyc  # energies are needed on the last cycle only
+        p0, e0 = energies() if start == 0 else (0.0, 0.0)
         fx.append(float(ph.f[:, 0].sum()))
         pw.append(p0)
         es.append(e0)
@@ -206,7 +211,7 @@ def run_viscoelastic(engine: str, h: float = 1.5e-3, dt: float = 1e-3, cycles: i
             ph.step([x, 0.0, R - d], dt=dt)
             xs.append(x)
             fx.append(float(ph.f[:, 0].sum()))  # force of the probe on the tissue, x
-            pk, ek = energies()
+            pk, ek = energies() if k >= start else (0.0, 0.0)
             pw.append(pk)
             es.append(ek)
         xs, fx, pw = np.array(xs), np.array(fx), np.array(pw)
@@ -218,7 +223,7 @@ def run_viscoelastic(engine: str, h: float = 1.5e-3, dt: float = 1e-3, cycles: i
         vx = np.gradient(xl, dt)
         opposes = float(np.mean(-fl * vx)) < 0.0  # force on the probe = -fl; opposes: (-fl) . v < 0
         rows.append({"depth_m": d, "work_J": W, "dissipated_J": D, "ratio": W / D if D > 0 else None,
-                     "stored_energy_change_J": dE, "cycles": cycles,
+                     "stored_energy_change_J": dE, "cycles": cycles, "hold_s": hold_s,
                      "lateral_force_opposes_motion": bool(W > 0 and opposes),
                      "lateral_force_range_N": [float(-fl.max()), float(-fl.min())], "steps_per_cycle": n_cyc})
     worst = max(rows, key=lambda r: abs(r["ratio"] - 1.0) if r["ratio"] is not None else np.inf)
@@ -226,7 +231,7 @@ def run_viscoelastic(engine: str, h: float = 1.5e-3, dt: float = 1e-3, cycles: i
     return [_check("viscoelastic_energy_ratio", worst["ratio"] if worst["ratio"] is not None else None, 0.05, "-", ok, depths=rows)]
 
 
-def run_nodule(engine: str, h: float = 1.0e-3):
+def run_nodule(engine: str, h: float = 1.5e-3):
     from ..tissue.phantom import ContactOptions, Phantom
     from ..tissue.spec import MeshSpec, Nodule, PhantomSpec
     from ..tissue.types import SphereProbe
@@ -234,7 +239,7 @@ def run_nodule(engine: str, h: float = 1.0e-3):
     off = 5e-3
     spec = PhantomSpec(shape="box", size_x=0.06, size_y=0.06, thickness=0.030, material="rtv6166",
                        nodules=(Nodule(0.009, 0.003, 0.0, 0.0, "rtv615"),))
-    mesh = MeshSpec(size_local=h, local_radius=7e-3, contact_radius=7e-3, sites=((-off, 0.0), (off, 0.0)))
+    mesh = MeshSpec(size_local=h, size_far=8e-3, local_radius=7e-3, contact_radius=7e-3, sites=((-off, 0.0), (off, 0.0)))
     ph = Phantom(spec, SphereProbe(R, shaft=SHAFT), mesh, ContactOptions(engine=engine, geometry="current"))
     comps = {}
     for side in (-1.0, 1.0):
