@@ -174,12 +174,19 @@ def run_viscoelastic(engine: str, h: float = 1.5e-3, dt: float = 1e-3, cycles: i
     g = np.array([gk for gk, _ in ph.prony])
     tau = np.array([tk for _, tk in ph.prony])
     A, fr = 1e-3, 22.3
+    from ..errors import SimulationDiverged
+
     rows = []
     for d in depths:
         ph.reset()
         n_ramp = int(round(0.2 / dt))
-        for k in range(n_ramp):
-            ph.step([0.0, 0.0, R - d * (k + 1) / n_ramp], dt=dt)
+        try:
+            for k in range(n_ramp):
+                ph.step([0.0, 0.0, R - d * (k + 1) / n_ramp], dt=dt)
+        except SimulationDiverged as e:  # recorded: no ratio at this depth, the check fails
+            rows.append({"depth_m": d, "ratio": None, "lateral_force_opposes_motion": False,
+                         "failed": f"ramp to depth failed at {ph.time:.3f} s: {e}"})
+            continue
         # hold until the slow branch (tau = 10 s) has relaxed: the cycle is then periodic and
         # the stored energy returns (the step size is free in a static hold: exact recursion)
         for _ in range(int(round(hold_s / 0.01))):

@@ -36,7 +36,6 @@ def arm_kinematics() -> ArmKinematics:
     return ArmKinematics(tcp_position=TCP_IN_TOOL0)
 
 
-@register_scene("robotic_palpation")
 def sphere_probe_from_model(model: mujoco.MjModel, sphere: str, stem: str, site: str) -> SphereProbe:
     """The contact shape of a spherical indenter from the compiled model: the sphere geom's
     radius and the stem (a cylinder geom in the same body) as a capsule segment in the
@@ -55,6 +54,7 @@ def sphere_probe_from_model(model: mujoco.MjModel, sphere: str, stem: str, site:
     return SphereProbe(float(g.size[0]), shaft=(tuple(a), tuple(b), float(st.size[0])))
 
 
+@register_scene("robotic_palpation")
 def build_robotic_palpation(phantom: PhantomSpec | None = None, mini40: bool = True) -> Scene:
     """Build the seed 001 scene.
 
