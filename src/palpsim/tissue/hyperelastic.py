@@ -47,7 +47,13 @@ inequality constraint each, g_i(u) >= 0, with a nodal (ring) force lambda_i >= 0
   the tangent at F = I, so the discretisation is identical) and a vertical gap at the
   REFERENCE radius, g_i = z_s(X_r) - u_z with z_s = R - d - sqrt(R^2 - X_r^2)
   (``gap="sphere"``) or z_s = -d + X_r^2/(2R) (``gap="paraboloid"``, the Hertz geometry),
-  as in the 3-D phantom (``probes.probe_vertical_gap``).
+  as in the 3-D phantom (``probes.probe_vertical_gap``);
+- ``model="linear", contact="current"`` (issue 13): the small-strain material with the
+  current-configuration sphere above, the model of the 3-D phantom's
+  ``ContactOptions(geometry="current")``;
+- ``shaft_radius`` (current configuration, frictionless): the probe's stem as a cylinder
+  of that radius on the axis above the sphere centre; the gap is the distance to the
+  union (for nodes above the centre, x_r - R_s with normal (1, 0)).
 
 No-slip option (``friction="no-slip"``, both models): a node that comes into contact
 sticks to the material point of the rigid sphere it touched (full stick, infinite
@@ -237,17 +243,17 @@ class AxisymIndentation:
     Args:
         E: Young's modulus [Pa]; nu: Poisson ratio [-].
         R: sphere radius [m]; H: layer thickness [m]; Ro: outer radius [m] (free side).
-        model: "neo-hookean" (finite strain, contact in the current configuration) or
-            "linear" (small strain, vertical gap at the reference radius).
+        model: "neo-hookean" (finite strain) or "linear" (small strain).
         gap: "sphere" or "paraboloid" (only with the reference-configuration contact).
         contact: "current" (exact sphere, current configuration; default for neo-Hookean) or
-            "reference" (vertical gap at the reference radius; the only option for linear).
+            "reference" (vertical gap at the reference radius; default for linear).
             Neo-Hookean with "reference" is a diagnostic that separates the contact
             kinematics from the material/kinematic nonlinearity of the bulk.
         mesh: an :class:`AxisymMesh`, else one is built from h_fine [m], grade [-], h_max [m].
         max_step: largest depth increment [m].
         friction: "frictionless" (default) or "no-slip" (full stick to the sphere material
             point first touched, released when the normal force turns tensile).
+        shaft_radius: stem radius [m] (0: none), see the module docstring.
 
     Attributes set after construction: ``verbose`` (0/1/2, Newton trace to stdout) and
     ``geometric_stiffness`` (False: leave the contact curvature term out of the tangent).
