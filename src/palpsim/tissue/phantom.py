@@ -21,6 +21,14 @@ Contact formulation (node-to-rigid-surface, small-deformation Signorini):
 - the step runs in a numba kernel (``_kernel.contact_step``); ``engine="numpy"`` runs
   the same algorithm in numpy as a readable reference (tested to agree).
 
+That is ``ContactOptions(geometry="reference")``, the default. ``geometry="current"``
+(issue 13) evaluates the contact in the deformed configuration: each candidate's position
+x = X + u against the probe's signed distance (``probes.probe_signed_distance``), the force
+along the probe normal at the closest point, friction in that tangent plane, re-linearised
+per pass to ``gap_tol`` / ``normal_tol`` (``_solve_numpy``; compiled twin
+``_kernel.contact_step_current``). See docs/architecture.md "Contact geometry" for the
+measurements, including why it is not the default with this linear bulk.
+
 Viscoelasticity (optional): the matrix material's Prony series E(t) = E_inf(1 +
 sum g_k exp(-t/tau_k)) applied to the whole body by the recursive convolution
 f = alpha f_el + b, with f_el = K u (elastic internal force) and
