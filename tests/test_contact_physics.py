@@ -152,6 +152,9 @@ def test_clipped_patch_and_nonconvergence_fail_with_a_reason():
     ph = Phantom(otte2016_phantom(38.0), SphereProbe(R), small, CUR)
     with pytest.raises(SimulationDiverged, match="mesh.contact_radius"):
         indent(ph, 3e-3)
+    old = Phantom(otte2016_phantom(38.0), SphereProbe(R), small)  # default path: counted, not raised
+    indent(old, 3e-3)
+    assert old.rim_contact_steps > 0
     ph = Phantom(otte2016_phantom(38.0), SphereProbe(R), WIDE, ContactOptions(max_iterations=1, geometry="current"))
     with pytest.raises(SimulationDiverged, match="converge"):
         indent(ph, 3e-3, n=3)

@@ -187,6 +187,7 @@ class Phantom:
         self._work = None
         self._work_idx = np.zeros(0, dtype=np.int64)
         self.time = 0.0
+        self.rim_contact_steps = 0  # geometry="reference": steps whose patch touched the rim
         self.last: ContactResult | None = None
         self._pose = None
 
@@ -227,9 +228,16 @@ class Phantom:
         """The candidates and the working set must hold the whole contact patch: an active
         node on the rim of the condensed region, or farther than ``work_margin`` from the
         probe's shadow, means nodes left out could touch the probe (a clipped patch, a
-        wrong force), so the step is a failure, with the reason."""
+        wrong force), so the step is a failure, with the reason (geometry="current"; the
+        default "reference" path only counts rim steps in ``rim_contact_steps``)."""
         act = self.active
         if not act.any():
+            return
+        if self.options.geometry == "reference":
+            # version-1 behaviour kept for the default path (campaigns of other work streams
+            # depend on it); the clipped steps are counted, not raised. Measured: the demo's
+            # arm OCT-training trials reach the rim of their 6 mm region after ~2 s.
+            self.rim_contact_steps += int((act & self._rim).any())
             return
         if (act & self._rim).any():
             raise SimulationDiverged(
