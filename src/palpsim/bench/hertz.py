@@ -64,8 +64,9 @@ def run_hertz(E_pa, nu, R, H, depths, mesh_size, diameter=0.05, ramp_s=0.08, hol
     scene = build_minimal_indentation(ph, probe_radius=R, indenter=indenter)
     from ..tissue.phantom import ContactOptions
 
-    if geometry == "current":  # the true normals reach past r = R: widen the condensed region
-        contact_r = min(1.25 * np.sqrt(R * max(depths)) + 4 * mesh_size, 0.5 * diameter - 1e-3)
+    if geometry == "current":  # nodes slide along the sphere: the region must reach past r = R
+        # (to R + 2 h: contact points lie on the sphere, r <= R; the rim check reports a shortfall)
+        contact_r = min(1.25 * np.sqrt(R * max(depths)) + 4 * mesh_size, R + 2 * mesh_size, 0.5 * diameter - 1e-3)
         mesh = MeshSpec(size_local=mesh_size, contact_radius=contact_r, local_radius=contact_r)
     sim = Simulation(scene, mesh=mesh, contact=ContactOptions(geometry=geometry))
     sim.step(10)
