@@ -47,7 +47,13 @@ inequality constraint each, g_i(u) >= 0, with a nodal (ring) force lambda_i >= 0
   the tangent at F = I, so the discretisation is identical) and a vertical gap at the
   REFERENCE radius, g_i = z_s(X_r) - u_z with z_s = R - d - sqrt(R^2 - X_r^2)
   (``gap="sphere"``) or z_s = -d + X_r^2/(2R) (``gap="paraboloid"``, the Hertz geometry),
-  as in the 3-D phantom (``probes.probe_vertical_gap``).
+  as in the 3-D phantom (``probes.probe_vertical_gap``);
+- ``model="linear", contact="current"`` (issue 13): the small-strain material with the
+  current-configuration sphere above, the model of the 3-D phantom's
+  ``ContactOptions(geometry="current")``;
+- ``shaft_radius`` (current configuration, frictionless): the probe's stem as a cylinder
+  of that radius on the axis above the sphere centre; the gap is the distance to the
+  union (for nodes above the centre, x_r - R_s with normal (1, 0)).
 
 No-slip option (``friction="no-slip"``, both models): a node that comes into contact
 sticks to the material point of the rigid sphere it touched (full stick, infinite
@@ -238,17 +244,17 @@ class AxisymIndentation:
     Args:
         E: Young's modulus [Pa]; nu: Poisson ratio [-].
         R: sphere radius [m]; H: layer thickness [m]; Ro: outer radius [m] (free side).
-        model: "neo-hookean" (finite strain, contact in the current configuration) or
-            "linear" (small strain, vertical gap at the reference radius).
+        model: "neo-hookean" (finite strain) or "linear" (small strain).
         gap: "sphere" or "paraboloid" (only with the reference-configuration contact).
         contact: "current" (exact sphere, current configuration; default for neo-Hookean) or
-            "reference" (vertical gap at the reference radius; the only option for linear).
+            "reference" (vertical gap at the reference radius; default for linear).
             Neo-Hookean with "reference" is a diagnostic that separates the contact
             kinematics from the material/kinematic nonlinearity of the bulk.
         mesh: an :class:`AxisymMesh`, else one is built from h_fine [m], grade [-], h_max [m].
         max_step: largest depth increment [m].
         friction: "frictionless" (default) or "no-slip" (full stick to the sphere material
             point first touched, released when the normal force turns tensile).
+        shaft_radius: stem radius [m] (0: none), see the module docstring.
 
     Attributes set after construction: ``verbose`` (0/1/2, Newton trace to stdout) and
     ``geometric_stiffness`` (False: leave the contact curvature term out of the tangent).
@@ -272,6 +278,7 @@ class AxisymIndentation:
         h_max: float = 2e-3,
         max_step: float = 1.5e-4,
         friction: str = "frictionless",
+        shaft_radius: float = 0.0,
     ) -> None:
         from skfem import Basis, ElementTriP2, ElementVector, MeshTri
 
@@ -282,12 +289,15 @@ class AxisymIndentation:
         contact = contact or ("current" if model == "neo-hookean" else "reference")
         if contact not in ("current", "reference"):
             raise ValueError(f"contact must be 'current' or 'reference', got {contact!r}")
-        if model == "linear" and contact != "reference":
-            raise ValueError("the linear model uses the reference-configuration (vertical) gap")
         if contact == "current" and gap != "sphere":
             raise ValueError("the current-configuration contact uses the exact sphere")
         if friction not in ("frictionless", "no-slip"):
             raise ValueError(f"friction must be 'frictionless' or 'no-slip', got {friction!r}")
+        if shaft_radius and (contact != "current" or not 0.0 < shaft_radius <= R):
+            raise ValueError(f"shaft_radius must be in (0, R] with contact='current', got {shaft_radius!r}")
+        if shaft_radius and friction != "frictionless":
+            raise ValueError("the shaft is implemented for frictionless contact only")
+        self.shaft_radius = float(shaft_radius)
         self.contact = contact
         self.friction = friction
         self.E, self.nu, self.R, self.H, self.Ro = float(E), float(nu), float(R), float(H), float(Ro)
@@ -454,7 +464,16 @@ class AxisymIndentation:
         x = X + np.vstack([ur, uz])
         dx = x - np.array([[0.0], [R - depth]])
         rho = np.sqrt((dx * dx).sum(axis=0))
-        return rho - R, dx / rho, 1.0 / rho
+        g, n, kap = rho - R, dx / rho, 1.0 / rho
+        if self.shaft_radius:
+            # the stem: a cylinder of radius Rs on the axis above the sphere centre (its end
+            # inside the sphere); distance to the union = the smaller of the two distances
+            gs = np.where(dx[1] > 0, x[0] - self.shaft_radius, np.inf)
+            use = gs < g
+            g = np.where(use, gs, g)
+            n = np.where(use, np.array([[1.0], [0.0]]), n)
+            kap = np.where(use, 0.0, kap)  # (hoop curvature of the cylinder left out, as the sphere's)
+        return g, n, kap
 
     # ---------------------------------------------------------------- Newton
     def _residual(self, u, lam, n):
