@@ -61,8 +61,13 @@ def test_probe_and_instrument_match_tissue_shapes():
     g = m.geom("sphere")
     assert g.size[0] == 0.004 and np.allclose(g.pos, m.site("tip_centre").pos)
     m = mujoco.MjModel.from_xml_path(str(models_dir() / "instrument_oct" / "instrument_oct.xml"))
-    g = m.geom("rod")
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    g = m.geom("rod_tip")  # the FE contact's capsule: the tip segment
+    assert all(m.geom(f"rod_{i}").size[0] == INSTRUMENT_RADIUS for i in range(8))
     assert g.size[0] == INSTRUMENT_RADIUS
-    assert np.isclose(2 * (g.size[1] + g.size[0]), INSTRUMENT_LENGTH)
-    np.testing.assert_allclose(m.site("tip").pos, [0, 0, -INSTRUMENT_LENGTH])
+    # straight chain: the tip site is L below the root, on the tip capsule's end
+    np.testing.assert_allclose(d.site_xpos[m.site("tip").id], [0, 0, -INSTRUMENT_LENGTH], atol=1e-12)
+    np.testing.assert_allclose(d.geom_xpos[g.id] - [0, 0, g.size[1] + g.size[0]], d.site_xpos[m.site("tip").id],
+                               atol=1e-12)
     np.testing.assert_allclose(m.site("probe").pos, g.pos)

@@ -43,9 +43,24 @@ def test_short_trial_stores_features_and_forces(tmp_path):
     Ft = A["ground_truth/force_magnitude"].data
     assert Ft[0] < 1e-3 and np.all(np.diff(Ft) > 0)  # P0 touches; downwards presses deeper
     depth = A["ground_truth/depth"].data
-    assert depth[0] < 2e-5 and 0.2e-3 < depth[-1] < 0.4e-3  # 3 x 0.1 mm down
-    # the indentation shows up in the OCT features: dS < 0 (surface pushed down) in the last pose
-    assert A["features/A"].data[-1].mean() < 0
+    tip_depth = A["poses/tip/depth"].data
+    defl = A["poses/rod/deflection"].data
+    assert depth[0] < 2e-5 and abs(tip_depth[0]) < 2e-5
+    # compliant chain: 0.3 mm commanded = the tip's true depth + the rod's vertical bending
+    bend_z = defl[-1, 2] - defl[0, 2]
+    assert 0.0 < tip_depth[-1] < 0.15e-3 and bend_z > 0.1e-3
+    assert tip_depth[-1] - tip_depth[0] + bend_z == pytest.approx(0.3e-3, rel=0.05)
+    # force balance through the rod: the vertical FE force = vertical tip stiffness x bending
+    from palpsim.scene import build_scene
+    from palpsim.scenes.oct_indentation import rod_bending_stiffness
+
+    k_v = rod_bending_stiffness(build_scene("oct_indentation").model)["k_tip_vertical"]
+    Fz = A["ground_truth/force"].data[-1, 2]
+    assert Fz == pytest.approx(k_v * bend_z, rel=0.1)
+    assert A["poses/trocar/force"].data.shape == (4,)
+    # the indentation shows up in the OCT features: dS < 0 (surface pushed down) in most blocks
+    # of the last pose (the median: a few blocks at the bending rod's edge read the rod)
+    assert np.median(A["features/A"].data[-1]) < 0
     assert "oct/volumes" not in A
     path = tmp_path / "t.h5"
     write_trial(path, {"trial_id": "t0", "status": "ok", "params": p.model_dump()}, res)

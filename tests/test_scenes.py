@@ -15,7 +15,7 @@ from palpsim.tissue.types import CapsuleProbe, SphereProbe
 
 SCENES = ["oct_indentation", "robotic_palpation"]
 # pinned model sizes (nbody, njnt, nu, nsensor): a change here is a model change -> CHANGELOG
-SIZES = {"oct_indentation": (22, 19, 6, 8), "robotic_palpation": (15, 6, 6, 4)}
+SIZES = {"oct_indentation": (31, 37, 6, 8), "robotic_palpation": (15, 6, 6, 4)}
 
 
 @pytest.fixture(scope="module")

@@ -22,7 +22,8 @@ from ..tissue.spec import otte2016_phantom
 from ..tissue.types import CapsuleProbe
 from ._common import add_ati, add_phantom, add_world, attach_at_site, load_part, quat_from_matrix, set_gravcomp
 
-__all__ = ["build_oct_indentation", "HexapodRig", "SURFACE_HEIGHT", "INSTRUMENT_TILT_DEG"]
+__all__ = ["build_oct_indentation", "HexapodRig", "SURFACE_HEIGHT", "INSTRUMENT_TILT_DEG", "rod_bending_stiffness",
+           "TROCAR_CLEARANCE", "TROCAR_WALL_STIFFNESS"]
 
 SURFACE_HEIGHT = 0.200  # m, phantom top above the table (assumed)
 PLATE_THICKNESS = 0.005  # m, aluminium base plate under the phantom (assumed)
@@ -31,6 +32,19 @@ INSTRUMENT_TILT_DEG = 45.0  # deg, rod axis from vertical, tip toward +y (assume
 INSTRUMENT_LENGTH = 0.120  # m, must match models/instrument_oct
 INSTRUMENT_RADIUS = 0.0015  # m, idem
 TROCAR_DISTANCE = 0.060  # m, trocar pivot from the tip along the rod (assumed)
+# Trocar: a sleeve in a compliant abdominal wall (models/instrument_oct/README.md, "Trocar").
+TROCAR_CLEARANCE = 1.0e-3  # m, radial gap rod-sleeve (assumed: a standard 5 mm port for the 3 mm rod)
+TROCAR_WALL_STIFFNESS = 200.0  # N/m, lateral stiffness of the wall holding the sleeve (assumed)
+TROCAR_WALL_DAMPING = 2.0  # N s/m, ~critical for the sleeve mass (assumed, numerical)
+TROCAR_MASS = 0.005  # kg, sleeve (assumed)
+TROCAR_SLEEVE_HALF_LENGTH = 0.005  # m, 10 mm wall thickness (assumed)
+TROCAR_RING_CAPSULES = 8  # capsules (radius 1 mm) around the rod standing for the sleeve bore
+TROCAR_RING_RADIUS = 0.001  # m
+# rod-sleeve contact: near-rigid (impedance 0.99 ... 0.999, time constant 2 steps), because
+# MuJoCo's default soft contact scales with the tiny segment masses (0.13 g) and let the rod
+# sink ~1 mm into the sleeve at 12 mN (measured); PLA on a steel/plastic sleeve is hard
+TROCAR_SOLREF = [0.004, 1.0]
+TROCAR_SOLIMP = [0.99, 0.999, 0.0005, 0.5, 2.0]
 OCT_WORKING_DISTANCE = 0.025  # m, scanner frame above the surface (LSM03 ~25 mm: 2H, assumed)
 NANO43_HEIGHT = 0.0115  # m, must match models/ati_nano43
 
@@ -97,6 +111,7 @@ def build_oct_indentation(E_kpa: float = 38.0, geometry: HexapodGeometry | None 
 
     # fixed world sites: trocar (pivot at home) and the OCT scanner frame (+z down)
     w.add_site(name="trocar", pos=list(trocar), size=[0.003, 0, 0], rgba=[1, 0.5, 0, 1])
+    _add_trocar(spec, trocar, r_inst)
     w.add_site(name="oct_frame", pos=[0, 0, SURFACE_HEIGHT + OCT_WORKING_DISTANCE],
                quat=[0, 1, 0, 0], size=[0.002, 0, 0])
     scanner = w.add_body(name="oct_scanner", pos=[0, 0, SURFACE_HEIGHT + OCT_WORKING_DISTANCE])
@@ -104,11 +119,11 @@ def build_oct_indentation(E_kpa: float = 38.0, geometry: HexapodGeometry | None 
                      pos=[0, 0, 0.02], rgba=[0.15, 0.15, 0.15, 1], contype=0, conaffinity=0, group=2)
 
     model = spec.compile()
-    rod = model.geom("instrument/rod").size  # the tissue contact uses the geom's own shape
+    rod = model.geom("instrument/rod_tip").size  # the tissue contact uses the tip geom's own shape
     probe = CapsuleProbe(float(rod[0]), float(rod[1]))
     return Scene(
         name="oct_indentation", spec=spec, model=model, phantom=phantom,
-        phantom_body="phantom", probe_body="instrument/instrument", probe_site="instrument/probe",
+        phantom_body="phantom", probe_body="instrument/tip", probe_site="instrument/probe",
         probe=probe, ft_sensors={"nano43": nano43}, sites_of_interest=[(0.0, 0.0)],
         extras={
             "rig": "hexapod",
@@ -119,10 +134,52 @@ def build_oct_indentation(E_kpa: float = 38.0, geometry: HexapodGeometry | None 
             "pivot_site": "hexapod/pivot",
             "trocar_site": "trocar",
             "tip_site": "instrument/tip",
+            "instrument_root_body": "instrument/instrument",
+            "instrument_length": INSTRUMENT_LENGTH,
+            "trocar_body": "trocar_sleeve",
             "oct_frame": "oct_frame",
             "oct_frame_axes": "+z along the optical axis (down), +x = world +x, +y = world -y",
         },
     )
+
+
+def _add_trocar(spec: mujoco.MjSpec, trocar: np.ndarray, r_inst: np.ndarray) -> None:
+    """Trocar sleeve at the pivot: a body on two lateral slide joints (the compliant wall,
+    ``TROCAR_WALL_STIFFNESS`` each way) whose bore is a ring of ``TROCAR_RING_CAPSULES``
+    capsules parallel to the rod, leaving ``TROCAR_CLEARANCE`` (1.0 ... 1.12 mm with the
+    ring's ripple) around it. The capsules collide only with the rod segments (conaffinity 2,
+    contype 0), so the sleeve acts only when the rod's bending or the platform's translation
+    closes the gap."""
+    body = spec.worldbody.add_body(name="trocar_sleeve", pos=list(trocar), quat=list(quat_from_matrix(r_inst)))
+    for k, ax in enumerate(([1.0, 0.0, 0.0], [0.0, 1.0, 0.0])):
+        body.add_joint(name=f"trocar_wall_{'xy'[k]}", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=ax,
+                       stiffness=TROCAR_WALL_STIFFNESS, damping=TROCAR_WALL_DAMPING)
+    rc = INSTRUMENT_RADIUS + TROCAR_CLEARANCE + TROCAR_RING_RADIUS
+    n = TROCAR_RING_CAPSULES
+    m_each = TROCAR_MASS / (2 * n)
+    for j, z in enumerate((-TROCAR_SLEEVE_HALF_LENGTH, TROCAR_SLEEVE_HALF_LENGTH)):
+        for k in range(n):
+            a = 2 * math.pi * (k + 0.5 * j) / n
+            body.add_geom(name=f"trocar_bore{j}_{k}", type=mujoco.mjtGeom.mjGEOM_SPHERE,
+                          size=[TROCAR_RING_RADIUS, 0, 0], pos=[rc * math.cos(a), rc * math.sin(a), z], mass=m_each,
+                          rgba=[0.9, 0.5, 0.1, 0.8], contype=0, conaffinity=2, group=2, priority=1, condim=1,
+                          solref=TROCAR_SOLREF, solimp=TROCAR_SOLIMP)
+
+
+def rod_bending_stiffness(model: mujoco.MjModel, prefix: str = "instrument/") -> dict:
+    """The compliant rod as compiled: hinge count, spacing l [m], hinge stiffness [N m/rad],
+    bending stiffness E I = stiffness x l [N m^2], the cantilever tip stiffness
+    3 E I / L^3 [N/m] (perpendicular to the rod) and the vertical tip stiffness at the
+    scene's tilt, (3 E I / L^3) / sin^2(tilt) [N/m] (axial compliance neglected)."""
+    j = [i for i in range(model.njnt) if model.joint(i).name.startswith(f"{prefix}bend") and
+         model.joint(i).name.endswith("_x")]
+    k = float(model.jnt_stiffness[j[0]])
+    n = len(j)
+    ell = INSTRUMENT_LENGTH / n
+    ei = k * ell
+    k_perp = 3 * ei / INSTRUMENT_LENGTH ** 3
+    return {"n_hinges": n, "spacing_m": ell, "hinge_stiffness": k, "EI": ei, "k_tip_perp": k_perp,
+            "k_tip_vertical": k_perp / math.sin(math.radians(INSTRUMENT_TILT_DEG)) ** 2}
 
 
 class HexapodRig:
@@ -140,7 +197,11 @@ class HexapodRig:
         self.platform_id = m.body(scene.extras["platform_body"]).id
         self.base_id = m.body(scene.extras["hexapod_base_body"]).id
         self.tip_id = m.site(scene.extras["tip_site"]).id
-        self.rod_id = m.geom("instrument/rod").id
+        self.rod_id = m.geom("instrument/rod_tip").id  # the lowest part of the rod (45 deg tilt)
+        self.root_id = m.body(scene.extras["instrument_root_body"]).id
+        self.length = float(scene.extras["instrument_length"])
+        tb = m.body(scene.extras["trocar_body"]).id
+        self.trocar_geoms = np.array([g for g in range(m.ngeom) if m.geom_bodyid[g] == tb])
         self.l0 = self.geometry.home_leg_length
 
     def ctrl_for(self, pose: HexapodPose) -> np.ndarray:
@@ -180,7 +241,7 @@ class HexapodRig:
         return out
 
     def instrument_lowest_z(self, data: mujoco.MjData) -> float:
-        """World z of the lowest point of the instrument's capsule [m]."""
+        """World z of the lowest point of the instrument's tip capsule [m]."""
         m = self.scene.model
         r, h = m.geom_size[self.rod_id, 0], m.geom_size[self.rod_id, 1]
         c = data.geom_xpos[self.rod_id]
@@ -216,6 +277,28 @@ class HexapodRig:
     def tip_position(self, data: mujoco.MjData) -> np.ndarray:
         """True instrument tip position in the world [m]."""
         return data.site_xpos[self.tip_id].copy()
+
+    def rigid_tip_position(self, data: mujoco.MjData) -> np.ndarray:
+        """Where the tip would be if the rod were rigid: the root piece's frame carried
+        ``length`` along its -z [m, world]."""
+        r = data.xmat[self.root_id].reshape(3, 3)
+        return data.xpos[self.root_id] - self.length * r[:, 2]
+
+    def rod_deflection(self, data: mujoco.MjData) -> np.ndarray:
+        """Tip position minus the rigid-rod tip (bending of the rod, gravity sag included) [m, world]."""
+        return self.tip_position(data) - self.rigid_tip_position(data)
+
+    def trocar_force(self, data: mujoco.MjData) -> float:
+        """Magnitude of the net contact force of the trocar sleeve on the rod [N] (0 while the
+        rod runs free inside the clearance)."""
+        f = np.zeros(3)
+        c6 = np.zeros(6)
+        for i in range(data.ncon):
+            c = data.contact[i]
+            if c.geom[0] in self.trocar_geoms or c.geom[1] in self.trocar_geoms:
+                mujoco.mj_contactForce(self.scene.model, data, i, c6)
+                f += c.frame.reshape(3, 3).T @ c6[:3] * (1.0 if c.geom[1] in self.trocar_geoms else -1.0)
+        return float(np.linalg.norm(f))
 
 
 def _shifted(pose: HexapodPose, dz: float) -> HexapodPose:

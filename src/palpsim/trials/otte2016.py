@@ -190,13 +190,16 @@ def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> 
     depth = np.zeros(n_rec)
     n_active = np.zeros(n_rec, np.int64)
     tip = np.zeros((n_rec, 3))
+    tip_depth = np.zeros(n_rec)
+    deflection = np.zeros((n_rec, 3))
+    trocar_F = np.zeros(n_rec)
     axis = np.zeros((n_rec, 3))
     t_rec = np.zeros(n_rec)
     vols = []
     rec = ctx.rerun if ctx.rerun is not None and getattr(ctx.rerun, "enabled", False) else None
     R_ph = sim.phantom_pose()[1]
     o_ph = sim.phantom_pose()[0]
-    inst = m.body(scene.probe_body).id
+    inst = m.body(scene.probe_body).id  # the rod's tip segment (the FE contact acts on it)
     for i, pose in enumerate(poses):
         s = ramp(pose, n_move) + hold(n_settle)
         if i == 0:
@@ -210,6 +213,9 @@ def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> 
         depth[i] = res.max_indentation
         n_active[i] = res.n_active
         tip[i] = R_ph.T @ (rig.tip_position(d) - o_ph)
+        tip_depth[i] = surface_z - rig.instrument_lowest_z(d)
+        deflection[i] = R_ph.T @ rig.rod_deflection(d)
+        trocar_F[i] = rig.trocar_force(d)
         axis[i] = R_ph.T @ d.xmat[inst].reshape(3, 3)[:, 2]
         t_rec[i] = sim.time
         ctx.check_finite("ground_truth/force", F_true[i], step=i)
@@ -236,7 +242,12 @@ def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> 
             description="|F| per pose P0..PN: the regression label (P1..PN)")
     res.add("poses/tip/time", t_rec, "s")
     res.add("poses/tip/position", tip, "m", columns="x,y,z", description="true tip site, phantom frame")
-    res.add("poses/tip/axis", axis, "1", columns="x,y,z", description="rod axis (tip to proximal end), phantom frame")
+    res.add("poses/tip/axis", axis, "1", columns="x,y,z", description="axis of the tip segment (tip to proximal end), phantom frame")
+    res.add("poses/tip/depth", tip_depth, "m",
+            description="true depth of the tip capsule's lowest point below the undeformed surface (P0: ~0)")
+    res.add("poses/rod/deflection", deflection, "m", columns="x,y,z",
+            description="tip minus the rigid-rod tip (bending: gravity sag + tissue + trocar), phantom frame")
+    res.add("poses/trocar/force", trocar_F, "N", description="|contact force of the trocar sleeve on the rod| (0: free in the clearance)")
     res.add("poses/hexapod/command", np.array([[q.x, q.y, q.z] for q in poses]), "m", columns="x,y,z",
             description="commanded platform translation (robot coordinates), P0 lift included")
     res.add("ground_truth/time", t_rec, "s")
@@ -253,6 +264,8 @@ def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> 
     res.add_scalar("max_force_nano43", float(np.linalg.norm(F_ft, axis=1).max()), "N")
     res.add_scalar("max_force_true", float(np.linalg.norm(F_true, axis=1).max()), "N")
     res.add_scalar("max_depth", float(depth.max()), "m")
+    res.add_scalar("max_tip_depth", float(tip_depth.max()), "m")
+    res.add_scalar("max_rod_deflection_change", float(np.linalg.norm(deflection - deflection[0], axis=1).max()), "m")
     if p.store_volumes and (ctx.record is None or ctx.record.oct_volumes):
         res.add("oct/volumes", data, "dB", chunks=(1, *data.shape[1:]), description="[pose, y, x, depth], P0..PN")
     return res
