@@ -70,3 +70,38 @@ def test_report_on_stored_trial(tmp_path):
     assert s["rmse_oct_vs_nano43_mN"] == pytest.approx(0.5)
     assert (tmp_path / "report" / "closed_loop_0.png").is_file()
     assert "RMSE OCT vs Nano43" in (tmp_path / "report" / "report.md").read_text()
+
+
+def test_training_adds_zero_force_samples_and_normal_label(tmp_path):
+    """load_training: P1..PN plus one zero-force sample per set (depth 0); label "normal" is
+    -Fz of the tared Nano43, "magnitude" |F|."""
+    from palpsim.campaign.store import write_trial
+    from palpsim.trials.closed_loop import load_training
+
+    (tmp_path / "trials").mkdir()
+    rng = np.random.default_rng(0)
+    for k in range(2):
+        F = np.zeros((4, 3))
+        F[:, 2] = -1e-3 * np.arange(4)  # pressing down reads Fz < 0 (ATI convention)
+        F[:, 0] = 2e-4
+        res = TrialResult()
+        X = rng.normal(size=(3, 108))
+        res.add("features/A", X[:, :36], "m")
+        res.add("features/B", X[:, 36:], "1")
+        res.add("features/C", X, "m")
+        for fs, n in (("A", 36), ("B", 72), ("C", 108)):
+            res.add(f"features/{fs}_zero", np.zeros((1, n)), "1")
+        res.add("ft/nano43/force", F, "N", columns="x,y,z")
+        res.add("ft/nano43/force_magnitude", np.linalg.norm(F, axis=1), "N")
+        res.add("ft/nano43/zero_force", np.array([[3e-4, 0.0, 1e-4]]), "N", columns="x,y,z")
+        write_trial(tmp_path / "trials" / f"t{k}.h5",
+                    {"trial_id": f"t{k}", "status": "ok", "params": {"E_kpa": 38.0, "trajectory": "downwards",
+                                                                     "set_index": k, "step_mm": 0.1}}, res)
+    tr = load_training(tmp_path, zero_samples=True, label="normal")
+    assert tr["n_zero"] == 2 and tr["X"]["C"].shape == (8, 108)
+    np.testing.assert_allclose(tr["y"], [1e-3, 2e-3, 3e-3] * 2 + [-1e-4, -1e-4])
+    np.testing.assert_allclose(tr["depth"][-2:], 0.0)
+    mag = load_training(tmp_path, zero_samples=False, label="magnitude")
+    assert mag["n_zero"] == 0 and len(mag["y"]) == 6 and mag["y"][0] == pytest.approx(np.hypot(2e-4, 1e-3))
+    with pytest.raises(ConfigError, match="label"):
+        load_training(tmp_path, label="fz")

@@ -43,7 +43,7 @@ def test_demo_dataset_and_reports(demo):
         with h5py.File(out / name / rows[0]["file"]) as f:
             assert f.attrs["complete"] == 1 and f.attrs["status"] == "ok"
     # the closed loops' own training campaigns (same rigs): data only, no report
-    for name, n in (("demo_closed_loop_training", 6), ("demo_oct_palpation_training", 2)):
+    for name, n in (("demo_closed_loop_training", 10), ("demo_oct_palpation_training", 2)):
         rows = list(csv.DictReader(open(out / name / "index.csv")))
         assert len(rows) == n and all(r["status"] == "ok" for r in rows)
     camp = (out / "campaigns" / "demo_closed_loop.toml").read_text()
@@ -56,10 +56,12 @@ def test_closed_loop_holds_target_within_safety(demo):
     t = cl["trials"][0]
     assert t["stop_reason"] == "complete"  # never hit the safety force limit
     assert t["max_true_mN"] < 40.0
-    # pressed and held near the target on the OCT estimate alone: measured 6.6 mN true for 10 mN
-    # with the small demo's 6 training sets (7.9 mN with the full demo's 10); the GRNN's
-    # boundary bias with few training samples is what is left
-    assert 0.3 * t["target_mN"] < t["hold_mean_true_mN"] < 2.0 * t["target_mN"]
+    # held on the OCT estimate alone: the true force, as the Nano43 reads it (mean over the
+    # hold), within 10 % of the target (issue 14); the FE force too
+    assert abs(t["hold_mean_nano43_mN"] - t["target_mN"]) < 0.1 * t["target_mN"], t
+    assert abs(t["hold_mean_true_mN"] - t["target_mN"]) < 0.1 * t["target_mN"], t
+    # no boundary bias: the estimate on the undeformed surface (first period, at P0) reads ~0
+    assert abs(t["estimate_at_p0_mN"]) < 1.0, t
     assert 0 < t["rmse_oct_vs_nano43_mN"] < 40.0
     md = (out / "demo_closed_loop" / "report" / "report.md").read_text()
     assert "RMSE OCT vs Nano43" in md

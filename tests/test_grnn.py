@@ -185,3 +185,22 @@ def test_bench_grnn_json(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     assert (out["n_samples"], out["n_features"]) == (1350, 6) and out["seconds"] > 0
     assert main(["bench", "grnn", "--data", str(tmp_path / "missing.npz")]) == 2
+
+
+def test_boundary_bias_at_zero_and_zero_force_samples():
+    """A GRNN is a weighted mean of its targets, so at the edge of the data (an undeformed
+    surface: zero force, the smallest label) it is biased toward the interior; samples at
+    the boundary itself (the zero-force samples at P0) remove the bias. y = x on
+    x = 0.1 ... 1 (the paper's 10 poses), spread 0.2 in z units (0.058 in x: below the pose
+    spacing, as the fix needs; with a spread wider than the spacing the zero samples only
+    dilute the bias)."""
+    rng = np.random.default_rng(3)
+    x = np.repeat(np.arange(1, 11) * 0.1, 10)[:, None] + rng.normal(0, 0.005, (100, 1))
+    y = x[:, 0].copy()
+    q = rng.normal(0, 0.005, (50, 1))  # undeformed: features ~ 0 (noise)
+    biased = fit_grnn(x, y, 0.2).predict(q).mean()
+    assert biased > 0.09  # pulled up to the first pose and beyond
+    x0 = np.vstack([x, rng.normal(0, 0.005, (10, 1))])
+    y0 = np.concatenate([y, np.zeros(10)])
+    fixed = fit_grnn(x0, y0, 0.2).predict(q).mean()
+    assert abs(fixed) < 0.03

@@ -116,6 +116,6 @@ def test_trocar_acts_only_beyond_its_clearance(scene):
         out[dx] = rig.trocar_force(d)
     assert TROCAR_CLEARANCE == 1.0e-3
     assert out[0.5e-3] == 0.0
-    # 2 mm against a 1.0-1.12 mm gap: the wall (200 N/m) in series with the rod's bending
-    # at mid-length (3 E I / (L/2)^3 = 110 N/m) takes the rest: ~40-70 mN
-    assert 0.02 < out[2.0e-3] < 0.1
+    # 2 mm against a 1.0-1.12 mm gap: the wall (20 N/m) in series with the rod's bending
+    # at mid-length (3 E I / (L/2)^3 = 110 N/m), 17 N/m, takes the remaining ~0.9-1 mm: ~15-17 mN
+    assert 0.010 < out[2.0e-3] < 0.020

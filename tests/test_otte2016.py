@@ -106,7 +106,11 @@ def test_report_on_synthetic_campaign(tmp_path):
     assert 0 < lo < hi < 40 and j["n_samples"] == 270
     assert s["rmse_mN"] == j["rmse_mN"]
     md = (out / "report.md").read_text()
-    assert "| quantity | paper | simulation |" in md and "2.66" in md and "6.54" in md
+    assert "| quantity | paper | source of the paper's number | simulation |" in md and "2.66" in md and "6.54" in md
+    assert "Fig. 5 axis" in md and "leave-one-pose-set-out" in md and "tolerance" in md
+    assert set(j["paired_difference_mN"]) == {"B-A", "C-B", "C-A"} and j["tolerance_mN"] == 0.3
+    assert set(j["diagnostics_mN"]) == {"C_whole_field", "A_scalar_depth"}  # no FE arrays in the synthetic trials
+    assert len(j["loso_mN"]) == 3 and j["loso_labels"] == [1, 2, 3]
 
 
 def test_grnn_bench_reads_a_campaign_directory(tmp_path):

@@ -36,7 +36,7 @@ __all__ = ["add_arguments", "run", "SIZES", "write_campaigns"]
 SIZES: dict[str, dict] = {
     "small": {"otte_trajectories": ["downwards", "left"], "otte_sets": [0, 1], "n_poses": 10,
               "palp_duration_s": 1.5, "palp_friction": 0.0, "cl_duration_s": 1.8, "report_repeats": 50,
-              "cl_training_sets": [0, 1, 2, 3, 4, 5], "octp_training_sites": ["none", "d9"],
+              "cl_training_sets": list(range(10)), "octp_training_sites": ["none", "d9"],
               "octp_duration_s": 1.5,
               "octp_cases": [("none", "static", "oct"), ("none", "static", "ft"), ("none", "combined", "oct"),
                              ("none", "combined", "ft"), ("d9", "combined", "oct"), ("d9", "combined", "ft")]},
@@ -49,9 +49,10 @@ SIZES: dict[str, dict] = {
                             for src in ("oct", "ft")]},
 }
 # The closed loop's GRNN trains on its own campaign of the same rig and motion: straight-down
-# pose sets (measured with the full demo's 2 downwards sets = 20 samples the GRNN's boundary
-# bias, ~7 mN at zero deformation, made the loop hold 1.9 mN true for a 10 mN target;
-# with the full demo's 10 sets = 100 samples it held 7.9 mN, with the small demo's 6 sets 6.6 mN).
+# pose sets with their zero-force samples at P0, on the normal force -Fz (issue 14). Measured
+# with the compliant instrument and 10 sets (110 samples): OCT estimate at P0 0.92 mN, hold
+# 10.25 mN FE / 9.95 mN Nano43 for the 10 mN target (before issue 14: rigid rod, no zero
+# samples, |F| labels: ~7 mN at zero deformation, 7.9 mN held with 10 sets, 6.6 with 6).
 SEED = 8  # GitHub issue 8
 
 
@@ -287,6 +288,7 @@ def format_table(summary: dict) -> str:
     t = (cl.get("report") or {}).get("trials") or [{}]
     rows.append(("demo_closed_loop", f"{cl.get('ok', 0)}/{cl.get('trials', 0)}", f"{cl.get('wall_s', 0):.0f}",
                  f"target {_g(t[0], 'target_mN', fmt='{:.1f}')} mN, hold FE {_g(t[0], 'hold_mean_true_mN')} mN, "
+                 f"Nano43 {_g(t[0], 'hold_mean_nano43_mN')} mN, OCT at P0 {_g(t[0], 'estimate_at_p0_mN')} mN, "
                  f"RMSE OCT vs Nano43 {_g(t[0], 'rmse_oct_vs_nano43_mN')} / vs FE {_g(t[0], 'rmse_oct_vs_true_mN')} mN, "
                  f"stop {t[0].get('stop_reason', '-')}"))
     tr = c.get("demo_oct_palpation_training", {})

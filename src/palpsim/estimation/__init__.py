@@ -45,6 +45,7 @@ from .validation import (
     rrsv,
     rrsv_masks,
     rrsv_per_modulus,
+    scale_fields,
     spread_search,
 )
 
@@ -57,5 +58,5 @@ __all__ = [
     "smooth_mip", "smooth_surface", "surface_normals", "track_tip",
     "SPREADS", "HoldoutResult", "RRSVResult", "group_splits", "leave_one_group_out",
     "leave_one_modulus_out", "leave_one_trajectory_out", "rrsv", "rrsv_masks",
-    "rrsv_per_modulus", "spread_search",
+    "rrsv_per_modulus", "scale_fields", "spread_search",
 ]

@@ -39,6 +39,7 @@ __all__ = [
     "RRSVResult",
     "HoldoutResult",
     "rrsv_masks",
+    "scale_fields",
     "spread_search",
     "rrsv",
     "rrsv_per_modulus",
@@ -233,22 +234,40 @@ def spread_search(
     """RRSV of the GRNN for every spread, the same ``n_repeats`` splits for all spreads.
 
     ``groups`` (optional) splits whole groups (e.g. sets) instead of samples; the paper's
-    RRSV splits samples. ``normalisation``: ``"global"`` (fast, default) or ``"per_split"``.
+    RRSV splits samples. ``normalisation``: ``"global"`` (fast, default), ``"per_split"``, or
+    ``"none"`` (X used as given, e.g. after :func:`scale_fields`; fast path).
     """
     X = _as_X(X, "X")
     y = _as_y(y, X.shape[0])
     spreads = _check_spreads(spreads)
-    if normalisation not in ("global", "per_split"):
-        raise ConfigError("normalisation", normalisation, "'global' or 'per_split'")
+    if normalisation not in ("global", "per_split", "none"):
+        raise ConfigError("normalisation", normalisation, "'global', 'per_split' or 'none'")
     masks = rrsv_masks(X.shape[0], n_repeats, rng, train_fraction, groups)
-    if normalisation == "global":
-        mean, scale = zscore_fit(X)
+    if normalisation in ("global", "none"):
+        mean, scale = zscore_fit(X) if normalisation == "global" else (np.zeros(X.shape[1]), np.ones(X.shape[1]))
         Z = (X - mean) / scale
         rmse = _rmse_fast(sq_distances(Z, Z), y, masks, spreads)
     else:
         rmse = _rmse_per_split(X, y, masks, spreads)
     n_train = int(masks[0].sum())
     return RRSVResult(spreads=spreads, rmse=rmse, n_train=n_train, n_test=X.shape[0] - n_train)
+
+
+def scale_fields(X, bounds) -> np.ndarray:
+    """Whole-field scaling: each field (columns ``bounds[k]:bounds[k+1]``, e.g. the 36 ΔS
+    blocks and the 72 Δn components) is centred per column and divided by ONE scale, the
+    field's pooled standard deviation, so the blocks of a field keep their relative sizes
+    (far-field blocks that barely move stay small) instead of each being z-scored on its own.
+    ``bounds``: increasing column indices starting at 0 and ending at ``X.shape[1]``."""
+    X = _as_X(X, "X")
+    b = [int(v) for v in bounds]
+    if b[0] != 0 or b[-1] != X.shape[1] or any(c >= d for c, d in zip(b, b[1:])):
+        raise ConfigError("bounds", bounds, f"increasing column indices from 0 to {X.shape[1]}")
+    out = X - X.mean(axis=0)
+    for c, d in zip(b, b[1:]):
+        sd = float(np.sqrt(np.mean(out[:, c:d] ** 2)))
+        out[:, c:d] /= sd if sd > 0 else 1.0
+    return out
 
 
 def rrsv(X, y, spread: float, rng: np.random.Generator, n_repeats: int = N_REPEATS, **kwargs) -> np.ndarray:

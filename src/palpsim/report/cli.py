@@ -54,6 +54,8 @@ def run(args) -> int:
     mod = importlib.import_module(REPORTS[kind])
     out = Path(args.out) if args.out else d / "report"
     out.mkdir(parents=True, exist_ok=True)
-    mod.write_report(d, out)
+    summary = mod.write_report(d, out)
+    if isinstance(summary, dict) and summary.get("table_md"):
+        print(summary["table_md"])  # paper | simulation, every row
     print(f"report written to {out}")
     return 0

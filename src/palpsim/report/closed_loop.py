@@ -69,18 +69,23 @@ def write_report(campaign_dir: str | Path, out_dir: str | Path | None = None) ->
         trials.append({"trial_id": r["trial_id"], "stop_reason": r["stop_reason"], "target_mN": 1e3 * tgt,
                        "rmse_oct_vs_nano43_mN": 1e3 * s["rmse_oct_vs_nano43"], "rmse_oct_vs_true_mN": 1e3 * s["rmse_oct_vs_true"],
                        "hold_mean_true_mN": 1e3 * s["hold_mean_true_force"], "hold_error_true_mN": 1e3 * s["hold_error_true"],
-                       "max_true_mN": 1e3 * s["max_true_force"], "n_iterations": int(len(r["t"]))})
+                       "max_true_mN": 1e3 * s["max_true_force"], "n_iterations": int(len(r["t"])),
+                       "hold_mean_nano43_mN": 1e3 * s["hold_mean_nano43_force"] if "hold_mean_nano43_force" in s else None,
+                       "estimate_at_p0_mN": 1e3 * s["estimate_at_p0"] if "estimate_at_p0" in s else None})
     summary = {"n_trials_ok": len(rows), "trials": trials,
                "rmse_oct_vs_nano43_mN": float(np.mean([t["rmse_oct_vs_nano43_mN"] for t in trials])) if trials else None,
                "rmse_oct_vs_true_mN": float(np.mean([t["rmse_oct_vs_true_mN"] for t in trials])) if trials else None}
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     md = ["# Closed-loop indentation on the OCT force estimate", "",
           "The controller sees only the OCT/GRNN estimate; the Nano43 and the FE force are ground truth.", "",
-          "| trial | stop | target [mN] | RMSE OCT vs Nano43 [mN] | RMSE OCT vs FE [mN] | hold mean FE [mN] | max FE [mN] |",
-          "|---|---|---|---|---|---|---|"]
+          "| trial | stop | target [mN] | RMSE OCT vs Nano43 [mN] | RMSE OCT vs FE [mN] | hold mean FE [mN] | "
+          "hold mean Nano43 [mN] | OCT estimate at P0 [mN] | max FE [mN] |",
+          "|---|---|---|---|---|---|---|---|---|"]
+    f2 = lambda v: "—" if v is None else f"{v:.2f}"  # noqa: E731
     for t in trials:
         md.append(f"| {t['trial_id']} | {t['stop_reason']} | {t['target_mN']:.1f} | {t['rmse_oct_vs_nano43_mN']:.2f} | "
-                  f"{t['rmse_oct_vs_true_mN']:.2f} | {t['hold_mean_true_mN']:.2f} | {t['max_true_mN']:.2f} |")
+                  f"{t['rmse_oct_vs_true_mN']:.2f} | {t['hold_mean_true_mN']:.2f} | {f2(t['hold_mean_nano43_mN'])} | "
+                  f"{f2(t['estimate_at_p0_mN'])} | {t['max_true_mN']:.2f} |")
     md += [""] + [f"![{f}]({f})" for f in figs]
     (out / "report.md").write_text("\n".join(md) + "\n")
     return summary

@@ -34,8 +34,12 @@ INSTRUMENT_RADIUS = 0.0015  # m, idem
 TROCAR_DISTANCE = 0.060  # m, trocar pivot from the tip along the rod (assumed)
 # Trocar: a sleeve in a compliant abdominal wall (models/instrument_oct/README.md, "Trocar").
 TROCAR_CLEARANCE = 1.0e-3  # m, radial gap rod-sleeve (assumed: a standard 5 mm port for the 3 mm rod)
-TROCAR_WALL_STIFFNESS = 200.0  # N/m, lateral stiffness of the wall holding the sleeve (assumed)
-TROCAR_WALL_DAMPING = 2.0  # N s/m, ~critical for the sleeve mass (assumed, numerical)
+# N/m, lateral stiffness of the wall holding the sleeve (assumed: a soft training pad in which the
+# port floats; with 200 N/m an engaged sleeve took ~80 % of a downward move from the tip, measured
+# 3 mN at 0.6 mm against 10 mN free, so the protocol's 1 mm translations through the trocar
+# would not have given consistent forces; models/instrument_oct/README.md)
+TROCAR_WALL_STIFFNESS = 20.0
+TROCAR_WALL_DAMPING = 0.6  # N s/m, ~critical for the sleeve mass (assumed, numerical)
 TROCAR_MASS = 0.005  # kg, sleeve (assumed)
 TROCAR_SLEEVE_HALF_LENGTH = 0.005  # m, 10 mm wall thickness (assumed)
 TROCAR_RING_CAPSULES = 8  # capsules (radius 1 mm) around the rod standing for the sleeve bore
@@ -151,6 +155,7 @@ def _add_trocar(spec: mujoco.MjSpec, trocar: np.ndarray, r_inst: np.ndarray) -> 
     contype 0), so the sleeve acts only when the rod's bending or the platform's translation
     closes the gap."""
     body = spec.worldbody.add_body(name="trocar_sleeve", pos=list(trocar), quat=list(quat_from_matrix(r_inst)))
+    body.gravcomp = 1.0  # the wall carries the sleeve's weight at its rest position
     for k, ax in enumerate(([1.0, 0.0, 0.0], [0.0, 1.0, 0.0])):
         body.add_joint(name=f"trocar_wall_{'xy'[k]}", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=ax,
                        stiffness=TROCAR_WALL_STIFFNESS, damping=TROCAR_WALL_DAMPING)
@@ -249,11 +254,14 @@ class HexapodRig:
         return float(min(c[2] + h * a[2], c[2] - h * a[2]) - r)
 
     def touch_lift(self, data: mujoco.MjData, pose: HexapodPose, surface_z: float,
-                   clearance: float = 1e-3, free=None) -> float:
-        """Platform z offset [m] that puts the capsule's lowest point on the plane
+                   clearance: float = 1e-3, free=None, tol: float = 2e-6, max_passes: int = 4) -> float:
+        """Platform z offset [m] that puts the tip capsule's lowest point on the plane
         ``surface_z`` at ``pose``, found by tissue-free moves (no coupled steps): approach
-        to ``clearance`` above the commanded pose, measure, then a second pass at half the
-        clearance (the servo's small sag depends little on the height). ``free()`` is
+        to ``clearance`` above the commanded pose, measure, then correct at the candidate
+        pose itself until the lowest point is within ``tol`` [m] of the plane (at most
+        ``max_passes`` passes). The passes at the pose itself matter for the compliant rod:
+        a vertical platform move slides the rod across the trocar, whose sleeve may then bend
+        it (measured: up to 0.23 mm of gap at P0 with the one-pass estimate). ``free()`` is
         the tissue-free step (default ``mujoco.mj_step``; pass one that also samples the
         sensors to keep their clocks running)."""
         m = self.scene.model
@@ -264,8 +272,14 @@ class HexapodRig:
         self.ramp(data, up, n(0.2), free)
         self.ramp(data, up, n(0.1), free)
         lift = clearance + surface_z - self.instrument_lowest_z(data)
-        self.ramp(data, _shifted(pose, lift + 0.5 * clearance), n(0.1), free)
-        return lift + (surface_z + 0.5 * clearance) - self.instrument_lowest_z(data)
+        for _ in range(max_passes):
+            self.ramp(data, _shifted(pose, lift), n(0.1), free)
+            self.ramp(data, _shifted(pose, lift), n(0.1), free)  # hold: rod and sleeve at rest
+            err = surface_z - self.instrument_lowest_z(data)
+            lift += err
+            if abs(err) < tol:
+                break
+        return lift
 
     def measured_pose(self, data: mujoco.MjData) -> HexapodPose:
         """Platform pose measured in the simulation (PI convention)."""

@@ -55,6 +55,11 @@ class ClosedLoopParams(TrialParams):
     max_depth_mm: float = Field(1.0, gt=0, le=3, description="deepest commanded depth below P0 [mm] (training range)")
     safety_force_mN: float = Field(40.0, gt=0, le=500, description="true-force limit that ends the trial [mN]")
     spread: float = Field(0.0, ge=0, le=10, description="GRNN spread [z units]; 0 = RRSV search on the training data")
+    label: Literal["normal", "magnitude"] = Field("normal", description=(
+        "what the GRNN regresses and the loop regulates: -Fz of the Nano43 (normal: the push, unbiased at zero "
+        "force) or |F| (the paper's label: |F| of the sensor noise alone reads ~1.5 mN with 54 ms windows, measured)"))
+    zero_samples: bool = Field(True, description=(
+        "train the GRNN on the campaign's zero-force samples at P0 too (removes its boundary bias at zero force)"))
     oct: Literal["fast64"] = Field("fast64", description="OCT pattern (only fast64 fits a 120 ms period)")
     start_radius_mm: float = Field(1.0, ge=0, le=5, description="disc of random P0 locations [mm]")
     oct_offset_y_mm: float = Field(1.5, ge=-4, le=4, description="scan field centre ahead of the phantom centre [mm]")
@@ -66,11 +71,19 @@ class ClosedLoopParams(TrialParams):
     noise_scale: float = Field(1.5, ge=0, le=20, description="Nano43 noise sigma / resolution [-]")
 
 
-def load_training(campaign_dir) -> dict:
-    """Seed 000 design matrix (features C), Nano43 labels [N] and pose depth [m] of a campaign."""
+def load_training(campaign_dir, zero_samples: bool = True, label: str = "normal") -> dict:
+    """Seed 000 design matrix (features C), Nano43 labels [N] and pose depth [m] of a campaign;
+    with ``zero_samples`` the trials' zero-force samples at P0 (depth 0) are appended.
+    ``label``: ``"normal"`` (-Fz of the tared Nano43: the push on the phantom, unbiased at zero
+    force) or ``"magnitude"`` (|F|, the paper's label; |F| of the noise alone is > 0)."""
     from ..report.otte2016 import collect
 
+    if label not in ("magnitude", "normal"):
+        raise ConfigError("label", label, "'magnitude' or 'normal'")
     ds = collect(campaign_dir)
+    if label == "normal":
+        ds["y"] = -ds["force"][:, 2]
+        ds["zero"]["y"] = -ds["zero"]["force"][:, 2]
     from pathlib import Path
 
     from ..campaign.store import read_trial
@@ -82,6 +95,15 @@ def load_training(campaign_dir) -> dict:
             n = len(td.arrays["ft/nano43/force_magnitude"]) - 1
             step.append(np.arange(1, n + 1) * float(td.params.get("step_mm", 0.1)) * 1e-3)
     ds["depth"] = np.concatenate(step)
+    z = ds["zero"]
+    use = zero_samples and len(z["y"]) > 0
+    if use:
+        ds["X"] = {fs: np.vstack([ds["X"][fs], z["X"][fs]]) for fs in ds["X"]}
+        ds["y"] = np.concatenate([ds["y"], z["y"]])
+        ds["depth"] = np.concatenate([ds["depth"], np.zeros(len(z["y"]))])
+        ds["trajectory"] = np.concatenate([ds["trajectory"], z["trajectory"]])
+        ds["modulus"] = np.concatenate([ds["modulus"], z["modulus"]])
+    ds["n_zero"] = int(len(z["y"])) if use else 0
     return ds
 
 
@@ -123,7 +145,7 @@ def run_closed_loop(p: ClosedLoopParams, rng: np.random.Generator, ctx: TrialCon
     if float(p.E_kpa) not in MODULI_KPA:
         raise ConfigError("E_kpa", p.E_kpa, f"one of {list(MODULI_KPA)} (seed 000 phantoms)")
     # --- estimator from the training campaign (features + Nano43 labels only)
-    tr = load_training(ctx.resolve_path(p.training).parent)
+    tr = load_training(ctx.resolve_path(p.training).parent, zero_samples=p.zero_samples, label=p.label)
     keep = np.isin(tr["trajectory"], list(p.training_trajectories))
     X, y, d = tr["X"]["C"][keep], tr["y"][keep], tr["depth"][keep]
     if len(y) < 4:
@@ -194,12 +216,13 @@ def run_closed_loop(p: ClosedLoopParams, rng: np.random.Generator, ctx: TrialCon
     F_tgt = p.target_force_mN * 1e-3
     max_depth, max_step = p.max_depth_mm * 1e-3, p.max_step_mm * 1e-3
     depth = 0.0
-    it_t, it_est, it_ft, it_true, it_depth = [], [], [], [], []
+    it_t, it_est, it_ft, it_true, it_depth, it_fn = [], [], [], [], [], []
     reason = "complete"
     for i in range(n_iter):
         s = ramp(shifted(P0, -depth), n_move) + hold(n_period - n_move)
         w = np.array([x.force for x in s[-n_avg:]], float)
         F_ft = float(np.linalg.norm(w.mean(axis=0)))
+        it_fn.append(float(-w.mean(axis=0)[2]))
         F_true = float(np.linalg.norm(sim.last.force_on_probe))
         ctx.check_finite("ground_truth/force", F_true, step=i)
         vol = scan_simulation(sim, scanner, rng=rng)
@@ -214,11 +237,12 @@ def run_closed_loop(p: ClosedLoopParams, rng: np.random.Generator, ctx: TrialCon
         depth = float(np.clip(depth + dz, 0.0, max_depth))
     ramp(P0, 2 * n_move)  # retract to P0
 
-    it_t, it_est, it_ft, it_true, it_depth = map(np.asarray, (it_t, it_est, it_ft, it_true, it_depth))
+    it_t, it_est, it_ft, it_true, it_depth, it_fn = map(np.asarray, (it_t, it_est, it_ft, it_true, it_depth, it_fn))
     half = len(it_t) // 2
     res = TrialResult()
     res.attrs.update(stop_reason=reason, spread=float(spread), k_est_N_per_m=k_est, lift=float(lift),
-                     n_training=int(len(y)), oct_pattern="fast64 64x64, 128 um, 54 ms per volume")
+                     n_training=int(len(y)), n_zero_samples=int(tr["n_zero"]), label=p.label,
+                     oct_pattern="fast64 64x64, 128 um, 54 ms per volume")
     res.set_group_attrs("ft/nano43", sensor="ATI Nano43 SI-18-0.25", frame="sensing (ATI convention)", rate_hz=1000.0,
                         role="ground truth only (not used by the controller)")
     res.add("ft/nano43/time", np.asarray(ft_t, float) - t_start, "s")
@@ -229,6 +253,7 @@ def run_closed_loop(p: ClosedLoopParams, rng: np.random.Generator, ctx: TrialCon
     res.add("estimator/force", it_est, "N", description="GRNN force from OCT features C (the controller's input)")
     res.add("estimator/nano43_force", it_ft, "N", description="|Nano43| mean over the last ft_average_ms of the period")
     res.add("estimator/true_force", it_true, "N", description="|FE force| at the scan")
+    res.add("estimator/nano43_normal_force", it_fn, "N", description="-Fz of the Nano43 mean (the push on the phantom)")
     res.add("controller/time", it_t, "s")
     res.add("controller/depth", it_depth, "m", description="commanded depth below P0 during the period")
     res.add_scalar("target_force", F_tgt, "N")
@@ -236,6 +261,8 @@ def run_closed_loop(p: ClosedLoopParams, rng: np.random.Generator, ctx: TrialCon
     res.add_scalar("rmse_oct_vs_true", float(np.sqrt(np.mean((it_est - it_true) ** 2))), "N")
     res.add_scalar("hold_mean_true_force", float(it_true[half:].mean()), "N")
     res.add_scalar("hold_error_true", float(it_true[half:].mean() - F_tgt), "N")
+    res.add_scalar("hold_mean_nano43_force", float(it_ft[half:].mean()), "N")
+    res.add_scalar("estimate_at_p0", float(it_est[0]), "N")
     res.add_scalar("max_true_force", float(np.max(gt_F)), "N")
     if ctx.rerun is not None and getattr(ctx.rerun, "enabled", False):
         ctx.rerun.log_scalars("estimator/force_oct", it_t, it_est)

@@ -20,8 +20,15 @@ Choices that are ours, not the paper's (all parameters or documented constants):
   come to rest).
 - The OCT field (8.2 mm) is centred ``oct_offset_y_mm`` ahead (+y) of the phantom centre
   and P0 drawn in a 1 mm disc, so the tip and the ROI ahead of it stay in the field.
-- Nano43: tared on ``tare_ms`` of samples at P0; each pose's label is the mean over the last
-  ``ft_average_ms`` of its hold (the paper does not say how it sampled the sensor).
+- Nano43: tared on ``tare_ms`` of samples at P0; each pose's label is the mean over the time
+  the OCT volume takes (``label_window = "acquisition"``: A-scans / A-scan rate, 216 ms for
+  the telesto 128 x 128 at 76 kHz), held after the settle; ``"fixed"`` keeps the older mean
+  over the last ``ft_average_ms`` of the settle (the paper does not say how it sampled).
+- Zero-force sample (``zero_sample``): a second volume at P0, its features against the first
+  and its Nano43 label (``features/{A,B,C}_zero``, ``ft/nano43/zero_force``): the protocol
+  records P0 anyway; the estimator may train on it (the GRNN's boundary at zero force).
+- Rig scatter (campaign parameters): ``E_scatter_pct`` (two phantoms per modulus),
+  ``p0_error_mm`` (P0 placement error, uniform, + above the surface), ``friction``.
 - fast64 volumes (128 µm pitch) use a 30 px ROI so the ROI covers the same 3.84 mm as the
   paper's 60 px at 64 µm.
 """
@@ -71,7 +78,18 @@ class OtteParams(TrialParams):
     store_volumes: bool = Field(False, description="store the OCT volumes (also needs [record] oct_volumes)")
     mesh_size_mm: float = Field(1.0, ge=0.3, le=3, description="FE element size around the start disc [mm]")
     refined_radius_mm: float = Field(5.0, ge=2, le=15, description="radius of the refined region and contact operator [mm]")
-    friction: float = Field(0.0, ge=0, le=2, description="Coulomb mu gelatin/resin [-] (assumed frictionless)")
+    friction: float = Field(0.0, ge=0, le=2, description="Coulomb mu gelatin/resin [-] (assumed; 0 = frictionless)")
+    E_scatter_pct: float = Field(0.0, ge=0, le=20, description=(
+        "two phantoms per modulus at E (1 -/+ E_scatter_pct / 100); sets alternate between them by "
+        "set_index parity [%] (assumed; the report and estimator see only the nominal E)"))
+    p0_error_mm: float = Field(0.0, ge=0, le=0.5, description=(
+        "P0 placement error: the tip starts uniformly in [-e, +e] above (+) / into (-) the surface [mm] "
+        "(assumed: tracking-camera calibration)"))
+    label_window: Literal["acquisition", "fixed"] = Field("acquisition", description=(
+        "Nano43 label: mean over the OCT volume's acquisition time (A-scans / A-scan rate) after the settle, "
+        "or over the last ft_average_ms of the settle (fixed)"))
+    zero_sample: bool = Field(True, description=(
+        "record a zero-force sample at P0: a second volume at P0 (features against the first) and its Nano43 label"))
     move_ms: float = Field(20.0, ge=1, le=1000, description="linear ramp between poses [ms] (assumed)")
     settle_ms: float = Field(30.0, ge=5, le=2000, description="hold before recording each pose [ms] (assumed)")
     ft_average_ms: float = Field(20.0, ge=1, le=2000, description="Nano43 average at the end of the hold [ms] (assumed)")
@@ -91,29 +109,45 @@ class OtteParams(TrialParams):
         n = SETS_PER_TRAJECTORY[self.trajectory]
         if self.set_index >= n:
             raise ValueError(f"set_index = {self.set_index}: allowed 0..{n - 1} for trajectory {self.trajectory} (Table I)")
-        if self.ft_average_ms > self.settle_ms:
+        if self.label_window == "fixed" and self.ft_average_ms > self.settle_ms:
             raise ValueError(f"ft_average_ms = {self.ft_average_ms}: allowed <= settle_ms ({self.settle_ms})")
         return self
 
 
-# (E_kpa, mesh_size_mm, refined_radius_mm, friction) -> (scene, phantom): one FE phantom per
-# modulus per worker process, shared by the trials that worker runs
+# (E_kpa, E_true, mesh_size_mm, refined_radius_mm, friction) -> (scene, phantom): one FE
+# phantom per physical phantom per worker process, shared by the trials that worker runs
 _CACHE: dict[tuple, tuple] = {}
+
+
+def phantom_E(p: OtteParams) -> float:
+    """Young's modulus of the physical phantom a set uses [Pa]: nominal x (1 -/+ scatter),
+    phantom 0 (even set_index) soft side, phantom 1 (odd) stiff side."""
+    sign = -1.0 if getattr(p, "set_index", 0) % 2 == 0 else 1.0
+    return float(p.E_kpa) * 1e3 * (1.0 + sign * float(getattr(p, "E_scatter_pct", 0.0)) / 100.0)
 
 
 def get_simulation(p: OtteParams):
     """A fresh :class:`palpsim.sim.Simulation` on the worker's cached scene and phantom."""
+    from dataclasses import replace
+
+    from ..materials import get_material
     from ..scene import build_scene
     from ..sim import Simulation
     from ..tissue import MeshSpec
     from ..tissue.phantom import ContactOptions, Phantom
 
-    key = (float(p.E_kpa), float(p.mesh_size_mm), float(p.refined_radius_mm), float(p.friction))
+    E_true = phantom_E(p)
+    key = (float(p.E_kpa), E_true, float(p.mesh_size_mm), float(p.refined_radius_mm), float(p.friction))
     if key not in _CACHE:
         scene = build_scene("oct_indentation", E_kpa=float(p.E_kpa))
         r = p.refined_radius_mm * 1e-3
         mesh = MeshSpec(size_local=p.mesh_size_mm * 1e-3, local_radius=r, contact_radius=r, sites=((0.0, 0.0),))
-        phantom = Phantom(scene.phantom, scene.probe, mesh, ContactOptions(friction=p.friction))
+        spec = scene.phantom
+        mat = get_material(spec.material)
+        if E_true != mat.E:  # a scattered phantom: same gelatin, its own modulus (the FE cache key has E)
+            spec = replace(spec, material=replace(mat, name=f"{mat.name}_E{E_true:.0f}Pa", E=E_true,
+                                                  source=f"{mat.source}; E scattered (E_scatter_pct, assumed)"))
+        phantom = Phantom(spec, scene.probe, mesh, ContactOptions(friction=p.friction))
         _CACHE[key] = (scene, phantom)
     scene, phantom = _CACHE[key]
     phantom.reset()
@@ -155,6 +189,9 @@ def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> 
     n_settle = max(1, int(round(p.settle_ms * 1e-3 / dt)))
     n_avg = max(1, int(round(p.ft_average_ms * 1e-3 / dt)))
     n_tare = max(1, int(round(p.tare_ms * 1e-3 / dt)))
+    # label window: the OCT volume's acquisition (telesto 128 x 128 / 76 kHz = 216 ms) after the settle
+    n_acq = max(1, int(round(cfg.acquisition_time / dt)))
+    n_label = n_acq if p.label_window == "acquisition" else n_avg
 
     def feed():
         F, T = mujoco_to_ati(d.sensor(mount.force_sensor).data, d.sensor(mount.torque_sensor).data)
@@ -181,7 +218,9 @@ def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> 
     # undeformed surface (the phantom origin is on its top)
     surface_z = float(sim.phantom_pose()[0][2])
     lift = rig.touch_lift(d, tset.poses[0], surface_z, APPROACH_CLEARANCE, free)
-    poses = [shifted(q, lift) for q in tset.poses]
+    # P0 placement error (tracking camera): + above the surface, - into it
+    p0_offset = float(rng.uniform(-1.0, 1.0)) * p.p0_error_mm * 1e-3 if p.p0_error_mm > 0 else 0.0
+    poses = [shifted(q, lift + p0_offset) for q in tset.poses]
 
     n_rec = len(poses)
     F_ft = np.zeros((n_rec, 3))
@@ -200,14 +239,20 @@ def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> 
     R_ph = sim.phantom_pose()[1]
     o_ph = sim.phantom_pose()[0]
     inst = m.body(scene.probe_body).id  # the rod's tip segment (the FE contact acts on it)
+    def label(s: list) -> tuple[np.ndarray, np.ndarray]:
+        w = np.array([np.concatenate([x.force, x.torque]) for x in s[-n_label:]])
+        return w[:, :3].mean(axis=0), w[:, 3:].mean(axis=0)
+
+    zero = None
     for i, pose in enumerate(poses):
         s = ramp(pose, n_move) + hold(n_settle)
         if i == 0:
             s = hold(n_tare)
             ft.tare(n_tare)  # Net F/T bias at P0 (instrument touching, no load)
-            s = hold(n_avg)
-        w = np.array([np.concatenate([x.force, x.torque]) for x in s[-n_avg:]])
-        F_ft[i], T_ft[i] = w[:, :3].mean(axis=0), w[:, 3:].mean(axis=0)
+            s = hold(n_label)
+        elif p.label_window == "acquisition":
+            s = hold(n_label)  # the volume is acquired over this window; the rig is at rest
+        F_ft[i], T_ft[i] = label(s)
         res = sim.last
         F_true[i] = res.force_on_probe
         depth[i] = res.max_indentation
@@ -221,6 +266,9 @@ def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> 
         ctx.check_finite("ground_truth/force", F_true[i], step=i)
         ctx.check_finite("ft/nano43/force", F_ft[i], step=i)
         vols.append(scan_simulation(sim, scanner, rng=rng))
+        if i == 0 and p.zero_sample:  # a second volume at P0 and its label: a zero-force sample
+            zF, _ = label(hold(n_label))
+            zero = (zF, scan_simulation(sim, scanner, rng=rng).data)
         if rec is not None:
             _log_pose(rec, sim, vols[-1], F_ft[i], F_true[i], tip[i], inst, last=i == len(poses) - 1)
 
@@ -228,13 +276,17 @@ def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> 
     data = np.stack([v.data for v in vols])
     roi = 60 if p.oct == "telesto" else 30
     feats = {fs: process_sequence(data, voxel, fs, roi_size=roi) for fs in ("A", "B", "C")}
+    if zero is not None:
+        pair = np.stack([data[0], zero[1]])
+        zfeats = {fs: process_sequence(pair, voxel, fs, roi_size=roi) for fs in ("A", "B", "C")}
 
     res = TrialResult()
     res.attrs.update(trajectory=p.trajectory, trajectory_kind=kind, angle_deg=float(tset.angle_deg),
-                     E=float(p.E_kpa) * 1e3, start_x=float(tset.start_xy[0]), start_y=float(tset.start_xy[1]),
-                     lift=float(lift))
+                     E=float(p.E_kpa) * 1e3, E_true=phantom_E(p), phantom=int(p.set_index % 2),
+                     start_x=float(tset.start_xy[0]), start_y=float(tset.start_xy[1]),
+                     lift=float(lift), p0_offset=p0_offset)
     res.set_group_attrs("ft/nano43", sensor=NANO43_LABEL, frame="sensing (ATI convention)", rate_hz=1000.0,
-                        noise_scale=p.noise_scale, average_s=p.ft_average_ms * 1e-3, tare="P0")
+                        noise_scale=p.noise_scale, average_s=n_label * dt, label_window=p.label_window, tare="P0")
     res.add("ft/nano43/time", t_rec, "s", description="end of each pose's averaging window")
     res.add("ft/nano43/force", F_ft, "N", columns="x,y,z", description="per pose P0..PN: mean of the tared samples")
     res.add("ft/nano43/torque", T_ft, "N m", columns="x,y,z")
@@ -261,6 +313,12 @@ def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> 
     res.add("features/tip_px", feats["C"].tip_px, "1", columns="x,y", description="tracked tip [px], P0..PN")
     res.add("features/roi_shift_px", feats["C"].roi_shift_px, "1", description="ROI border shifts [px]")
     res.add("features/voxel_size", np.array(voxel), "m", columns="x,y,z")
+    if zero is not None:
+        for fs, sf in zfeats.items():
+            res.add(f"features/{fs}_zero", sf.X, units[fs],
+                    description=f"feature set {fs} of a second P0 volume against the first (zero-force sample)")
+        res.add("ft/nano43/zero_force", zero[0][None, :], "N", columns="x,y,z",
+                description="Nano43 mean over the second P0 volume's window (tared): the zero-force label")
     res.add_scalar("max_force_nano43", float(np.linalg.norm(F_ft, axis=1).max()), "N")
     res.add_scalar("max_force_true", float(np.linalg.norm(F_true, axis=1).max()), "N")
     res.add_scalar("max_depth", float(depth.max()), "m")
@@ -274,10 +332,13 @@ def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> 
 def _estimate_s(p: OtteParams) -> float:
     # measured on the dev box (2 CPUs, mesh 1.5 mm, frictionless): ~1 ms per coupled step,
     # ~0.6 s per fast64 volume; telesto assumed 4x the A-scans
-    steps = 0.4 / 1e-3 + (p.n_poses + 1) * (p.move_ms + p.settle_ms) + p.ft_average_ms + p.tare_ms
+    acq_ms = (64 * 64 if p.oct == "fast64" else 128 * 128) / 76.0  # A-scans at 76 kHz [ms]
+    label_ms = acq_ms if p.label_window == "acquisition" else 0.0
+    steps = (0.4 / 1e-3 + (p.n_poses + 1) * (p.move_ms + p.settle_ms + label_ms) + p.ft_average_ms + p.tare_ms
+             + (label_ms if p.zero_sample else 0.0))
     per_step = 1e-3 * (1.5 / p.mesh_size_mm) ** 2 * (3.0 if p.friction > 0 else 1.0)
     scan = 0.6 if p.oct == "fast64" else 2.4
-    return steps * per_step + (p.n_poses + 1) * scan
+    return steps * per_step + (p.n_poses + 1 + int(p.zero_sample)) * scan
 
 
 def _estimate_bytes(p: OtteParams, record) -> float:
