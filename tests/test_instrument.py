@@ -16,7 +16,7 @@ from palpsim.scenes.oct_indentation import (INSTRUMENT_LENGTH, INSTRUMENT_RADIUS
                                             TROCAR_CLEARANCE, HexapodRig, rod_bending_stiffness)
 
 # models/instrument_oct/README.md: E_eff (calibrated), PLA density
-E_EFF = 2.0e9  # Pa
+E_EFF = 1.7e9  # Pa
 RHO = 1240.0  # kg/m^3
 I_ROD = math.pi * INSTRUMENT_RADIUS ** 4 / 4  # m^4
 

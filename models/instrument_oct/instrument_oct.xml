@@ -17,12 +17,12 @@
   <compiler angle="radian" autolimits="true"/>
   <default>
     <default class="bend">
-      <!-- stiffness = E_eff I / l with E_eff = 2.0e9 Pa (the CALIBRATED number, README),
-           I = pi r^4 / 4 = 3.9761e-12 m^4, l = 0.015 m -> 0.53014 N m/rad.
+      <!-- stiffness = E_eff I / l with E_eff = 1.7e9 Pa (the CALIBRATED number, README),
+           I = pi r^4 / 4 = 3.9761e-12 m^4, l = 0.015 m -> 0.45062 N m/rad.
            damping 0.004 N m s/rad, armature 1e-6 kg m^2: numerical (README: they shape the
            settle and keep the explicit hinge springs stable against the trocar contact; the
            statics do not depend on them) -->
-      <joint type="hinge" stiffness="0.53014" damping="0.004" armature="1e-6" springref="0"/>
+      <joint type="hinge" stiffness="0.45062" damping="0.004" armature="1e-6" springref="0"/>
     </default>
     <default class="seg">
       <!-- 15 mm of PLA rod: 1240 kg/m^3 x pi r^2 x l = 1.3148e-4 kg (hemispheres overlap

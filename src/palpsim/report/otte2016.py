@@ -234,7 +234,8 @@ def _findings(summary: dict) -> dict:
     out = {"normals_better_than_indentation": bool(dp["B-A"] < -TOL_MN),
            "both_not_better_than_normals": bool(dp["C-B"] >= -TOL_MN)}
     ks = sorted(pm, key=float)
-    out["error_grows_with_modulus"] = bool(len(ks) >= 2 and all(pm[b] > pm[a] + TOL_MN for a, b in zip(ks, ks[1:])))
+    out["error_grows_with_modulus"] = (bool(all(pm[b] > pm[a] + TOL_MN for a, b in zip(ks, ks[1:])))
+                                       if len(ks) >= 2 else None)
     if len(lomo) >= 3:
         ks = sorted(lomo, key=float)
         mid = lomo[ks[len(ks) // 2]]
@@ -288,7 +289,7 @@ def write_report(campaign_dir: str | Path, out_dir: str | Path | None = None, *,
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     md = _markdown(summary, files, campaign_dir)
     (out / "report.md").write_text(md)
-    summary["table_md"] = md[md.index("| quantity |"):md.index("\n\n", md.index("| quantity |"))]
+    summary["table_md"] = md[md.index("| quantity |"):md.index("## Figures")].rstrip()  # table, diagnostics, findings
     return summary
 
 
@@ -346,9 +347,11 @@ def _markdown(s: dict, files: list[str], campaign_dir) -> str:
     lines += ["", f"RMS force {_fmt(s['rms_force_mN'])} mN; forces {_fmt(s['force_range_mN'][0])} ... "
               f"{_fmt(s['force_range_mN'][1])} mN."]
     if fl is not None:
-        lines += ["", f"Label noise floor: per-axis RMS of the tared Nano43 mean over one label window at rest "
-                  f"(the zero-force samples) = {_fmt(fl)} mN: the RMSE a perfect estimator would still show against "
-                  f"the labels; |F| of that noise alone (the zero-force label) averages {_fmt(s['zero_label_mean_mN'])} mN."]
+        lines += ["", f"Label noise floor: per-axis RMS of the tared Nano43 mean over one label window (the OCT "
+                  f"volume's acquisition time) at rest, from the zero-force samples (window noise + tare error) = "
+                  f"{_fmt(fl)} mN: the scale of error a perfect estimator would still show against labels from other "
+                  f"sets (within a set the tare error is shared); |F| of that noise alone (the zero-force label) "
+                  f"averages {_fmt(s['zero_label_mean_mN'])} mN."]
     if lo:
         lines += ["", "LOTO per trajectory [mN]: " + ", ".join(f"{l} {v:.2f}" for l, v in zip(s["loto_labels"], lo))]
     if ls:
@@ -360,6 +363,6 @@ def _markdown(s: dict, files: list[str], campaign_dir) -> str:
               "| finding | holds in simulation |", "|---|---|"]
     for k, text in FINDINGS.items():
         v = s["findings"].get(k)
-        lines.append(f"| {text} | {'n/a (needs 3 moduli)' if v is None else ('yes' if v else 'no')} |")
+        lines.append(f"| {text} | {'n/a (needs more moduli)' if v is None else ('yes' if v else 'no')} |")
     lines += ["", "## Figures", ""] + [f"![{f}]({f})" for f in files] + [""]
     return "\n".join(lines)
