@@ -52,11 +52,17 @@ def test_executed_set_moves_tip_along_direction(index):
     data = mujoco.MjData(scene.model)
     t = seed000_library(np.random.default_rng(0))[index]
     rec = execute_set(scene, data, t)
-    disp = rec.tip - rec.tip[0]
+    # the holder (rigid-rod tip) follows the commanded direction exactly
+    disp = rec.rigid_tip - rec.rigid_tip[0]
     ideal = np.arange(11)[:, None] * 1e-4 * t.direction
     assert np.abs(disp - ideal).max() < 10e-6
     assert np.linalg.norm(disp[-1]) == pytest.approx(1e-3, abs=10e-6)
-    # P0 puts the tip on the surface at the drawn location (phantom frame)
+    # the compliant rod's true tip follows it, less what the trocar sleeve takes where the
+    # translation closes its clearance (tissue-free: the sleeve is the only lateral load)
+    tip = rec.tip - rec.tip[0]
+    assert np.abs(tip - ideal).max() < 0.35e-3
+    assert tip[-1] @ t.direction > 0.7e-3
+    # P0 puts the holder's rigid tip on the surface at the drawn location (phantom frame)
     ph = data.xpos[scene.model.body(scene.phantom_body).id]
-    np.testing.assert_allclose(rec.tip[0] - ph, [*t.start_xy, 0.0], atol=10e-6)
+    np.testing.assert_allclose(rec.rigid_tip[0] - ph, [*t.start_xy, 0.0], atol=10e-6)
     assert sum(w.number for w in data.warning) == 0

@@ -98,14 +98,16 @@ class TipRecord:
     Attributes:
         commanded: the poses commanded.
         platform: the platform poses measured in the simulation (PI convention).
-        tip: (N, 3) true tip positions [m].
-        axis: (N, 3) rod axis unit vectors (tip toward proximal end).
+        tip: (N, 3) true tip positions [m] (the compliant rod: bending included).
+        rigid_tip: (N, 3) where a rigid rod's tip would be (the holder's kinematics) [m].
+        axis: (N, 3) tip-segment axis unit vectors (tip toward proximal end).
         time: (N,) simulation time at each record [s].
     """
 
     commanded: list[HexapodPose] = field(default_factory=list)
     platform: list[HexapodPose] = field(default_factory=list)
     tip: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    rigid_tip: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     axis: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     time: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
@@ -175,7 +177,7 @@ def execute_set(
     step = step or (lambda: mujoco.mj_step(m, data))
     inst_id = m.body(scene.probe_body).id
     rec = TipRecord()
-    tips, axes, times = [], [], []
+    tips, rigid, axes, times = [], [], [], []
 
     def ramp(pose: HexapodPose, duration: float) -> None:
         c0 = data.ctrl[rig.act_ids].copy()
@@ -192,8 +194,9 @@ def execute_set(
         rec.commanded.append(pose)
         rec.platform.append(rig.measured_pose(data))
         tips.append(rig.tip_position(data))
+        rigid.append(rig.rigid_tip_position(data))
         axes.append(data.xmat[inst_id].reshape(3, 3)[:, 2].copy())
         times.append(float(data.time))
     ramp(tset.poses[0], move_s)
-    rec.tip, rec.axis, rec.time = np.array(tips), np.array(axes), np.array(times)
+    rec.tip, rec.rigid_tip, rec.axis, rec.time = np.array(tips), np.array(rigid), np.array(axes), np.array(times)
     return rec

@@ -239,6 +239,7 @@ def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> 
     R_ph = sim.phantom_pose()[1]
     o_ph = sim.phantom_pose()[0]
     inst = m.body(scene.probe_body).id  # the rod's tip segment (the FE contact acts on it)
+
     def label(s: list) -> tuple[np.ndarray, np.ndarray]:
         w = np.array([np.concatenate([x.force, x.torque]) for x in s[-n_label:]])
         return w[:, :3].mean(axis=0), w[:, 3:].mean(axis=0)
@@ -336,7 +337,8 @@ def _estimate_s(p: OtteParams) -> float:
     label_ms = acq_ms if p.label_window == "acquisition" else 0.0
     steps = (0.4 / 1e-3 + (p.n_poses + 1) * (p.move_ms + p.settle_ms + label_ms) + p.ft_average_ms + p.tare_ms
              + (label_ms if p.zero_sample else 0.0))
-    per_step = 1e-3 * (1.5 / p.mesh_size_mm) ** 2 * (3.0 if p.friction > 0 else 1.0)
+    # friction: measured issue 14 (1.5 mm, fast64, 6 sets at 38 kPa): mu 0.3 ran as fast as mu 0
+    per_step = 1e-3 * (1.5 / p.mesh_size_mm) ** 2 * (1.2 if p.friction > 0 else 1.0)
     scan = 0.6 if p.oct == "fast64" else 2.4
     return steps * per_step + (p.n_poses + 1 + int(p.zero_sample)) * scan
 
