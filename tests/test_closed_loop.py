@@ -105,3 +105,17 @@ def test_training_adds_zero_force_samples_and_normal_label(tmp_path):
     assert mag["n_zero"] == 0 and len(mag["y"]) == 6 and mag["y"][0] == pytest.approx(np.hypot(2e-4, 1e-3))
     with pytest.raises(ConfigError, match="label"):
         load_training(tmp_path, label="fz")
+
+
+def test_scalar_depth_features():
+    """A_depth: one feature, the deepest block of A (-min dS); C: the 108 paper features."""
+    from palpsim.trials.closed_loop import closed_loop_features
+
+    A = np.array([[-1e-5, -3e-5, 2e-6] + [0.0] * 33, [0.0] * 36])
+    ds = {"X": {"A": A, "C": np.hstack([A, np.ones((2, 72))])}}
+    np.testing.assert_allclose(closed_loop_features(ds, "A_depth"), [[3e-5], [0.0]])
+    assert closed_loop_features(ds, "C").shape == (2, 108)
+    with pytest.raises(ConfigError, match="features"):
+        closed_loop_features(ds, "B")
+    with pytest.raises(ConfigError, match="features"):
+        OCTForceEstimator(A[:, :1], np.zeros(2), (1e-4, 1e-4, 5e-6), spread=1.0, features="D")

@@ -49,10 +49,12 @@ SIZES: dict[str, dict] = {
                             for src in ("oct", "ft")]},
 }
 # The closed loop's GRNN trains on its own campaign of the same rig and motion: straight-down
-# pose sets with their zero-force samples at P0, on the normal force -Fz (issue 14). Measured
-# with the compliant instrument and 10 sets (110 samples): OCT estimate at P0 0.92 mN, hold
-# 10.25 mN FE / 9.95 mN Nano43 for the 10 mN target (before issue 14: rigid rod, no zero
-# samples, |F| labels: ~7 mN at zero deformation, 7.9 mN held with 10 sets, 6.6 with 6).
+# pose sets with their zero-force samples at P0, on the normal force -Fz, with the scalar-depth
+# feature (issue 14). Measured on the small demo's 10 training sets (110 samples), leave-one-set-
+# out on the training data alone: features C RMSE 3.9-4.0 mN with a -1.5 mN bias at 8-14 mN
+# (the loop then held 11.7 mN FE / 11.4 mN Nano43 for 10 mN); the deepest-block depth
+# (A_depth) RMSE 0.95 mN, bias +0.07 mN. Before issue 14 (rigid rod, no zero samples, |F|
+# labels, C): ~7 mN at zero deformation, 7.9 mN held with 10 sets.
 SEED = 8  # GitHub issue 8
 
 
@@ -143,7 +145,7 @@ def write_campaigns(out: Path, size: str) -> dict[str, Path]:
         "demo_closed_loop": _toml(
             "demo_closed_loop", "closed_loop_indentation", "hold 10 mN on the OCT/GRNN estimate only",
             {"training": "../demo_closed_loop_training/manifest.json", "E_kpa": 38.0, "duration_s": z["cl_duration_s"],
-             "mesh_size_mm": 1.5},
+             "mesh_size_mm": 1.5, "features": "A_depth"},
             {"target_force_mN": [10.0]}, rec),
     }
     # AR palpation on the OCT force (docs/oct_palpation.md): its own training on the arm rig,

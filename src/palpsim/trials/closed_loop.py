@@ -34,7 +34,7 @@ from ..campaign.spec import ExistingFile
 from ..campaign.trials import TrialContext, TrialParams, TrialResult, register_trial_kind
 from ..errors import ConfigError
 
-__all__ = ["ClosedLoopParams", "run_closed_loop", "OCTForceEstimator", "load_training"]
+__all__ = ["ClosedLoopParams", "run_closed_loop", "OCTForceEstimator", "load_training", "closed_loop_features", "FEATURES"]
 
 FAST64_ACQ_S = 64 * 64 / 76e3  # s, fast64 volume at the Telesto's 76 kA/s line rate (seed 000, C)
 
@@ -55,6 +55,9 @@ class ClosedLoopParams(TrialParams):
     max_depth_mm: float = Field(1.0, gt=0, le=3, description="deepest commanded depth below P0 [mm] (training range)")
     safety_force_mN: float = Field(40.0, gt=0, le=500, description="true-force limit that ends the trial [mN]")
     spread: float = Field(0.0, ge=0, le=10, description="GRNN spread [z units]; 0 = RRSV search on the training data")
+    features: Literal["C", "A_depth"] = Field("C", description=(
+        "OCT features of the estimator: C (the paper's 108 block features) or A_depth (one scalar, the deepest "
+        "ΔS block: the report's scalar-depth diagnostic)"))
     label: Literal["normal", "magnitude"] = Field("normal", description=(
         "what the GRNN regresses and the loop regulates: -Fz of the Nano43 (normal: the push, unbiased at zero "
         "force) or |F| (the paper's label: |F| of the sensor noise alone reads ~1.5 mN with 54 ms windows, measured)"))
@@ -107,12 +110,28 @@ def load_training(campaign_dir, zero_samples: bool = True, label: str = "normal"
     return ds
 
 
-class OCTForceEstimator:
-    """F = GRNN(features C of (reference volume, current volume)); trained on seed 000 data."""
+FEATURES = ("C", "A_depth")
 
-    def __init__(self, X, y, voxel_size, spread: float, roi_size: int = 30):
+
+def closed_loop_features(ds: dict, features: str) -> np.ndarray:
+    """Design matrix of a training set (``load_training``) for the estimator's features:
+    ``"C"`` (the paper's 108 block features) or ``"A_depth"`` (one scalar: the deepest ΔS block,
+    -min over the 36 blocks of A [m], the report's scalar-depth diagnostic)."""
+    if features not in FEATURES:
+        raise ConfigError("features", features, f"one of {list(FEATURES)}")
+    return ds["X"]["C"] if features == "C" else -ds["X"]["A"].min(axis=1, keepdims=True)
+
+
+class OCTForceEstimator:
+    """F = GRNN(features of (reference volume, current volume)); trained on seed 000 data.
+    ``features``: ``"C"`` (default, the paper's) or ``"A_depth"`` (see :func:`closed_loop_features`)."""
+
+    def __init__(self, X, y, voxel_size, spread: float, roi_size: int = 30, features: str = "C"):
         from ..estimation import fit_grnn
 
+        if features not in FEATURES:
+            raise ConfigError("features", features, f"one of {list(FEATURES)}")
+        self.features = features
         self.model = fit_grnn(X, y, spread)
         self.voxel = tuple(float(v) for v in voxel_size)
         self.roi = int(roi_size)
@@ -126,8 +145,10 @@ class OCTForceEstimator:
 
         if self.ref is None:
             raise ConfigError("OCTForceEstimator.reference", None, "set_reference(volume at P0) first")
-        sf = process_sequence(np.stack([self.ref, np.asarray(volume)]), self.voxel, "C", roi_size=self.roi)
-        return float(self.model.predict(sf.X)[0])
+        fs = "C" if self.features == "C" else "A"
+        sf = process_sequence(np.stack([self.ref, np.asarray(volume)]), self.voxel, fs, roi_size=self.roi)
+        x = sf.X if self.features == "C" else -sf.X.min(axis=1, keepdims=True)
+        return float(self.model.predict(x)[0])
 
 
 def run_closed_loop(p: ClosedLoopParams, rng: np.random.Generator, ctx: TrialContext) -> TrialResult:
@@ -147,7 +168,7 @@ def run_closed_loop(p: ClosedLoopParams, rng: np.random.Generator, ctx: TrialCon
     # --- estimator from the training campaign (features + Nano43 labels only)
     tr = load_training(ctx.resolve_path(p.training).parent, zero_samples=p.zero_samples, label=p.label)
     keep = np.isin(tr["trajectory"], list(p.training_trajectories))
-    X, y, d = tr["X"]["C"][keep], tr["y"][keep], tr["depth"][keep]
+    X, y, d = closed_loop_features(tr, p.features)[keep], tr["y"][keep], tr["depth"][keep]
     if len(y) < 4:
         raise ConfigError("training", p.training, "a campaign with >= 4 labelled poses")
     spread = p.spread
@@ -210,7 +231,7 @@ def run_closed_loop(p: ClosedLoopParams, rng: np.random.Generator, ctx: TrialCon
     hold(n_tare)
     ft.tare(n_tare)
     vol0 = scan_simulation(sim, scanner, rng=rng)
-    est = OCTForceEstimator(X, y, vol0.metadata["voxel_size_m"], spread)
+    est = OCTForceEstimator(X, y, vol0.metadata["voxel_size_m"], spread, features=p.features)
     est.set_reference(vol0.data)
 
     F_tgt = p.target_force_mN * 1e-3
@@ -241,7 +262,7 @@ def run_closed_loop(p: ClosedLoopParams, rng: np.random.Generator, ctx: TrialCon
     half = len(it_t) // 2
     res = TrialResult()
     res.attrs.update(stop_reason=reason, spread=float(spread), k_est_N_per_m=k_est, lift=float(lift),
-                     n_training=int(len(y)), n_zero_samples=int(tr["n_zero"]), label=p.label,
+                     n_training=int(len(y)), n_zero_samples=int(tr["n_zero"]), label=p.label, features=p.features,
                      oct_pattern="fast64 64x64, 128 um, 54 ms per volume")
     res.set_group_attrs("ft/nano43", sensor="ATI Nano43 SI-18-0.25", frame="sensing (ATI convention)", rate_hz=1000.0,
                         role="ground truth only (not used by the controller)")
