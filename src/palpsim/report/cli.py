@@ -56,6 +56,8 @@ def run(args) -> int:
         return 2
     mod = importlib.import_module(REPORTS[kind])
     out = make_output_dir("--out", Path(args.out) if args.out else d / "report")
-    mod.write_report(d, out)
+    summary = mod.write_report(d, out)
+    if isinstance(summary, dict) and summary.get("table_md"):
+        print(summary["table_md"])  # paper | simulation, every row
     print(f"report written to {out}")
     return 0
