@@ -27,7 +27,7 @@ from .cache import load_npz, save_npz
 from .mesh import MESH_VERSION, TetMesh, build_mesh
 from .spec import MeshSpec, PhantomSpec
 
-__all__ = ["CondensedFE", "build_condensed_fe", "assemble_stiffness", "base_wrench"]
+__all__ = ["CondensedFE", "build_condensed_fe", "assemble_stiffness", "base_wrench", "dof_layout"]
 
 FE_VERSION = 1
 _TOL = 1e-9  # [m] coordinate tolerance for plane membership
@@ -111,20 +111,13 @@ def build_condensed_fe(phantom: PhantomSpec, mesh_spec: MeshSpec, use_cache: boo
     tm = build_mesh(phantom, mesh_spec, use_cache=use_cache)
     K, mesh, basis = assemble_stiffness(tm, phantom)
     nodes = _p2_nodes(mesh)
-    H = phantom.thickness
-    top = np.nonzero(np.abs(nodes[:, 2]) < _TOL)[0]
-    bottom = np.nonzero(np.abs(nodes[:, 2] + H) < _TOL)[0]
+    top, bottom, fixed, free, pos_in_free = dof_layout(nodes, phantom.thickness)
     top_nodes = nodes[top]
     # candidate nodes: top nodes within contact_radius of a site
     sites = np.asarray(mesh_spec.sites, dtype=float)
     dxy = np.linalg.norm(top_nodes[:, None, :2] - sites[None, :, :], axis=2)
     cand = np.nonzero((dxy <= mesh_spec.contact_radius).any(axis=1))[0]
     n_dofs = K.shape[0]
-    fixed = np.zeros(n_dofs, dtype=bool)
-    fixed[(3 * bottom[:, None] + np.arange(3)).ravel()] = True
-    free = np.nonzero(~fixed)[0]
-    pos_in_free = -np.ones(n_dofs, dtype=np.int64)
-    pos_in_free[free] = np.arange(len(free))
     cand_dofs = (3 * top[cand][:, None] + np.arange(3)).ravel()
     top_dofs = (3 * top[:, None] + np.arange(3)).ravel()
     Kff = K[free][:, free].tocsr()
@@ -146,6 +139,21 @@ def build_condensed_fe(phantom: PhantomSpec, mesh_spec: MeshSpec, use_cache: boo
             n_dofs=np.array(n_dofs), n_tets=np.array(len(tm.tets)), build_s=np.array(build_s),
         )
     return out
+
+
+def dof_layout(nodes: np.ndarray, thickness: float):
+    """(top, bottom, fixed, free, pos_in_free) of a P2 node set: node indices on the top
+    (z = 0) and the bonded base (z = -H), the fixed-DOF mask (all base DOFs), the free DOF
+    indices and each DOF's position among the free ones (-1 for fixed)."""
+    top = np.nonzero(np.abs(nodes[:, 2]) < _TOL)[0]
+    bottom = np.nonzero(np.abs(nodes[:, 2] + thickness) < _TOL)[0]
+    n_dofs = 3 * len(nodes)
+    fixed = np.zeros(n_dofs, dtype=bool)
+    fixed[(3 * bottom[:, None] + np.arange(3)).ravel()] = True
+    free = np.nonzero(~fixed)[0]
+    pos_in_free = -np.ones(n_dofs, dtype=np.int64)
+    pos_in_free[free] = np.arange(len(free))
+    return top, bottom, fixed, free, pos_in_free
 
 
 def base_wrench(Kdf, X: np.ndarray, fixed_idx: np.ndarray, bottom: np.ndarray, nodes: np.ndarray) -> np.ndarray:

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ConfigError, check_positive
-from .fe import CondensedFE, _p2_nodes, _top_surface, _TOL, assemble_stiffness, base_wrench
+from .fe import CondensedFE, _p2_nodes, _top_surface, assemble_stiffness, base_wrench, dof_layout
 from .mesh import build_mesh
 from .spec import MeshSpec, PhantomSpec
 
@@ -73,15 +73,8 @@ class SiteCondenser:
         tm = build_mesh(phantom, mesh, use_cache=use_cache)
         K, skmesh, _ = assemble_stiffness(tm, phantom)
         nodes = _p2_nodes(skmesh)
-        H = phantom.thickness
-        top = np.nonzero(np.abs(nodes[:, 2]) < _TOL)[0]
-        bottom = np.nonzero(np.abs(nodes[:, 2] + H) < _TOL)[0]
+        top, bottom, fixed, free, pos = dof_layout(nodes, phantom.thickness)
         n = K.shape[0]
-        fixed = np.zeros(n, dtype=bool)
-        fixed[(3 * bottom[:, None] + np.arange(3)).ravel()] = True
-        free = np.nonzero(~fixed)[0]
-        pos = -np.ones(n, dtype=np.int64)
-        pos[free] = np.arange(len(free))
         tris, area = _top_surface(skmesh, nodes, top)
         self._lay = _Layout(nodes, top, free, pos, np.nonzero(fixed)[0], bottom, tris, area)
         self._Kff = K[free][:, free].tocsr()
