@@ -20,6 +20,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ..control.base import RunnerConfig
 from ..errors import ConfigError, SimulationDiverged, check_range
 
 __all__ = ["PalpationEnvConfig", "PalpationCore", "StepResult", "TERMINATION_REASONS"]
@@ -61,8 +62,8 @@ class PalpationEnvConfig:
     workspace_radius: float = 10e-3
     start_height: float = 1.0e-3
     start_jitter: float = 0.0
-    max_indentation: float = 6.0e-3
-    force_limit: float = 10.0
+    max_indentation: float = RunnerConfig.max_indentation  # the runner's limits: one source
+    force_limit: float = RunnerConfig.force_limit
     target_force: float = 0.5
     friction: float = 0.5
     mesh_size_mm: float = 1.5
@@ -122,7 +123,7 @@ class PalpationCore:
     """
 
     def __init__(self, config: PalpationEnvConfig | None = None) -> None:
-        from ..control.base import RunnerConfig, rate_limit
+        from ..control.base import rate_limit
         from ..scenes.arm_rig import ArmRig
         from ..scenes.robotic_palpation import PROBE_DOWN, arm_kinematics
         from ..trials.konstantinova2017 import KonstantinovaParams, build_location
@@ -138,6 +139,9 @@ class PalpationCore:
         self.rig: ArmRig | None = None
         self._servo = None
         self.radius = float(self.sim.scene.probe.radius)
+        from ..sensors.ft import get_calibration
+
+        self.ft_range = get_calibration("nano17").range  # (6,) full scale [N, N m]
         self.surface_point = ArmRig(self.sim, self.kin).site_point(self.site_xy)
         self.n_sub = max(1, int(round(c.control_period_s / self.sim.dt)))
         self.ft = None

@@ -34,9 +34,6 @@ from .core import PalpationCore, PalpationEnvConfig, StepResult
 
 __all__ = ["PalpationEnv", "default_reward"]
 
-# Nano17 SI-12-0.12 ranges (docs/hardware.md, 2H): Fx,Fy 12 N, Fz 17 N, T 0.12 N m
-_F_RANGE = np.array([12.0, 12.0, 17.0])
-_T_RANGE = np.array([0.12, 0.12, 0.12])
 _POS_RANGE = 0.05  # [m] observation bound on the probe position (workspace <= 20 mm, start <= 20 mm up)
 
 
@@ -62,7 +59,8 @@ class PalpationEnv(gym.Env):
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.cfg.control_period_s))}
         self._reward = reward_fn or (lambda res: default_reward(res, self.cfg.target_force))
-        hi = np.concatenate([_F_RANGE, _T_RANGE, np.full(3, _POS_RANGE)]).astype(np.float32)
+        # force/torque bounds: the sensor model's full scale (palpsim.sensors.ft calibration)
+        hi = np.concatenate([self.core.ft_range, np.full(3, _POS_RANGE)]).astype(np.float32)
         self.observation_space = spaces.Box(-hi, hi, dtype=np.float32)
         a = np.float32(self.cfg.max_increment)
         self.action_space = spaces.Box(-a, a, shape=(3,), dtype=np.float32)

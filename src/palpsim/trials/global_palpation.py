@@ -23,6 +23,7 @@ measurement is not implemented yet.
 
 from __future__ import annotations
 
+import functools
 import time
 from typing import Literal
 
@@ -34,7 +35,15 @@ from ..contact_theory import hertz_stiffness_konstantinova
 
 __all__ = ["GlobalPalpationParams", "NoduleParams", "run_global_palpation", "measure_site"]
 
-PROBE_RADIUS = 4e-3  # [m] seed 001's spherical indenter, 8 mm diameter (paper)
+
+
+@functools.lru_cache(maxsize=1)
+def probe_radius() -> float:
+    """Radius [m] of seed 001's spherical indenter, from the compiled part model
+    (models/probe_sphere8mm: the 8 mm sphere of the paper)."""
+    from ..scenes._common import load_part
+
+    return float(load_part("probe_sphere8mm").compile().geom("sphere").size[0])
 
 
 class NoduleParams(BaseModel):
@@ -101,17 +110,18 @@ def measure_site(condenser, spec, site, p: GlobalPalpationParams, ft) -> tuple[f
     rc = p.contact_radius_mm * 1e-3
     ops = condenser.operators(site, rc)
     ms = MeshSpec(size_local=p.mesh_size_mm * 1e-3, contact_radius=rc, sites=(tuple(site),))
-    ph = Phantom(spec, SphereProbe(PROBE_RADIUS), ms, ContactOptions(friction=0.0, viscoelastic=False), fe=ops)
+    R = probe_radius()
+    ph = Phantom(spec, SphereProbe(R), ms, ContactOptions(friction=0.0, viscoelastic=False), fe=ops)
     d = p.depth_mm * 1e-3
     n = 10
     for k in range(1, n + 1):  # quasi-static ramp (the active set grows step by step)
-        res = ph.step([site[0], site[1], PROBE_RADIUS - d * k / n])
+        res = ph.step([site[0], site[1], R - d * k / n])
     f_true = float(res.force_on_probe[2])
     ft.reset()
     for k in range(ft.filter_span or 1):  # the probe held: one filter span of samples of the true wrench
         ft.sample(k * ft.period_s, np.array([0.0, 0.0, -f_true, 0.0, 0.0, 0.0]))
     f_meas = float(-ft.latest.force[2])
-    E = float(np.ravel(hertz_stiffness_konstantinova(max(f_meas, 0.0), d, PROBE_RADIUS))[0])
+    E = float(np.ravel(hertz_stiffness_konstantinova(max(f_meas, 0.0), d, R))[0])
     return E, f_meas, f_true
 
 
