@@ -247,3 +247,32 @@ def test_paraboloid_engines_agree():
     for k in range(1, 8):
         pos = [0.3e-3 * np.sin(0.5 * k), 0.0, R - 1.0e-3]
         np.testing.assert_allclose(a.step(pos).force_on_probe, b.step(pos).force_on_probe, rtol=1e-6, atol=1e-9)
+
+
+def test_compiled_shadow_distance_matches_numpy():
+    """The compiled footprint test (working set) equals probes.probe_shadow_distance for a
+    sphere with its shaft, tilted, and a tilted capsule, at depths that clip the parts."""
+    from palpsim.tissue import _kernel
+    from palpsim.tissue.probes import probe_parts, probe_shadow_distance
+    from palpsim.tissue.types import CapsuleProbe
+
+    rng = np.random.default_rng(3)
+    xy = rng.uniform(-12e-3, 12e-3, size=(500, 2))
+    c, s = np.cos(0.6), np.sin(0.6)
+    tilt = np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+    probes = [SphereProbe(4e-3, shaft=((0.0, 0.0, 0.0), (0.0, 0.0, 30e-3), 2e-3)),
+              CapsuleProbe(1.5e-3, 10e-3)]
+    checked = 0
+    for probe in probes:
+        parts = np.array([np.concatenate([a, b, [r]]) for a, b, r in probe_parts(probe)])
+        for R in (np.eye(3), tilt):
+            for pz in (5e-3, 2e-3, -1e-3, -4e-3):
+                p = np.array([1e-3, -2e-3, pz])
+                ref = probe_shadow_distance(probe, p, R, xy, z_top=0.5e-3)
+                out = np.empty(len(xy))
+                _kernel.shadow_distance(parts, p, R, xy, 0.5e-3, out)
+                fin = np.isfinite(ref)
+                assert np.array_equal(fin, np.isfinite(out))
+                np.testing.assert_allclose(out[fin], ref[fin], rtol=0, atol=1e-15)
+                checked += int(fin.sum())
+    assert checked > 1000  # the comparison saw real footprints, not only "no part below z_top"

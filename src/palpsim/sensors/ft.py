@@ -348,11 +348,15 @@ def measure(
 def _measure(calibration: ATICalibration, w, rng, sigma, bias):
     """Core of :func:`measure` on validated inputs (also the sensor's per-sample path):
     one standard normal draw per axis and sample, clip to the range, quantise."""
+    return _measure_arrays(calibration.range, calibration.resolution, w, rng, sigma, bias)
+
+
+def _measure_arrays(lim, res, w, rng, sigma, bias):
+    """:func:`_measure` with the calibration's range and resolution as (6,) arrays
+    (a sensor keeps them: the properties build new arrays on every access)."""
     raw = w + bias + sigma * rng.standard_normal(w.shape)
-    lim = calibration.range
     sat = np.abs(raw) > lim
-    res = calibration.resolution
-    return res * np.round(np.minimum(np.maximum(raw, -lim), lim) / res), sat
+    return res * np.rint(np.minimum(np.maximum(raw, -lim), lim) / res), sat  # rint = np.round(., 0)
 
 
 # ---------------------------------------------------------------- stateful sensor
@@ -448,6 +452,7 @@ class FTSensor:
         time_tol_s: float = 1e-9,
     ) -> None:
         self.calibration = get_calibration(model)
+        self._lim_res = (self.calibration.range, self.calibration.resolution)  # (6,) arrays, built once
         self.rate_hz = check_range("ft.rate_hz", rate_hz, 0.0, MAX_RATE_HZ, lo_inclusive=False, unit="Hz")
         if not isinstance(rng, np.random.Generator):
             raise ConfigError("ft.rng", rng, "a numpy.random.Generator")
@@ -545,7 +550,7 @@ class FTSensor:
         return self.tare_offset.copy()
 
     def _emit(self, k: int, tk: float, w_true: NDArray[np.float64]) -> FTSample:
-        raw, sat = _measure(self.calibration, w_true, self.rng, self.noise_sigma, self.bias)
+        raw, sat = _measure_arrays(*self._lim_res, w_true, self.rng, self.noise_sigma, self.bias)
         self._raw_hist.append(raw)
         y = raw - self.tare_offset
         if not self._tool_identity:

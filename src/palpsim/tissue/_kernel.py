@@ -857,3 +857,46 @@ def contact_step_current(kind, parts, radius, p, Rm, X, Ce, u0, active, xi, f, m
                         xi[i, k] = c0 * Rm[0, k] + c1 * Rm[1, k] + c2 * Rm[2, k]
     status = 2 if res > max_pen else 0
     return status, passes, res, rounds, u, g
+
+
+@njit(cache=True)
+def shadow_distance(parts, p, Rm, xy, z_top, out):
+    """Compiled twin of ``probes.probe_shadow_distance`` for a union of capsules ``parts``
+    (k, 7: a, b in the probe frame [m], radius [m]); writes ``out`` (n,) [m]."""
+    n = xy.shape[0]
+    for i in range(n):
+        out[i] = INF
+    for k in range(parts.shape[0]):
+        A = np.empty(3)
+        B = np.empty(3)
+        for c in range(3):
+            A[c] = p[c] + Rm[c, 0] * parts[k, 0] + Rm[c, 1] * parts[k, 1] + Rm[c, 2] * parts[k, 2]
+            B[c] = p[c] + Rm[c, 0] * parts[k, 3] + Rm[c, 1] * parts[k, 4] + Rm[c, 2] * parts[k, 5]
+        r = parts[k, 6]
+        za = A[2] - r
+        zb = B[2] - r
+        if za >= z_top and zb >= z_top:
+            continue
+        t0 = 0.0
+        t1 = 1.0
+        if za >= z_top:
+            t0 = (za - z_top) / (za - zb)
+        elif zb >= z_top:
+            t1 = (z_top - za) / (zb - za)
+        P0 = A[0] + t0 * (B[0] - A[0])
+        P1 = A[1] + t0 * (B[1] - A[1])
+        d0 = (A[0] + t1 * (B[0] - A[0])) - P0
+        d1 = (A[1] + t1 * (B[1] - A[1])) - P1
+        L2 = d0 * d0 + d1 * d1
+        for i in range(n):
+            e0 = xy[i, 0] - P0
+            e1 = xy[i, 1] - P1
+            t = 0.0
+            if L2 > 0.0:
+                t = (e0 * d0 + e1 * d1) / L2
+                t = min(max(t, 0.0), 1.0)
+            q0 = xy[i, 0] - (P0 + t * d0)
+            q1 = xy[i, 1] - (P1 + t * d1)
+            dist = np.sqrt(q0 * q0 + q1 * q1) - r
+            if dist < out[i]:
+                out[i] = dist

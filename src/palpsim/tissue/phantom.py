@@ -250,7 +250,7 @@ class Phantom:
                 f"{self.mesh_spec.contact_radius:g} m) at t = {self.time:.6f} s: enlarge mesh.contact_radius"
             )
         ia = np.nonzero(act)[0]
-        dist = probe_shadow_distance(self.probe, p, Rm, self.X[ia, :2], z_top=self.options.work_margin)
+        dist = self._shadow(p, Rm, self.X[ia, :2])
         if dist.max() >= self.options.work_margin:
             raise SimulationDiverged(
                 f"contact {dist.max():.3g} m outside the probe's shadow (>= contact.work_margin = "
@@ -344,7 +344,46 @@ class Phantom:
         of the probe's part below z = work_margin (tissue near a deep probe moves inward
         and down by millimetres but laterally by less than the margin: checked per step,
         see :meth:`_check_coverage`)."""
-        return probe_shadow_distance(self.probe, p, Rm, self.X[:, :2], z_top=self.options.work_margin) < margin
+        if getattr(self, "_Xxy", None) is None:
+            self._Xxy = np.ascontiguousarray(self.X[:, :2])
+        return self._shadow(p, Rm, self._Xxy) < margin
+
+    def _shadow(self, p, Rm, xy) -> np.ndarray:
+        """probe_shadow_distance of ``xy`` below z = work_margin [m]; compiled for the
+        capsule-union probes unless engine="numpy" (the same formula, tested equal)."""
+        if self.options.engine == "numpy" or isinstance(self.probe, ParaboloidProbe):
+            return probe_shadow_distance(self.probe, p, Rm, xy, z_top=self.options.work_margin)
+        if self._kernel is None:
+            from . import _kernel
+
+            self._kernel = _kernel
+        out = np.empty(len(xy))
+        self._kernel.shadow_distance(self._capsule_parts(), p, Rm, np.ascontiguousarray(xy),
+                                     float(self.options.work_margin), out)
+        return out
+
+    def _capsule_parts(self) -> np.ndarray:
+        """The probe as capsules (k, 7): a, b (probe frame) [m] and radius [m] (cached)."""
+        if getattr(self, "_parts", None) is None:
+            if isinstance(self.probe, ParaboloidProbe):
+                self._parts = np.zeros((0, 7))
+            else:
+                from .probes import probe_parts
+
+                self._parts = np.array([np.concatenate([a, b, [r]]) for a, b, r in probe_parts(self.probe)])
+        return self._parts
+
+    def _lowest_z(self, p, Rm) -> float:
+        """probe_lowest_z [m], from the cached capsule parts where the probe is a union of capsules."""
+        if isinstance(self.probe, ParaboloidProbe) or (isinstance(self.probe, SphereProbe) and self.probe.shaft is None):
+            return float(p[2] - self.probe.radius)
+        if isinstance(self.probe, SphereProbe):
+            parts = self._capsule_parts()
+            rz = Rm[2]
+            za = parts[:, :3] @ rz
+            zb = parts[:, 3:6] @ rz
+            return float((p[2] + np.minimum(za, zb) - parts[:, 6]).min())
+        return probe_lowest_z(self.probe, p, Rm)
 
     def _solve(self, p, Rm, widx, Ce, u0w):
         current = self.options.geometry == "current"
@@ -389,13 +428,7 @@ class Phantom:
         if getattr(self, "_X_key", None) is not widx:
             self._Xw = np.ascontiguousarray(self.X[widx])
             self._X_key = widx
-        if getattr(self, "_parts", None) is None:
-            if isinstance(self.probe, ParaboloidProbe):
-                self._parts = np.zeros((0, 7))
-            else:
-                from .probes import probe_parts
-
-                self._parts = np.array([np.concatenate([a, b, [r]]) for a, b, r in probe_parts(self.probe)])
+        self._capsule_parts()
         kind = 2 if isinstance(self.probe, ParaboloidProbe) else 0
         active = self.active[widx].copy()
         xi = np.ascontiguousarray(self.xi[widx])
@@ -733,8 +766,8 @@ class Phantom:
                 r[:, 0] @ f[:, 1] - r[:, 1] @ f[:, 0],
             ])
             base = self._R_block(w) @ f.ravel()
-        depth = max(0.0, -probe_lowest_z(self.probe, p, Rm))
-        return ContactResult(F_probe, T_probe, base[:3], base[3:], depth, int(self.active.sum()), it, res)
+        depth = max(0.0, -self._lowest_z(p, Rm))
+        return ContactResult(F_probe, T_probe, base[:3], base[3:], depth, int(np.count_nonzero(self.active)), it, res)
 
     def displacement(self, points_ref: np.ndarray) -> np.ndarray:
         """Displacement [m] at reference points (n, 3), phantom frame: the top-surface
