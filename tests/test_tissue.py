@@ -276,3 +276,32 @@ def test_compiled_shadow_distance_matches_numpy():
                 np.testing.assert_allclose(out[fin], ref[fin], rtol=0, atol=1e-15)
                 checked += int(fin.sum())
     assert checked > 1000  # the comparison saw real footprints, not only "no part below z_top"
+
+
+@pytest.mark.parametrize("engine,steps", [("numba", 300), ("numpy", 90)])
+def test_viscoelastic_memory_recursion_equals_the_direct_product(engine, steps):
+    """The working-set memory displacement kept by recursion on its images (Y_k = C h_k,
+    Z = C f_el) equals -C[w, touched] b[touched] / alpha computed directly, at every step
+    of a two-term Prony indentation with lateral sliding and friction (new nodes are
+    touched, the working set is rebuilt), and it is not trivially zero."""
+    mat = Material("visco_test2", 20e3, 0.49, 1000.0, ((0.3, 0.02), (0.2, 0.3)))
+    ph = Phantom(PhantomSpec(material=mat), SphereProbe(R), COARSE,
+                 ContactOptions(viscoelastic=True, friction=0.3, engine=engine))
+    ph.reset()
+    worst, peak, sets = 0.0, 0.0, []
+    for k in range(1, steps + 1):
+        z = R - 1.5e-3 * min(1.0, k / 20)
+        x = -3e-3 + (1.5e-3 * (1.0 - np.cos(2 * np.pi * (k - 20) / 140)) if k > 20 else 0.0)
+        alpha, b = ph._visco_terms(1e-3)
+        if k > 1:
+            widx = ph._working_set(np.array([x, 0.0, z]), np.eye(3))
+            rec = ph._memory_displacement(widx, b, alpha)
+            ref = ph._memory_displacement_direct(widx, b, alpha)
+            if not any(w is widx for w in sets):
+                sets.append(widx)
+            peak = max(peak, np.abs(ref).max())
+            worst = max(worst, np.abs(rec - ref).max())
+        ph.step([x, 0.0, z], dt=1e-3)
+    assert peak > 1e-5  # memory displacements of ~10 um and more: the check has teeth
+    assert len(sets) >= 2  # the ramp rebuilt the working set (images re-derived)
+    assert worst <= 1e-12 * peak

@@ -35,6 +35,7 @@ __all__ = [
 
 # Fanuc M-6iB pose repeatability +-0.08 mm (seed 001 paper, docs/hardware.md: C).
 REPEATABILITY_M = 0.08e-3
+_DIAG6 = (np.arange(6), np.arange(6))
 IK_POS_TOL = 1e-8  # m; well inside the 10 um requirement
 IK_ROT_TOL = 1e-7  # rad; well inside 0.01 deg
 
@@ -213,7 +214,8 @@ class ArmKinematics:
         # the reach test (a clear "out of reach" message) runs only when the iteration fails:
         # a servo calls this every physics step with reachable targets
         target = pin.SE3(rotation, position)
-        q = pin.neutral(self.model) if q0 is None else np.clip(np.asarray(q0, float), self.lower, self.upper)
+        # np.minimum(np.maximum()) is np.clip for finite values, at a third of its call cost
+        q = pin.neutral(self.model) if q0 is None else np.minimum(np.maximum(np.asarray(q0, float), self.lower), self.upper)
         damp = 1e-6
         clamped = False
         sigma_min = np.inf
@@ -242,16 +244,16 @@ class ArmKinematics:
                 sigma_min = float(np.linalg.svd(j, compute_uv=False)[-1])
             lam = damp + (1e-3 if sigma_min < 1e-2 else 0.0)
             a = j @ j.T
-            a.flat[::7] += lam  # the diagonal
+            a[_DIAG6] += lam  # the diagonal
             _, _, sol, info = _dgesv(a, err)  # LAPACK directly: np.linalg.solve's checks cost 4x the solve
             if info != 0:
                 self.check_reach(position, rotation)
                 raise IKError("ik.target", _t(position), f"a non-singular configuration (LAPACK dgesv info {info})")
             dq = -j.T @ sol
-            step = min(1.0, 0.5 / max(float(np.abs(dq).max()), 1e-12))
+            step = min(1.0, 0.5 / max(max(map(abs, dq.tolist())), 1e-12))  # the same max, without numpy's reduction overhead
             q_new = q + step * dq
             q = np.minimum(np.maximum(q_new, self.lower), self.upper)
-            clamped = not np.array_equal(q, q_new)
+            clamped = bool((q != q_new).any())
         self.check_reach(position, rotation)
         if clamped:
             names = [n for n, v, lo, hi in zip(self.joint_names, q, self.lower, self.upper)

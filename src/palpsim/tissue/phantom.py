@@ -221,6 +221,7 @@ class Phantom:
             _, e, gam, _ = self._visco_constants(dt)
             self.h *= e[:, None]
             self.h += gam[:, None] * (f_el_new - self.f_el)
+            self._advance_memory_images(u0w, alpha, e, gam)
         self.f_el = f_el_new
         self.f = f
         self.time += dt
@@ -258,26 +259,48 @@ class Phantom:
             )
 
     def _memory_displacement(self, widx: np.ndarray, b: np.ndarray, alpha: float) -> np.ndarray:
-        """Working-set displacement of the viscoelastic memory forces b [m]: -C[w, s] b[s] / alpha.
+        """Working-set displacement of the viscoelastic memory forces b [m]: -C[w, :] b / alpha.
 
-        b is non-zero only on touched nodes s; the block C[w, s] is kept with the working
-        set and only the columns of newly touched nodes are added (the touched set only
-        grows), instead of re-extracting it whenever the set changes."""
+        b = sum_k g_k e_k h_k - ggam f_el is linear in the Prony state, so C[w, :] b is kept
+        as the same recursion on its images, Y_k = C[w, :] h_k and Z = C[w, :] f_el
+        (:meth:`_advance_memory_images` after each solve: O(working set) per step, where a
+        product with C[w, touched] costs O(working set x touched nodes)). The images are
+        rebuilt from h and f_el by that product only when the working set changes. Equal
+        to the direct product to round-off (tested)."""
         if self._mem_key is not widx:
             self._mem_key = widx
-            self._mem_known = np.zeros(self.nc, dtype=bool)
-            self._mem_cols = np.zeros(0, dtype=np.int64)
-            self._mem_blk = np.zeros((3 * len(widx), 0))
-        new = np.nonzero(self._touched & ~self._mem_known)[0]
-        if len(new):
-            wd = (3 * widx[:, None] + np.arange(3)).ravel()
-            cd = (3 * new[:, None] + np.arange(3)).ravel()
-            self._mem_blk = np.ascontiguousarray(np.hstack([self._mem_blk, self.fe.C.take(wd, axis=0).take(cd, axis=1)]))
-            self._mem_cols = np.concatenate([self._mem_cols, cd])
-            self._mem_known[new] = True
-        if not len(self._mem_cols):
+            k = len(self.prony)
+            s = np.nonzero(self._touched)[0]
+            if len(s):
+                wd = (3 * widx[:, None] + np.arange(3)).ravel()
+                cd = (3 * s[:, None] + np.arange(3)).ravel()
+                blk = self.fe.C.take(wd, axis=0).take(cd, axis=1)
+                self._mem_Y = self.h[:, cd] @ blk.T  # (K, 3nw)
+                self._mem_Z = blk @ self.f_el[cd]
+            else:
+                self._mem_Y = np.zeros((k, 3 * len(widx)))
+                self._mem_Z = np.zeros(3 * len(widx))
+        self._mem_Cb = self._vc_ge @ self._mem_Y - self._vc_ggam * self._mem_Z  # C[w, :] b
+        return self._mem_Cb * (-1.0 / alpha)
+
+    def _advance_memory_images(self, u0w: np.ndarray, alpha: float, e: np.ndarray, gam: np.ndarray) -> None:
+        """Step Y_k, Z like h_k, f_el: with f_el' = (f - b) / alpha, C f_el' = (C f - C b) / alpha,
+        where C[w, :] f = alpha (u_w - u0_w) is the solve's own displacement (f acts on the
+        working set only; the solve used Cw = C_ww / alpha)."""
+        z_new = (alpha * (self._uw.ravel() - u0w) - self._mem_Cb) / alpha
+        self._mem_Y *= e[:, None]
+        self._mem_Y += gam[:, None] * (z_new - self._mem_Z)
+        self._mem_Z = z_new
+
+    def _memory_displacement_direct(self, widx: np.ndarray, b: np.ndarray, alpha: float) -> np.ndarray:
+        """-C[w, touched] b[touched] / alpha by the product itself (the reference the
+        recursion of :meth:`_memory_displacement` is tested against)."""
+        s = np.nonzero(self._touched)[0]
+        if not len(s):
             return np.zeros(3 * len(widx))
-        return self._mem_blk @ b[self._mem_cols] * (-1.0 / alpha)
+        wd = (3 * widx[:, None] + np.arange(3)).ravel()
+        cd = (3 * s[:, None] + np.arange(3)).ravel()
+        return self.fe.C.take(wd, axis=0).take(cd, axis=1) @ b[cd] * (-1.0 / alpha)
 
     def _visco_constants(self, dt: float):
         """(alpha, e_k, gamma_k) of the recursive Prony convolution for step dt (cached)."""
