@@ -305,3 +305,19 @@ def test_viscoelastic_memory_recursion_equals_the_direct_product(engine, steps):
     assert peak > 1e-5  # memory displacements of ~10 um and more: the check has teeth
     assert len(sets) >= 2  # the ramp rebuilt the working set (images re-derived)
     assert worst <= 1e-12 * peak
+
+
+def test_compiled_lowest_point_matches_numpy():
+    """The compiled lowest point of a sphere with its shaft (the reported indentation
+    depth) equals probes.probe_lowest_z, upright and tilted past the shaft's angle."""
+    from palpsim.tissue import _kernel
+    from palpsim.tissue.probes import probe_lowest_z, probe_parts
+
+    probe = SphereProbe(4e-3, shaft=((0.0, 0.0, 0.0), (0.0, 0.0, 30e-3), 2e-3))
+    parts = np.array([np.concatenate([a, b, [r]]) for a, b, r in probe_parts(probe)])
+    for ang in (0.0, 0.4, 2.0, 3.0):  # 2 and 3 rad: the shaft points down, below the sphere
+        c, s = np.cos(ang), np.sin(ang)
+        R = np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+        p = np.array([1e-3, 2e-3, -3e-3])
+        assert abs(_kernel.lowest_z(parts, p, R) - probe_lowest_z(probe, p, R)) < 1e-15
+    assert _kernel.lowest_z(parts, p, R) < p[2] - 4e-3 - 1e-3  # tilted down: the shaft is lowest

@@ -900,3 +900,17 @@ def shadow_distance(parts, p, Rm, xy, z_top, out):
             dist = np.sqrt(q0 * q0 + q1 * q1) - r
             if dist < out[i]:
                 out[i] = dist
+
+
+@njit(cache=True)
+def lowest_z(parts, p, Rm):
+    """Lowest z [m] of a union of capsules ``parts`` (k, 7; probe frame) at pose p, Rm,
+    as ``probes.probe_lowest_z``."""
+    zmin = INF
+    for k in range(parts.shape[0]):
+        za = Rm[2, 0] * parts[k, 0] + Rm[2, 1] * parts[k, 1] + Rm[2, 2] * parts[k, 2]
+        zb = Rm[2, 0] * parts[k, 3] + Rm[2, 1] * parts[k, 4] + Rm[2, 2] * parts[k, 5]
+        z = p[2] + min(za, zb) - parts[k, 6]
+        if z < zmin:
+            zmin = z
+    return zmin

@@ -400,12 +400,8 @@ class Phantom:
         """probe_lowest_z [m], from the cached capsule parts where the probe is a union of capsules."""
         if isinstance(self.probe, ParaboloidProbe) or (isinstance(self.probe, SphereProbe) and self.probe.shaft is None):
             return float(p[2] - self.probe.radius)
-        if isinstance(self.probe, SphereProbe):
-            parts = self._capsule_parts()
-            rz = Rm[2]
-            za = parts[:, :3] @ rz
-            zb = parts[:, 3:6] @ rz
-            return float((p[2] + np.minimum(za, zb) - parts[:, 6]).min())
+        if isinstance(self.probe, SphereProbe) and self._kernel is not None:
+            return float(self._kernel.lowest_z(self._capsule_parts(), p, Rm))
         return probe_lowest_z(self.probe, p, Rm)
 
     def _solve(self, p, Rm, widx, Ce, u0w):
