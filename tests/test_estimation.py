@@ -23,6 +23,7 @@ from palpsim.estimation import (
     n_features,
     otsu_threshold,
     process_sequence,
+    process_sequences,
     roi_in_front,
     segment_surface,
     segment_tip,
@@ -253,6 +254,29 @@ def test_process_sequence_against_truth():
         dS_true = dS_true.reshape(6, 10, 6, 10).mean(axis=(1, 3)).ravel()
         assert np.max(np.abs(out.X[i - 1, :36] - dS_true)) < 2 * DZ
     assert out.X[1, :36].min() < out.X[0, :36].min() < -5 * DZ  # deeper pose, deeper dimple
+    # all three sets from one segmentation equal three separate calls exactly
+    many = process_sequences(vols, (DX, DX, DZ), ("A", "B", "C"))
+    for fs in ("A", "B", "C"):
+        one = out if fs == "C" else process_sequence(vols, (DX, DX, DZ), feature_set=fs)
+        assert np.array_equal(many[fs].X, one.X) and many[fs].feature_set == fs
+        assert np.array_equal(many[fs].depth_px, one.depth_px)
+    assert many["A"].X.shape == (2, 36) and many["B"].X.shape == (2, 72)
+
+
+@pytest.mark.parametrize("k", [1, 3, 5, 7, 4])
+def test_axial_median_equals_ndimage(k):
+    """The compiled axial running median of the segmentation is scipy's median filter
+    along the A-scan (edges repeated), bit for bit, ties included."""
+    from scipy import ndimage
+
+    from palpsim.estimation.pipeline import _axial_median
+
+    rng = np.random.default_rng(k)
+    for shape in [(9, 7, 64), (5, 3), (4, 2)]:
+        v = rng.normal(size=shape)
+        v[..., ::3] = 0.25  # ties
+        ref = ndimage.median_filter(v, size=(1,) * (v.ndim - 1) + (k,), mode="nearest")
+        assert np.array_equal(_axial_median(v, k), ref)
 
 
 def test_process_sequence_rejects_bad_input():

@@ -55,6 +55,7 @@ __all__ = [
     "features",
     "n_features",
     "process_sequence",
+    "process_sequences",
 ]
 
 MIP_KERNEL_PX = 5  # Otte 2016 Sec. II-B: Gaussian on the MIP, size 5 px
@@ -199,6 +200,20 @@ def smooth_mip(img) -> np.ndarray:
     """Gaussian filter of the MIP, 5 × 5 px, σ = 0.5 px (Otte 2016); borders reflected (OpenCV default)."""
     a = _check_image(img, "mip_img")
     return cv2.GaussianBlur(a, (MIP_KERNEL_PX, MIP_KERNEL_PX), MIP_SIGMA_PX, borderType=cv2.BORDER_REFLECT_101)
+
+
+def _axial_median(v: np.ndarray, k: int) -> np.ndarray:
+    """Running median of ``k`` samples along the last axis, edges repeated: exactly
+    ``ndimage.median_filter(v, size=(1, ..., 1, k), mode="nearest")`` (tested), compiled
+    per A-scan for odd k (the median is one of the inputs: the same bits)."""
+    if k % 2 == 0:
+        return ndimage.median_filter(v, size=(1,) * (v.ndim - 1) + (k,), mode="nearest")
+    from ._kernels import axial_median_rows
+
+    v2 = np.ascontiguousarray(v, dtype=np.float64).reshape(-1, v.shape[-1])
+    out = np.empty_like(v2)
+    axial_median_rows(v2, k, out)
+    return out.reshape(v.shape)
 
 
 def otsu_threshold(values, axis: int = -1) -> np.ndarray | float:
@@ -406,8 +421,7 @@ def segment_surface(volume_roi, exclude=None, axial_smooth_px: int = AXIAL_SMOOT
         raise ConfigError("volume_roi", v.shape, "an array (..., n_z) with n_z >= 3")
     if int(axial_smooth_px) != axial_smooth_px or axial_smooth_px < 1:
         raise ConfigError("axial_smooth_px", axial_smooth_px, "an integer >= 1 [px]")
-    size = (1,) * (v.ndim - 1) + (int(axial_smooth_px),)
-    a = ndimage.median_filter(v, size=size, mode="nearest")
+    a = _axial_median(v, int(axial_smooth_px))
     t = np.asarray(otsu_threshold(a, axis=-1))[..., None]
     above = a > t
     above[..., : int(axial_smooth_px) // 2] = False  # the median's padded edge is no surface
@@ -573,13 +587,33 @@ def process_sequence(
     offset for Pi) and filled from their neighbours, then smoothed; normals follow.
 
     ``voxel_size = (dx, dy, dz)`` [m]; the lateral pitch must be isotropic (the ROI is rotated).
+    Several feature sets of the same volumes: :func:`process_sequences` (segments once).
     """
+    return process_sequences(volumes, voxel_size, (feature_set,), roi_size, grid, border)[feature_set]
+
+
+def process_sequences(
+    volumes: Sequence[np.ndarray] | np.ndarray,
+    voxel_size: tuple[float, float, float],
+    feature_sets: Sequence[str] = ("A", "B", "C"),
+    roi_size: int = ROI_SIZE_PX,
+    grid: int = FEATURE_GRID,
+    border: str = "shift",
+) -> dict[str, SequenceFeatures]:
+    """:func:`process_sequence` for several feature sets at once: the tracking, ROIs,
+    surfaces and normals are computed once and shared (they do not depend on the feature
+    set), so each set equals its own :func:`process_sequence` call exactly, at the cost
+    of one. Returns feature set -> :class:`SequenceFeatures`."""
+    feature_sets = tuple(feature_sets)
+    if not feature_sets:
+        raise ConfigError("feature_sets", feature_sets, "at least one of 'A', 'B', 'C'")
     dx = check_positive("voxel_size[0]", voxel_size[0], "m")
     dy = check_positive("voxel_size[1]", voxel_size[1], "m")
     dz = check_positive("voxel_size[2]", voxel_size[2], "m")
     if abs(dx - dy) > 1e-9 * dx:
         raise ConfigError("voxel_size", tuple(voxel_size), "equal lateral pitches dx == dy")
-    n_features(feature_set, grid)
+    for fs in feature_sets:
+        n_features(fs, grid)
     vols = [_check_volume(v, f"volumes[{i}]") for i, v in enumerate(volumes)]
     if len(vols) < 2:
         raise ConfigError("volumes", len(vols), "P0 and at least one later pose")
@@ -591,7 +625,8 @@ def process_sequence(
     tips = [tip0.position_px] + [track_tip(template, m) for m in mips[1:]]
     mask0 = tip0.mask
     shape = vols[0].shape[:2]
-    X, d0s, dis, shifts = [], [], [], []
+    X: dict[str, list] = {fs: [] for fs in feature_sets}
+    d0s, dis, shifts = [], [], []
     for i in range(1, len(vols)):
         roi = roi_in_front(tips[i], tip0.orientation_rad, shape, roi_size, border)
         maski = _shift_mask(mask0, tips[i] - tips[0])
@@ -599,16 +634,17 @@ def process_sequence(
         hi = _surface(vols[i], roi, maski)
         S0, Si = elevation(h0, dz), elevation(hi, dz)
         n0, ni = surface_normals(h0, dx, dz), surface_normals(hi, dx, dz)
-        X.append(features(S0, Si, n0, ni, feature_set, grid))
+        for fs in feature_sets:
+            X[fs].append(features(S0, Si, n0, ni, fs, grid))
         d0s.append(h0)
         dis.append(hi)
         shifts.append(roi.shift_px)
-    return SequenceFeatures(
-        X=np.array(X),
-        feature_set=feature_set,
+    return {fs: SequenceFeatures(
+        X=np.array(X[fs]),
+        feature_set=fs,
         tip0=tip0,
         tip_px=np.array(tips),
         depth0_px=np.array(d0s),
         depth_px=np.array(dis),
         roi_shift_px=np.array(shifts),
-    )
+    ) for fs in feature_sets}

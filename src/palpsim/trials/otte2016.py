@@ -167,7 +167,7 @@ def _oct_config(name: str, offset_y: float):
 
 def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> TrialResult:
     from ..control.trajectories import seed000_library
-    from ..estimation import process_sequence
+    from ..estimation import process_sequences
     from ..robots.hexapod import HexapodPose
     from ..scenes.oct_indentation import HexapodRig
     from ..sensors.ft import FTSensor, mujoco_to_ati
@@ -276,10 +276,10 @@ def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> 
     voxel = tuple(float(v) for v in vols[0].metadata["voxel_size_m"])
     data = np.stack([v.data for v in vols])
     roi = 60 if p.oct == "telesto" else 30
-    feats = {fs: process_sequence(data, voxel, fs, roi_size=roi) for fs in ("A", "B", "C")}
+    feats = process_sequences(data, voxel, ("A", "B", "C"), roi_size=roi)  # one segmentation, three feature sets
     if zero is not None:
         pair = np.stack([data[0], zero[1]])
-        zfeats = {fs: process_sequence(pair, voxel, fs, roi_size=roi) for fs in ("A", "B", "C")}
+        zfeats = process_sequences(pair, voxel, ("A", "B", "C"), roi_size=roi)
 
     res = TrialResult()
     res.attrs.update(trajectory=p.trajectory, trajectory_kind=kind, angle_deg=float(tset.angle_deg),
