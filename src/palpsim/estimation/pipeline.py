@@ -558,6 +558,21 @@ def _surface(volume, roi: Roi, exclude: np.ndarray) -> np.ndarray:
     return smooth_surface(fill_invalid(h))
 
 
+def _raw_depth_on(volume: np.ndarray, rois: Sequence[Roi]) -> np.ndarray:
+    """:func:`segment_surface` (no exclusion) of the A-scans any of ``rois`` samples, as a
+    full ``(nx, ny)`` map (NaN elsewhere)."""
+    cover = np.zeros(volume.shape[:2], dtype=bool)
+    for roi in rois:
+        if roi.ix.max() >= volume.shape[0] or roi.iy.max() >= volume.shape[1]:
+            raise ConfigError("roi", roi.shape, f"a grid inside the volume's {volume.shape[:2]} scan field")
+        cover[roi.ix, roi.iy] = True
+    ii, jj = np.nonzero(cover)
+    out = np.full(volume.shape[:2], np.nan)
+    if len(ii):
+        out[ii, jj] = segment_surface(volume[ii, jj, :])
+    return out
+
+
 def _shift_mask(mask: np.ndarray, d: np.ndarray) -> np.ndarray:
     """Translate a bool mask by the integer offset ``d`` (x, y), zero-filled."""
     out = np.zeros_like(mask)
@@ -627,10 +642,14 @@ def process_sequences(
     shape = vols[0].shape[:2]
     X: dict[str, list] = {fs: [] for fs in feature_sets}
     d0s, dis, shifts = [], [], []
-    for i in range(1, len(vols)):
-        roi = roi_in_front(tips[i], tip0.orientation_rad, shape, roi_size, border)
+    rois = [roi_in_front(tips[i], tip0.orientation_rad, shape, roi_size, border) for i in range(1, len(vols))]
+    # P0's surface is needed in every pose's ROI: the segmentation is per A-scan, so the
+    # union of the ROIs is segmented once and each ROI reads its A-scans from it (the
+    # same values as segmenting each ROI; then excluded, filled and smoothed per ROI)
+    raw0 = _raw_depth_on(vols[0], rois)
+    for i, roi in enumerate(rois, start=1):
         maski = _shift_mask(mask0, tips[i] - tips[0])
-        h0 = _surface(vols[0], roi, mask0)
+        h0 = smooth_surface(fill_invalid(np.where(mask0[roi.ix, roi.iy], np.nan, raw0[roi.ix, roi.iy])))
         hi = _surface(vols[i], roi, maski)
         S0, Si = elevation(h0, dz), elevation(hi, dz)
         n0, ni = surface_normals(h0, dx, dz), surface_normals(hi, dx, dz)
