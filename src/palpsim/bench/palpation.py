@@ -28,6 +28,8 @@ def add_arguments(parser: argparse.ArgumentParser, command: str = "palpation") -
     parser.add_argument("--ar-mean", default="zero", help="AR mean: zero (literal), initial, running")
     parser.add_argument("--init", default="project", help="first indentation: project (4 mm) or paper (static 5 mm)")
     parser.add_argument("--filter-span", type=int, default=21, help="Nano17 moving-average span [samples]")
+    parser.add_argument("--breakdown", action="store_true",
+                        help="also time the 1 kHz path's parts (inclusive ms per step; adds ~1 us per timed call)")
 
 
 def _median_mm(ctrl) -> float | None:
@@ -60,9 +62,15 @@ def run(args) -> int:
     ft = {"nano17": FTSensor("nano17", 1000.0, p.noise_scale, rng=rng, filter_span=p.filter_span)}
     ctrl = make_controller(p)
     cfg = RunnerConfig(max_indentation=p.max_indentation_mm * 1e-3, force_limit=p.force_limit_N)
-    t0 = time.perf_counter()
-    log = run_controller(sim, ctrl, p.duration_s, ft, arm_kinematics(), site_xy=site, rng=rng, config=cfg)
-    wall = time.perf_counter() - t0
+    import contextlib
+
+    from ._breakdown import Breakdown
+
+    timers = Breakdown() if getattr(args, "breakdown", False) else None
+    with timers if timers is not None else contextlib.nullcontext():
+        t0 = time.perf_counter()
+        log = run_controller(sim, ctrl, p.duration_s, ft, arm_kinematics(), site_xy=site, rng=rng, config=cfg)
+        wall = time.perf_counter() - t0
     sim_s = float(log.poses["time"][-1]) if len(log.poses["time"]) else 0.0
     data = {
         "trial_wall_s": wall,
@@ -80,9 +88,16 @@ def run(args) -> int:
         "filter_span": p.filter_span,
         "depth_median_mm": _median_mm(ctrl),
     }
+    if timers is not None:
+        data["breakdown_ms_per_step"] = timers.per_step_ms(len(log.poses["time"]))
 
     def table(d):
+        d = dict(d)
+        parts = d.pop("breakdown_ms_per_step", None)
         print_table(list(d), [list(d.values())])
+        if parts:
+            print()
+            print_table(["part (inclusive)", "ms per step"], [[k, round(v, 4)] for k, v in parts.items()])
 
     emit(data, args.json, table)
     return 0
