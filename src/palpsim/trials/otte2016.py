@@ -331,16 +331,18 @@ def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> 
 
 
 def _estimate_s(p: OtteParams) -> float:
-    # measured on the dev box (2 CPUs, mesh 1.5 mm, frictionless): ~1 ms per coupled step,
-    # ~0.6 s per fast64 volume; telesto assumed 4x the A-scans
+    # measured (session 4, the full scenes/otte2016.toml on 2 workers, dev box under load):
+    # median 9.8 s per telesto trial at mesh 1.0 mm, mu 0.2: ~0.45 ms per coupled step (the
+    # capsule touches a few nodes; weakly mesh-dependent) and ~0.6 s per volume for the scan
+    # plus its share of the feature extraction (one segmentation for A, B and C); fast64
+    # volumes have a quarter of the A-scans
     acq_ms = (64 * 64 if p.oct == "fast64" else 128 * 128) / 76.0  # A-scans at 76 kHz [ms]
     label_ms = acq_ms if p.label_window == "acquisition" else 0.0
     steps = (0.4 / 1e-3 + (p.n_poses + 1) * (p.move_ms + p.settle_ms + label_ms) + p.ft_average_ms + p.tare_ms
              + (label_ms if p.zero_sample else 0.0))
-    # friction: measured issue 14 (1.5 mm, fast64, 6 sets at 38 kPa): mu 0.3 ran as fast as mu 0
-    per_step = 1e-3 * (1.5 / p.mesh_size_mm) ** 2 * (1.2 if p.friction > 0 else 1.0)
-    scan = 0.6 if p.oct == "fast64" else 2.4
-    return steps * per_step + (p.n_poses + 1 + int(p.zero_sample)) * scan
+    per_step = 0.45e-3 * (1.0 / p.mesh_size_mm) * (1.1 if p.friction > 0 else 1.0)
+    scan = 0.15 if p.oct == "fast64" else 0.6
+    return 1.0 + steps * per_step + (p.n_poses + 1 + int(p.zero_sample)) * scan
 
 
 def _estimate_bytes(p: OtteParams, record) -> float:
