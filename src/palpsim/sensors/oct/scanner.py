@@ -25,6 +25,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from ...errors import ConfigError
 from . import optics
@@ -189,6 +190,8 @@ class OCTScanner:
             # |S| <= sqrt(8) max|table| (Cauchy-Schwarz on the renormalised trilinear sum)
             "field_max": math.sqrt(8.0) * float(np.sqrt(np.max(np.sum(table.astype(np.float64) ** 2, axis=1)))),
             "noise_sigma": sigma,
+            # the table flattened, entry 0 repeated at the end: nodes e and e + 1 without wrapping
+            "tab": np.ascontiguousarray(np.concatenate([table, table[:1]]).reshape(-1)),
             "cut": sigma * 10.0 ** (-NEGLIGIBLE_DB / 20.0),
         }
         return k
@@ -274,7 +277,7 @@ class OCTScanner:
         trans2 = np.ones(na)
         dfocus = np.zeros(na)
         J = c.displacement_samples
-        Xc = np.zeros((na, J, 3))
+        Xc = np.zeros((na, 2, 3))  # material coordinates (replaced below where the tissue is hit)
         surf_pt = np.full((na, 3), np.nan)
         surf_n = np.full((na, 3), np.nan)
         materials = [GELATIN_TIO2 if tissue is None else tissue.matrix]
@@ -314,8 +317,6 @@ class OCTScanner:
             p_max = c.imaging_depth_opl / min(m.group_index for m in materials) + dz
             dpc = p_max / (J - 1)
             x_hit = hits.point[hit]
-            pj = np.arange(J) * dpc
-            xs = x_hit[:, None, :] + pj[None, :, None] * d_t[:, None, :]
             ng_min = min(m.group_index for m in materials)
             surf_pt[hit] = (hits.point[hit] - tp) @ Rp  # back to world
             surf_n[hit] = n_hit @ Rp
@@ -364,7 +365,8 @@ class OCTScanner:
             path_max = np.maximum(nz - s_surf[hit], 0.0) * dz / ng_min
             j_need = np.minimum(J - 1, (path_max / dpc).astype(np.int64) + 2)
             n_used = int(j_need[used].max()) + 1 if used.any() else 0
-            Xc[hit] = self._material_coords(xs, x_hit, hits, hit, mesh, tissue.displacement, used, n_used)
+            # only the samples the kernel reads (it interpolates inside 0..n_used - 1)
+            Xc = self._material_coords(x_hit, d_t, dpc, max(n_used, 2), hits, hit, mesh, tissue.displacement, used)
 
         # synthesis
         lc_air = c.axial_resolution_air
@@ -389,7 +391,7 @@ class OCTScanner:
             c.rigid_mu_b_per_mm * 1e3 * lc_air / c.rigid_group_index, c.rigid_group_index,
             K["noise_sigma"], tf.table, K["noise_re"], K["noise_im"], np.uint64(tf.seed), np.uint64(rf.seed),
             np.uint64(seed_n), inv_cell_t, rf.inv_cell, psf_a, c.speckle, c.noise,
-            K["field_max"], K["cut"] if c.noise else 0.0, LOG2_COEFFS, top_db,
+            K["field_max"], K["cut"] if c.noise else 0.0, LOG2_COEFFS, top_db, K["tab"],
         )
         vol = out.reshape(c.n_y, c.n_x, nz)
         if c.output == "uint8":
@@ -432,17 +434,28 @@ class OCTScanner:
         }
         return OCTVolume(vol, meta, truth)
 
-    def _material_coords(self, xs, x_hit, hits, hit, mesh: SurfaceMesh, displacement, rows=None,
-                         n_samples: int | None = None) -> np.ndarray:
-        """Reference coordinates of the points ``xs`` (n, J, 3) along the refracted rays.
+    def _material_coords(self, x_hit, d_t, dpc, n_samples: int, hits, hit, mesh: SurfaceMesh, displacement,
+                         rows=None) -> np.ndarray:
+        """Reference coordinates (n_ascans, n_samples, 3) of the points x = x_hit + j·dpc·d_t
+        along the refracted rays of the A-scans ``hit`` (zero elsewhere, never read).
 
         The surface point's reference position comes from the mesh's reference vertices
         (exact, barycentric); below it X solves x = X + u(X) by fixed-point iteration
         X ← x − u(X) started from the surface displacement (exact for a rigid shift,
         first order in the displacement gradient otherwise). The iteration runs on the
-        first ``n_samples`` samples of the rays ``rows`` (n,) bool (the others keep the
-        surface shift; the kernel never reads them); None: all.
+        rays ``rows`` (n_hit,) bool (the others keep the surface shift; the kernel
+        never reads them); None: all.
+
+        The iteration runs on a coarse lateral grid (every :data:`COARSE_STRIDE` th
+        A-scan in x and y of the scan grid) and the offsets X − x are interpolated
+        bilinearly in between, cell by cell where it is smooth: each coarse cell is
+        checked at its centre A-scan (solved exactly too), and solved on every A-scan
+        where the interpolation misses the centre by more than :data:`COARSE_TOL_M`
+        (a second batch), or where a corner or the centre is missing (shadow, edge of
+        the tissue; in the first batch).
         """
+        c = self.config
+        J = int(n_samples)
         if mesh.reference is not None:
             tri = mesh.triangles[hits.triangle[hit]]
             u, w = hits.bary[hit, 0:1], hits.bary[hit, 1:2]
@@ -450,14 +463,158 @@ class OCTScanner:
             u_surf = x_hit - X_hit
         else:
             u_surf = np.zeros_like(x_hit)
-        X = xs - u_surf[:, None, :]
-        if displacement is not None:
-            r = np.arange(xs.shape[0]) if rows is None else np.flatnonzero(rows)
-            J = xs.shape[1] if n_samples is None else min(int(n_samples), xs.shape[1])
-            if len(r) and J > 0:
-                sub_x = xs[r, :J].reshape(-1, 3)
-                Xf = X[r, :J].reshape(-1, 3)
-                for _ in range(self.config.displacement_iterations):
-                    Xf = sub_x - np.asarray(displacement(Xf), dtype=float).reshape(-1, 3)
-                X[r, :J] = Xf.reshape(len(r), J, 3)
+        hit_idx = np.flatnonzero(hit)
+        X = np.zeros((c.n_ascans, J, 3))
+        _ray_samples(X, hit_idx, np.ascontiguousarray(x_hit), np.ascontiguousarray(d_t), u_surf, dpc)
+        if displacement is None:
+            return X
+        r = np.arange(len(hit_idx)) if rows is None else np.flatnonzero(rows)
+        if not len(r):
+            return X
+        ray_of = hit_idx[r]  # grid A-scan of each ray solved
+        XS = X[ray_of] + u_surf[r, None, :]  # the points x (len(r), J, 3)
+        XM = X[ray_of]  # start: x minus the surface displacement
+
+        def solve(sel):
+            # the fixed point on rays sel (indices into r), all J samples
+            sub_x = XS[sel].reshape(-1, 3)
+            Xf = XM[sel].reshape(-1, 3)
+            for _ in range(c.displacement_iterations):
+                Xf = sub_x - np.asarray(displacement(Xf), dtype=float).reshape(-1, 3)
+            XM[sel] = Xf.reshape(len(sel), J, 3)
+
+        row_of = np.full(c.n_ascans, -1, dtype=np.int64)
+        row_of[ray_of] = np.arange(len(r))
+        plan = _coarse_plan(row_of.reshape(c.n_y, c.n_x), COARSE_STRIDE, len(r)) if COARSE_STRIDE > 1 else None
+        if plan is None:
+            solve(np.arange(len(r)))
+        else:
+            first, corners, weights, cell_of, centres, n_cells = plan
+            solve(first)
+            D = XM - XS  # offsets X - x (valid on the rays solved)
+            need = np.ones(len(r), dtype=np.bool_)
+            need[first] = False
+            exact = _interpolate_offsets(D, need, corners, weights, cell_of, centres, n_cells, COARSE_TOL_M)
+            done = need & ~exact
+            XM[done] = XS[done] + D[done]
+            if exact.any():
+                solve(np.flatnonzero(exact))
+        X[ray_of] = XM
         return X
+
+
+@njit(cache=True)
+def _ray_samples(X, hit_idx, x_hit, d_t, u_surf, dpc):
+    # X[a, j] = x_hit + j dpc d_t - u_surf for the A-scans hit (the fixed point's start)
+    for h in range(hit_idx.shape[0]):
+        a = hit_idx[h]
+        for j in range(X.shape[1]):
+            pj = j * dpc
+            for q in range(3):
+                X[a, j, q] = x_hit[h, q] + pj * d_t[h, q] - u_surf[h, q]
+
+
+# Coarse lateral grid of the displacement solve (_material_coords): every COARSE_STRIDE-th
+# A-scan in x and y is solved exactly, the offsets X - x in between are interpolated
+# bilinearly where the cell's centre A-scan, solved too, lies within COARSE_TOL_M of the
+# interpolation (elsewhere every A-scan of the cell is solved).
+COARSE_STRIDE = 4
+# [m] assumed: 0.2 % of the axial speckle lattice cell (7.46 um / 1.40 = 5.3 um); measured
+# on the bench's indentation scene: largest error of an interpolated point 0.064 um
+COARSE_TOL_M = 0.01e-6
+
+
+def _coarse_plan(row_of: np.ndarray, s: int, n_rows: int):
+    """Coarse grid of the displacement solve on the scan grid.
+
+    ``row_of`` (ny, nx): row (hit-array index) of each grid A-scan to solve, -1 none.
+    Returns None if the grid is too small, else (rows to solve first: grid nodes, cell
+    centres and the A-scans of cells with a corner or centre missing; corners (n_rows, 4) [c00, c10, c01, c11] rows, -1 where a row is not
+    interpolated; weights (n_rows, 2) (tx, ty); cell_of (n_rows,); centres (n, 8):
+    centre row, its cell, its corner rows and weights x1e9 (int); number of cells).
+    """
+    ny, nx = row_of.shape
+    if ny < 2 * s or nx < 2 * s:
+        return None
+    gy = np.unique(np.r_[np.arange(0, ny, s), ny - 1])
+    gx = np.unique(np.r_[np.arange(0, nx, s), nx - 1])
+    node = row_of[np.ix_(gy, gx)]
+    ncx = len(gx) - 1
+    cy = np.clip(np.searchsorted(gy, np.arange(ny), side="right") - 1, 0, len(gy) - 2)
+    cx = np.clip(np.searchsorted(gx, np.arange(nx), side="right") - 1, 0, ncx - 1)
+    ty = (np.arange(ny) - gy[cy]) / (gy[cy + 1] - gy[cy])
+    tx = (np.arange(nx) - gx[cx]) / (gx[cx + 1] - gx[cx])
+    corner_ok = (node[:-1, :-1] >= 0) & (node[:-1, 1:] >= 0) & (node[1:, :-1] >= 0) & (node[1:, 1:] >= 0)
+    my = (gy[:-1] + gy[1:]) // 2
+    mx = (gx[:-1] + gx[1:]) // 2
+    cen = row_of[np.ix_(my, mx)]
+    cell_ok = corner_ok & (cen >= 0)
+    is_node = np.zeros((ny, nx), dtype=bool)
+    is_node[np.ix_(gy, gx)] = True
+    is_cen = np.zeros((ny, nx), dtype=bool)
+    is_cen[np.ix_(my, mx)] = cell_ok
+    valid = row_of >= 0
+    interp = valid & cell_ok[cy[:, None], cx[None, :]] & ~is_node & ~is_cen
+    # first: the nodes, the centres and every A-scan of an incomplete cell (one batch)
+    first = np.sort(row_of[valid & ~interp])
+    rr = row_of[interp]
+    Y, Xg = np.nonzero(interp)
+    corners = np.full((n_rows, 4), -1, dtype=np.int64)
+    corners[rr] = np.stack([node[cy[Y], cx[Xg]], node[cy[Y], cx[Xg] + 1], node[cy[Y] + 1, cx[Xg]],
+                            node[cy[Y] + 1, cx[Xg] + 1]], axis=1)
+    weights = np.zeros((n_rows, 2))
+    weights[rr, 0] = tx[Xg]
+    weights[rr, 1] = ty[Y]
+    cell_of = np.full(n_rows, -1, dtype=np.int64)
+    cell_of[rr] = cy[Y] * ncx + cx[Xg]
+    ky, kx = np.nonzero(cell_ok)
+    wcx = (mx[kx] - gx[kx]) / (gx[kx + 1] - gx[kx])
+    wcy = (my[ky] - gy[ky]) / (gy[ky + 1] - gy[ky])
+    centres = np.stack([cen[ky, kx], ky * ncx + kx, node[ky, kx], node[ky, kx + 1], node[ky + 1, kx],
+                        node[ky + 1, kx + 1]], axis=1).astype(np.int64)
+    cw = np.stack([wcx, wcy], axis=1)
+    return first, corners, weights, cell_of, (centres, cw), (len(gy) - 1) * ncx
+
+
+def _interpolate_offsets(D, need, corners, weights, cell_of, centres, n_cells, tol):
+    """Check each cell at its centre, fill D by bilinear interpolation on the rows
+    ``need`` of checked cells; returns the rows to solve exactly (bool)."""
+    cen, cw = centres
+    bad = np.ones(n_cells, dtype=np.bool_)
+    _check_cells(D, cen, cw, bad, tol)
+    return _fill_offsets(D, need, corners, weights, cell_of, bad)
+
+
+@njit(cache=True)
+def _bilinear(D, r, c00, c10, c01, c11, tx, ty, j, q):
+    return (1.0 - ty) * ((1.0 - tx) * D[c00, j, q] + tx * D[c10, j, q]) + ty * ((1.0 - tx) * D[c01, j, q] + tx * D[c11, j, q])
+
+
+@njit(cache=True)
+def _check_cells(D, cen, cw, bad, tol):
+    J = D.shape[1]
+    for n in range(cen.shape[0]):
+        r, cell = cen[n, 0], cen[n, 1]
+        err = 0.0
+        for j in range(J):
+            for q in range(3):
+                v = _bilinear(D, r, cen[n, 2], cen[n, 3], cen[n, 4], cen[n, 5], cw[n, 0], cw[n, 1], j, q)
+                err = max(err, abs(v - D[r, j, q]))
+        bad[cell] = err > tol
+
+
+@njit(cache=True)
+def _fill_offsets(D, need, corners, weights, cell_of, bad):
+    exact = np.zeros(D.shape[0], dtype=np.bool_)
+    J = D.shape[1]
+    for r in range(D.shape[0]):
+        if not need[r]:
+            continue
+        if corners[r, 0] < 0 or bad[cell_of[r]]:
+            exact[r] = True
+            continue
+        for j in range(J):
+            for q in range(3):
+                D[r, j, q] = _bilinear(D, r, corners[r, 0], corners[r, 1], corners[r, 2], corners[r, 3],
+                                       weights[r, 0], weights[r, 1], j, q)
+    return exact

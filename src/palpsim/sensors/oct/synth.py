@@ -41,13 +41,113 @@ _C2 = np.uint64(0xC2B2AE3D27D4EB4F)
 
 
 @njit(cache=True, fastmath=_FAST)
+def _may_hit_nodule(Xc, a, j_hi, nod_c, nod_r2):
+    """True where the bounding box of A-scan ``a``'s material samples 0..j_hi touches a
+    nodule sphere (conservative: False means every voxel of the A-scan is matrix)."""
+    nn = nod_c.shape[0]
+    if nn == 0:
+        return False
+    lo0 = hi0 = Xc[a, 0, 0]
+    lo1 = hi1 = Xc[a, 0, 1]
+    lo2 = hi2 = Xc[a, 0, 2]
+    for j in range(1, j_hi + 1):
+        lo0 = min(lo0, Xc[a, j, 0])
+        hi0 = max(hi0, Xc[a, j, 0])
+        lo1 = min(lo1, Xc[a, j, 1])
+        hi1 = max(hi1, Xc[a, j, 1])
+        lo2 = min(lo2, Xc[a, j, 2])
+        hi2 = max(hi2, Xc[a, j, 2])
+    for q in range(nn):
+        d0 = max(lo0 - nod_c[q, 0], 0.0, nod_c[q, 0] - hi0)
+        d1 = max(lo1 - nod_c[q, 1], 0.0, nod_c[q, 1] - hi1)
+        d2 = max(lo2 - nod_c[q, 2], 0.0, nod_c[q, 2] - hi2)
+        if d0 * d0 + d1 * d1 + d2 * d2 <= nod_r2[q]:
+            return True
+    return False
+
+
+@njit(cache=True, fastmath=_FAST, inline="always")
+def _run_end(a0, b0, c0, i, i_hi):
+    # first index i' > i (<= i_hi) where int(a0 + b0 * i') leaves c0 (a0 + b0 i linear)
+    if b0 > 0.0:
+        t = (c0 + 1.0 - a0) / b0
+        if t >= i_hi:
+            return i_hi
+        r = int(math.ceil(t))
+    elif b0 < 0.0:
+        t = (c0 - a0) / b0
+        if t >= i_hi:
+            return i_hi
+        r = int(math.floor(t)) + 1
+    else:
+        return i_hi
+    return min(max(r, i + 1), i_hi)
+
+
+@njit(cache=True, fastmath=_FAST, error_model="numpy", inline="always")
+def _speckle_run(bre, bim, k0, i0, i1, ax, bx, ay, by, az, bz, cx, cy, q0, q1, q2, q3, mask2,
+                 tab, amp_c, att, srolloff, pk0, step0, df, inv_zr):
+    """Voxels k0 + i, i in [i0, i1), one lattice column pair (cx, cy): lattice coordinates
+    (a + b i), amplitude amp_c · att[i] · srolloff[k] / √(confocal), trilinear CN(0,1).
+
+    ``tab``: the table flattened (re, im interleaved) with entry 0 repeated at the end,
+    so node e and the one below it are the four floats from 2e (q*: 2 × column start,
+    mask2 = 2 × mask + 1). The weights and the sum run in float32 (relative error
+    ~1e-7, far below the 1e-5 dB of the log compression); coordinates in float64.
+    """
+    fx0 = ax - cx
+    fy0 = ay - cy
+    u1 = np.uint64(1)
+    u2 = np.uint64(2)
+    u3 = np.uint64(3)
+    one = np.float32(1.0)
+    for i in range(i0, i1):
+        k = k0 + i
+        gz = az + bz * i
+        cz = int(gz)
+        fz = np.float32(gz - cz)
+        fx = np.float32(fx0 + bx * i)
+        fy = np.float32(fy0 + by * i)
+        # unsigned indices: no negative-index wraparound test per load
+        c2 = np.uint64(2 * cz)
+        e0 = (q0 + c2) & mask2
+        e1 = (q1 + c2) & mask2
+        e2 = (q2 + c2) & mask2
+        e3 = (q3 + c2) & mask2
+        ax0 = one - fx
+        ay0 = one - fy
+        az0 = one - fz
+        w00 = ax0 * ay0
+        w10 = fx * ay0
+        w01 = ax0 * fy
+        w11 = fx * fy
+        a00 = w00 * az0
+        a10 = w10 * az0
+        a01 = w01 * az0
+        a11 = w11 * az0
+        b00 = w00 * fz
+        b10 = w10 * fz
+        b01 = w01 * fz
+        b11 = w11 * fz
+        re = a00 * tab[e0] + b00 * tab[e0 + u2] + a10 * tab[e1] + b10 * tab[e1 + u2] \
+            + a01 * tab[e2] + b01 * tab[e2 + u2] + a11 * tab[e3] + b11 * tab[e3 + u2]
+        im = a00 * tab[e0 + u1] + b00 * tab[e0 + u3] + a10 * tab[e1 + u1] + b10 * tab[e1 + u3] \
+            + a01 * tab[e2 + u1] + b01 * tab[e2 + u3] + a11 * tab[e3 + u1] + b11 * tab[e3 + u3]
+        qf = (pk0 + step0 * i - df) * inv_zr
+        wn = (ax0 * ax0 + fx * fx) * (ay0 * ay0 + fy * fy) * (az0 * az0 + fz * fz)
+        sv = np.float32(amp_c * att[i] * srolloff[k]) / np.float32(math.sqrt((1.0 + qf * qf) * wn))
+        bre[k] += sv * re
+        bim[k] += sv * im
+
+
+@njit(cache=True, fastmath=_FAST)
 def synthesize(
     out, nz, s_surf, spec_amp, spec_phase, trans2, dfocus, Xc, inv_dpc,
     s_rig, rig_amp, rig_X0, rig_d, rig_in_tissue,
     mat_mu_t, mat_ref, mat_ng, nod_c, nod_r2, nod_m,
     srolloff, dz, zr_t, zr_air, s_focus, mu_t_r, ref_r, ng_r,
     noise_sigma, table, noise_re, noise_im, seed_t, seed_r, seed_n, inv_cell_t, inv_cell_r, psf_a,
-    do_speckle, do_noise, field_max, cut, log_c, top_db,
+    do_speckle, do_noise, field_max, cut, log_c, top_db, tab,
 ):
     """Fill ``out`` (n_ascans, nz) float32 with 10·log10 of the intensity re a perfect
     reflector, clipped at ``top_db`` (log compression folded in, one pass per A-scan).
@@ -62,11 +162,20 @@ def synthesize(
     sum). cut: amplitude below which a tissue/rigid contribution is negligible (a
     fixed fraction of the noise amplitude; 0 disables the early exit): the walk down
     an A-scan stops once the bound on every deeper contribution (all its factors are
-    non-increasing with depth, the confocal factor <= 1) falls below it.
+    non-increasing with depth, the confocal factor <= 1) falls below it. tab: ``table``
+    flattened with entry 0 repeated at the end (a node and the one below it are read
+    without wrapping).
+
+    A-scans whose material samples cannot reach a nodule (bounding box test) take the
+    matrix-only path: attenuation from a table of exp(−μ_t·step)^i, the material
+    coordinates linear within each sample interval, the speckle lattice per run of
+    constant lattice column with the run ends solved from the linear coordinates. The
+    others walk voxel by voxel (region test per voxel).
     """
     na = s_surf.shape[0]
     J = Xc.shape[1]
-    mask = np.uint64(table.shape[0] - 1)
+    umask = np.uint64(table.shape[0] - 1)
+    mask2 = np.uint64(2 * table.shape[0] - 1)
     nnoise = noise_re.shape[0]
     ntab = nnoise - 1
     nmat = mat_mu_t.shape[0]
@@ -79,9 +188,16 @@ def synthesize(
         sfstep[m] = math.exp(-mat_mu_t[m] * step[m])  # sqrt of the two-way loss per pixel
         smref[m] = math.sqrt(mat_ref[m])
         smref_max = max(smref_max, smref[m])
+    # matrix: sqrt of the two-way attenuation i pixels below the first tissue pixel
+    att = np.empty(nz + 1)
+    for i in range(nz + 1):
+        att[i] = math.exp(-mat_mu_t[0] * step[0] * i)
+    step0 = step[0]
+    inv_zr = 1.0 / zr_t
     bound_t = smref_max * (field_max if do_speckle else 1.0)
     step_r = dz / ng_r
     sref_r = math.sqrt(ref_r)
+    rfac = math.exp(-mu_t_r * step_r)  # rigid: sqrt of the two-way loss per pixel
     bre = np.zeros(nz)
     bim = np.zeros(nz)
     ib = np.empty(nz, dtype=np.float32)
@@ -90,6 +206,7 @@ def synthesize(
     sgx = np.zeros(nz)
     sgy = np.zeros(nz)
     sgz = np.zeros(nz)
+    G = np.empty((J, 3))
     one = np.uint64(1)
     ibits = ib.view(np.int32)
     c0, c1, c2, c3, c4, c5, c6, c7 = log_c[0], log_c[1], log_c[2], log_c[3], log_c[4], log_c[5], log_c[6], log_c[7]
@@ -130,7 +247,71 @@ def synthesize(
                 g = math.exp(-psf_a * dk * dk)
                 bre[k] += g * sp_c
                 bim[k] += g * sp_s
-        if k_t0 < k_t1:
+        if k_t0 < k_t1 and not _may_hit_nodule(Xc, a, J - 1, nod_c, nod_r2):
+            # ---- matrix only: closed-form recurrences, runs solved from linear coordinates
+            st2 = math.sqrt(trans2[a])
+            pk0 = (k_t0 - ss) * step0
+            amp_c = smref[0] * st2 * math.exp(-mat_mu_t[0] * pk0)  # amplitude at i = 0 (x att[i] srolloff[k])
+            n_all = k_t1 - k_t0
+            rig_T = (amp_c / (smref[0] * st2) * att[n_all]) ** 2
+            # the walk ends at the first voxel whose bound falls below the cut (monotone:
+            # bisection); without speckle or the cut, at k_t1
+            n_run = n_all
+            if cut > 0.0:
+                b0 = bound_t / smref[0] * amp_c
+                if b0 * att[n_all - 1] * srolloff[k_t1 - 1] < cut:
+                    lo, hi = -1, n_all - 1  # bound(lo) >= cut (lo = -1: none), bound(hi) < cut
+                    while hi - lo > 1:
+                        mid = (lo + hi) // 2
+                        if b0 * att[mid] * srolloff[k_t0 + mid] < cut:
+                            hi = mid
+                        else:
+                            lo = mid
+                    n_run = hi
+            if not do_speckle:
+                df = dfocus[a]
+                for i in range(n_run):
+                    k = k_t0 + i
+                    qf = (pk0 + step0 * i - df) * inv_zr
+                    bre[k] += amp_c * att[i] * srolloff[k] / math.sqrt(1.0 + qf * qf)
+            else:
+                df = dfocus[a]
+                for j in range(J):
+                    G[j, 0] = Xc[a, j, 0] * inv_cell_t[0] + _OFF
+                    G[j, 1] = Xc[a, j, 1] * inv_cell_t[1] + _OFF
+                    G[j, 2] = Xc[a, j, 2] * inv_cell_t[2] + _OFF
+                # sample interval j holds the voxels with j <= path * inv_dpc < j + 1 (the
+                # last one extends to the end); lattice coordinates are linear in i there
+                sj = step0 * inv_dpc
+                i = 0
+                while i < n_run:
+                    j = int((pk0 + step0 * i) * inv_dpc)
+                    if j > J - 2:
+                        j = J - 2
+                    if j >= J - 2:
+                        i_hi = n_run
+                    else:
+                        i_hi = min(n_run, max(i + 1, int(math.ceil(((j + 1) / inv_dpc - pk0) / step0))))
+                    u0 = pk0 * inv_dpc - j
+                    ax = G[j, 0] + u0 * (G[j + 1, 0] - G[j, 0])
+                    ay = G[j, 1] + u0 * (G[j + 1, 1] - G[j, 1])
+                    az = G[j, 2] + u0 * (G[j + 1, 2] - G[j, 2])
+                    bx = sj * (G[j + 1, 0] - G[j, 0])
+                    by = sj * (G[j + 1, 1] - G[j, 1])
+                    bz = sj * (G[j + 1, 2] - G[j, 2])
+                    while i < i_hi:
+                        cx = int(ax + bx * i)
+                        cy = int(ay + by * i)
+                        r = min(_run_end(ax, bx, float(cx), i, i_hi), _run_end(ay, by, float(cy), i, i_hi))
+                        q0 = np.uint64(2 * column_start(seed_t, cx, cy, umask))
+                        q1 = np.uint64(2 * column_start(seed_t, cx + 1, cy, umask))
+                        q2 = np.uint64(2 * column_start(seed_t, cx, cy + 1, umask))
+                        q3 = np.uint64(2 * column_start(seed_t, cx + 1, cy + 1, umask))
+                        _speckle_run(bre, bim, k_t0, i, r, ax, bx, ay, by, az, bz, float(cx), float(cy),
+                                     q0, q1, q2, q3, mask2, tab, amp_c, att, srolloff, pk0, step0, df, inv_zr)
+                        i = r
+        elif k_t0 < k_t1:
+            # ---- general walk (a nodule may lie on the ray): region test per voxel
             tr2 = trans2[a]
             st2 = math.sqrt(tr2)
             df = dfocus[a]
@@ -148,21 +329,20 @@ def synthesize(
                         break
                     quiet = True
                 m = 0
-                if nn > 0 or not quiet:
-                    jf = p * inv_dpc
-                    j0 = int(jf)
-                    if j0 > J - 2:
-                        j0 = J - 2
-                    f = jf - j0
-                    X0 = Xc[a, j0, 0] + f * (Xc[a, j0 + 1, 0] - Xc[a, j0, 0])
-                    X1 = Xc[a, j0, 1] + f * (Xc[a, j0 + 1, 1] - Xc[a, j0, 1])
-                    X2 = Xc[a, j0, 2] + f * (Xc[a, j0 + 1, 2] - Xc[a, j0, 2])
-                    for q in range(nn):
-                        d0 = X0 - nod_c[q, 0]
-                        d1 = X1 - nod_c[q, 1]
-                        d2 = X2 - nod_c[q, 2]
-                        if d0 * d0 + d1 * d1 + d2 * d2 < nod_r2[q]:
-                            m = nod_m[q]
+                jf = p * inv_dpc
+                j0 = int(jf)
+                if j0 > J - 2:
+                    j0 = J - 2
+                f = jf - j0
+                X0 = Xc[a, j0, 0] + f * (Xc[a, j0 + 1, 0] - Xc[a, j0, 0])
+                X1 = Xc[a, j0, 1] + f * (Xc[a, j0 + 1, 1] - Xc[a, j0, 1])
+                X2 = Xc[a, j0, 2] + f * (Xc[a, j0 + 1, 2] - Xc[a, j0, 2])
+                for q in range(nn):
+                    d0 = X0 - nod_c[q, 0]
+                    d1 = X1 - nod_c[q, 1]
+                    d2 = X2 - nod_c[q, 2]
+                    if d0 * d0 + d1 * d1 + d2 * d2 < nod_r2[q]:
+                        m = nod_m[q]
                 if not quiet:
                     qf = (p - df) / zr_t
                     amp = smref[m] * amp0
@@ -191,24 +371,24 @@ def synthesize(
                 r = kq + 1
                 while r < k_end and int(sgx[r]) == cx and int(sgy[r]) == cy:
                     r += 1
-                q0 = np.uint64(column_start(seed_t, cx, cy, mask))
-                q1 = np.uint64(column_start(seed_t, cx + 1, cy, mask))
-                q2 = np.uint64(column_start(seed_t, cx, cy + 1, mask))
-                q3 = np.uint64(column_start(seed_t, cx + 1, cy + 1, mask))
+                q0 = np.uint64(column_start(seed_t, cx, cy, umask))
+                q1 = np.uint64(column_start(seed_t, cx + 1, cy, umask))
+                q2 = np.uint64(column_start(seed_t, cx, cy + 1, umask))
+                q3 = np.uint64(column_start(seed_t, cx + 1, cy + 1, umask))
                 fx0 = float(cx)
                 fy0 = float(cy)
                 for k in range(kq, r):
                     gz = sgz[k]
                     cz = int(gz)
                     ucz = np.uint64(cz)
-                    e0 = (q0 + ucz) & mask
-                    e1 = (q1 + ucz) & mask
-                    e2 = (q2 + ucz) & mask
-                    e3 = (q3 + ucz) & mask
-                    h0 = (e0 + one) & mask
-                    h1 = (e1 + one) & mask
-                    h2 = (e2 + one) & mask
-                    h3 = (e3 + one) & mask
+                    e0 = (q0 + ucz) & umask
+                    e1 = (q1 + ucz) & umask
+                    e2 = (q2 + ucz) & umask
+                    e3 = (q3 + ucz) & umask
+                    h0 = (e0 + one) & umask
+                    h1 = (e1 + one) & umask
+                    h2 = (e2 + one) & umask
+                    h3 = (e3 + one) & umask
                     fx = sgx[k] - fx0
                     fy = sgy[k] - fy0
                     fz = gz - float(cz)
@@ -231,7 +411,7 @@ def synthesize(
         if has_r:
             tfac = rig_T * trans2[a] if rig_in_tissue[a] else 1.0
             e = int(fmix(np.uint64(seed_r) ^ (np.uint64(int(math.floor(rig_X0[a, 0] * inv_cell_r[0])) & 0x1FFFFF) * _C1)
-                          ^ (np.uint64(int(math.floor(rig_X0[a, 1] * inv_cell_r[1])) & 0x1FFFFF) * _C2)) & mask)
+                          ^ (np.uint64(int(math.floor(rig_X0[a, 1] * inv_cell_r[1])) & 0x1FFFFF) * _C2)) & umask)
             g0 = rig_amp[a] * math.sqrt(tfac)
             if sr > -8.0:
                 for k in range(max(0, int(sr) - 3), min(nz, int(sr) + 5)):
@@ -241,12 +421,14 @@ def synthesize(
                     bim[k] += g * table[e, 1]
             k_r0 = min(nz, max(0, int(math.ceil(sr))))
             stf = sref_r * math.sqrt(tfac)
+            # subsurface tail: the attenuation by recurrence from its first pixel
+            sA = math.exp(-mu_t_r * (k_r0 - sr) * step_r)
             for k in range(k_r0, nz):
                 pr = (k - sr) * step_r
-                att = 2.0 * mu_t_r * pr
-                if att > 70.0:
+                if 2.0 * mu_t_r * pr > 70.0:
                     break
-                amp0 = stf * math.exp(-0.5 * att) * srolloff[k]
+                amp0 = stf * sA * srolloff[k]
+                sA *= rfac
                 if amp0 * field_max < cut:  # every factor falls with depth (confocal <= 1)
                     break
                 qa = (k * dz - s_focus) / zr_air
@@ -254,7 +436,7 @@ def synthesize(
                 gx = (rig_X0[a, 0] + pr * rig_d[a, 0]) * inv_cell_r[0]
                 gy = (rig_X0[a, 1] + pr * rig_d[a, 1]) * inv_cell_r[1]
                 gz = (rig_X0[a, 2] + pr * rig_d[a, 2]) * inv_cell_r[2]
-                e2 = int(hash3(seed_r, int(math.floor(gx)), int(math.floor(gy)), int(math.floor(gz))) & mask)
+                e2 = int(hash3(seed_r, int(math.floor(gx)), int(math.floor(gy)), int(math.floor(gz))) & umask)
                 bre[k] += amp * table[e2, 0]
                 bim[k] += amp * table[e2, 1]
         # detection: |field|^2 (float32), then 10 log10 via the IEEE-754 exponent and a
