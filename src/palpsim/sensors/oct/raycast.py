@@ -292,8 +292,20 @@ def cast_rigid(model, data, origins: np.ndarray, direction: np.ndarray, max_dist
     geomid = np.full(R, -1, dtype=np.int32)
     dist = np.full(R, -1.0)
     normal = np.zeros((R, 3))
-    mujoco.mj_multiRay(model, data, virtual, vec.ravel(), group, 1, int(exclude_body), geomid, dist,
-                       normal.ravel(), R, float(VIRTUAL_DISTANCE * 2 + max_dist))
+    # only the rays that pass a geom's bounding sphere can hit it (exact culling; planes
+    # and other unbounded geoms, rbound 0, keep every ray)
+    cand = _ray_candidates(model, data, virtual, vec, group, exclude_body)
+    if cand is None:
+        cand = np.arange(R)
+    if len(cand):
+        gid_c = np.full(len(cand), -1, dtype=np.int32)
+        dist_c = np.full(len(cand), -1.0)
+        nrm_c = np.zeros((len(cand), 3))
+        mujoco.mj_multiRay(model, data, virtual, np.ascontiguousarray(vec[cand]).ravel(), group, 1, int(exclude_body),
+                           gid_c, dist_c, nrm_c.ravel(), len(cand), float(VIRTUAL_DISTANCE * 2 + max_dist))
+        geomid[cand] = gid_c
+        dist[cand] = dist_c
+        normal[cand] = nrm_c
     dist_obj = np.where(geomid >= 0, dist - lead, np.inf)
     behind = (geomid >= 0) & (dist_obj < 0.0)
     if behind.any():
@@ -308,3 +320,45 @@ def cast_rigid(model, data, origins: np.ndarray, direction: np.ndarray, max_dist
     geomid[far] = -1
     dist_obj[far] = np.inf
     return RigidHits(dist_obj, geomid.astype(np.int64), normal)
+
+
+def _ray_candidates(model, data, origin, vec, group, exclude_body):
+    """Indices of the rays ``origin + t·vec[r]`` (unit vec) that pass within a bounding
+    sphere (``geom_rbound`` about ``geom_xpos``, 1 um slack) of a geom ray casts can
+    see (its group on, not in ``exclude_body``); None where a visible geom is unbounded
+    (rbound 0: planes), i.e. every ray is a candidate. A ray that misses every sphere
+    cannot hit a geom."""
+    gg = model.geom_group
+    ok = (gg >= 0) & (gg < 6)
+    ok[ok] = group[gg[ok]] > 0
+    if exclude_body >= 0:
+        ok &= model.geom_bodyid != exclude_body
+    idx = np.flatnonzero(ok)
+    if not len(idx):
+        return np.zeros(0, dtype=np.int64)
+    rb = model.geom_rbound[idx]
+    if np.any(rb <= 0.0):
+        return None
+    c = data.geom_xpos[idx] - origin  # (G, 3)
+    hit = np.zeros(vec.shape[0], dtype=np.bool_)
+    _sphere_rays(vec, c, rb + 1e-6, hit)
+    return np.flatnonzero(hit)
+
+
+@njit(cache=True)
+def _sphere_rays(vec, c, rb, hit):
+    # hit[r]: the line from the origin along vec[r] passes within rb[g] of c[g] (ahead of it)
+    for g in range(c.shape[0]):
+        c0, c1, c2 = c[g, 0], c[g, 1], c[g, 2]
+        r2 = rb[g] * rb[g]
+        for r in range(vec.shape[0]):
+            if hit[r]:
+                continue
+            t = c0 * vec[r, 0] + c1 * vec[r, 1] + c2 * vec[r, 2]
+            if t < -rb[g]:
+                continue
+            p0 = c0 - t * vec[r, 0]
+            p1 = c1 - t * vec[r, 1]
+            p2 = c2 - t * vec[r, 2]
+            if p0 * p0 + p1 * p1 + p2 * p2 <= r2:
+                hit[r] = True

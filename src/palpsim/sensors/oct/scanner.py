@@ -131,6 +131,12 @@ class OCTVolume:
         return 10.0 ** (self.data.astype(np.float64) / 10.0)
 
 
+def _stage(st: dict, name: str, t0: float) -> float:
+    t = _time.perf_counter()
+    st[name] = t - t0
+    return t
+
+
 def _available_bytes() -> int | None:
     try:
         return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
@@ -166,6 +172,10 @@ class OCTScanner:
                                            table=self._tissue_field.table)
         self._noise_table = gaussian_table(self.rng)
         self.n_scans = 0
+        # wall time [s] of each stage of the last scan: surface (tissue ray cast, optics),
+        # rigid (MuJoCo ray casts), material (coordinates, displacement field), synthesis
+        # (kernel, uint8), truth (ground truth, metadata)
+        self.last_stage_s: dict[str, float] = {}
         self._consts: dict | None = None
         self._mesh_key: tuple | None = None
         self._mesh: SurfaceMesh | None = None
@@ -270,6 +280,8 @@ class OCTScanner:
         s_f = c.focus_opl
         rolloff_per_m = c.rolloff_db_per_mm * 1e3
 
+        st = {}  # stage wall times [s] (self.last_stage_s)
+        t_st = _time.perf_counter()
         # tissue surface
         s_surf = np.full(na, np.inf)
         spec_amp = np.zeros(na)
@@ -324,6 +336,7 @@ class OCTScanner:
             dpc = 1.0
         inv_dpc = 1.0 / dpc
 
+        t_st = _stage(st, "surface", t_st)
         # rigid geoms
         s_rig = np.full(na, np.inf)
         rig_amp = np.zeros(na)
@@ -357,6 +370,7 @@ class OCTScanner:
             rig_X0[rhit] = np.einsum("nji,nj->ni", gR, pw - gx)
             rig_d[rhit] = np.einsum("nji,j->ni", gR, d_w)
 
+        t_st = _stage(st, "rigid", t_st)
         # material coordinates, only where the kernel reads them: A-scans that reach the
         # tissue (not shadowed) and samples down to the image bottom (the kernel
         # interpolates between samples j0 and j0 + 1 with j0 = int(path / dpc))
@@ -368,6 +382,7 @@ class OCTScanner:
             # only the samples the kernel reads (it interpolates inside 0..n_used - 1)
             Xc = self._material_coords(x_hit, d_t, dpc, max(n_used, 2), hits, hit, mesh, tissue.displacement, used)
 
+        t_st = _stage(st, "material", t_st)
         # synthesis
         lc_air = c.axial_resolution_air
         mat_mu_t = np.array([m.mu_t for m in materials])
@@ -397,6 +412,7 @@ class OCTScanner:
         if c.output == "uint8":
             vol = to_uint8(vol, floor_db, c.dynamic_range_db)
 
+        t_st = _stage(st, "synthesis", t_st)
         # ground truth in the scan frame
         shape = (c.n_y, c.n_x)
         sd = np.where(np.isfinite(s_surf), s_surf, np.nan)
@@ -432,6 +448,8 @@ class OCTScanner:
             "materials": [m.__dict__ for m in materials],
             "compute_time_s": _time.perf_counter() - t_wall,
         }
+        _stage(st, "truth", t_st)
+        self.last_stage_s = st
         return OCTVolume(vol, meta, truth)
 
     def _material_coords(self, x_hit, d_t, dpc, n_samples: int, hits, hit, mesh: SurfaceMesh, displacement,

@@ -85,10 +85,10 @@ def _run_end(a0, b0, c0, i, i_hi):
 
 
 @njit(cache=True, fastmath=_FAST, error_model="numpy", inline="always")
-def _speckle_run(bre, bim, k0, i0, i1, ax, bx, ay, by, az, bz, cx, cy, q0, q1, q2, q3, mask2,
-                 tab, amp_c, att, srolloff, pk0, step0, df, inv_zr):
+def _speckle_run(bre, bim, k0, i0, i1, ax, bx, ay, by, az, bz, cx, cy, q0, q1, q2, q3, mask2, tab, amp):
     """Voxels k0 + i, i in [i0, i1), one lattice column pair (cx, cy): lattice coordinates
-    (a + b i), amplitude amp_c · att[i] · srolloff[k] / √(confocal), trilinear CN(0,1).
+    (a + b i), amplitude amp[i] (float32: attenuation, roll-off, confocal), trilinear CN(0,1)
+    renormalised by √Σw².
 
     ``tab``: the table flattened (re, im interleaved) with entry 0 repeated at the end,
     so node e and the one below it are the four floats from 2e (q*: 2 × column start,
@@ -133,9 +133,8 @@ def _speckle_run(bre, bim, k0, i0, i1, ax, bx, ay, by, az, bz, cx, cy, q0, q1, q
             + a01 * tab[e2] + b01 * tab[e2 + u2] + a11 * tab[e3] + b11 * tab[e3 + u2]
         im = a00 * tab[e0 + u1] + b00 * tab[e0 + u3] + a10 * tab[e1 + u1] + b10 * tab[e1 + u3] \
             + a01 * tab[e2 + u1] + b01 * tab[e2 + u3] + a11 * tab[e3 + u1] + b11 * tab[e3 + u3]
-        qf = (pk0 + step0 * i - df) * inv_zr
         wn = (ax0 * ax0 + fx * fx) * (ay0 * ay0 + fy * fy) * (az0 * az0 + fz * fz)
-        sv = np.float32(amp_c * att[i] * srolloff[k]) / np.float32(math.sqrt((1.0 + qf * qf) * wn))
+        sv = amp[i] / math.sqrt(wn)
         bre[k] += sv * re
         bim[k] += sv * im
 
@@ -207,6 +206,7 @@ def synthesize(
     sgy = np.zeros(nz)
     sgz = np.zeros(nz)
     G = np.empty((J, 3))
+    samp = np.empty(nz + 1, dtype=np.float32)
     one = np.uint64(1)
     ibits = ib.view(np.int32)
     c0, c1, c2, c3, c4, c5, c6, c7 = log_c[0], log_c[1], log_c[2], log_c[3], log_c[4], log_c[5], log_c[6], log_c[7]
@@ -276,6 +276,10 @@ def synthesize(
                     bre[k] += amp_c * att[i] * srolloff[k] / math.sqrt(1.0 + qf * qf)
             else:
                 df = dfocus[a]
+                # the voxel amplitudes first (a loop without table reads: vectorised)
+                for i in range(n_run):
+                    qf = (pk0 + step0 * i - df) * inv_zr
+                    samp[i] = np.float32(amp_c * att[i] * srolloff[k_t0 + i] / math.sqrt(1.0 + qf * qf))
                 for j in range(J):
                     G[j, 0] = Xc[a, j, 0] * inv_cell_t[0] + _OFF
                     G[j, 1] = Xc[a, j, 1] * inv_cell_t[1] + _OFF
@@ -308,7 +312,7 @@ def synthesize(
                         q2 = np.uint64(2 * column_start(seed_t, cx, cy + 1, umask))
                         q3 = np.uint64(2 * column_start(seed_t, cx + 1, cy + 1, umask))
                         _speckle_run(bre, bim, k_t0, i, r, ax, bx, ay, by, az, bz, float(cx), float(cy),
-                                     q0, q1, q2, q3, mask2, tab, amp_c, att, srolloff, pk0, step0, df, inv_zr)
+                                     q0, q1, q2, q3, mask2, tab, samp)
                         i = r
         elif k_t0 < k_t1:
             # ---- general walk (a nodule may lie on the ray): region test per voxel
