@@ -117,11 +117,32 @@ def _config(**kw):
     return OCTConfig(focus_depth_um=focus_um, **kw)
 
 
-def _time_volumes(scan, n_volumes: int):
+STAGES = ("surface", "rigid", "material", "synthesis", "truth")
+
+
+def _time_volumes(scan, n_volumes: int, scanner=None):
     """``n_volumes`` timed calls of ``scan()`` after one warm-up (numba cache load,
-    per-scanner constants): (last volume, median wall, median CPU, Timing)."""
-    vol, tm = repeat(scan, max(1, n_volumes), warmup=1)
-    return vol, tm.median_s, tm.cpu_median_s, tm
+    per-scanner constants): (last volume, median wall, median CPU, Timing, stages).
+
+    stages: median wall time [s] of each scanner stage (``scanner.last_stage_s``) over
+    the timed calls, plus ``other`` (the call's time outside ``OCTScanner.scan``'s
+    stages: the simulation adapter, the scan pose)."""
+    per_call = []
+
+    def timed():
+        t0 = time.perf_counter()
+        v = scan()
+        dt = time.perf_counter() - t0
+        if scanner is not None:
+            st = dict(scanner.last_stage_s)
+            st["other"] = max(0.0, dt - sum(st.values()))
+            per_call.append(st)
+        return v
+
+    vol, tm = repeat(timed, max(1, n_volumes), warmup=1)
+    runs = per_call[1:]  # the warm-up call first
+    stages = {k: float(np.median([r.get(k, 0.0) for r in runs])) for k in (*STAGES, "other")} if runs else {}
+    return vol, tm.median_s, tm.cpu_median_s, tm, stages
 
 
 def single_thread_blas() -> list[str]:
@@ -177,7 +198,8 @@ def measure(n_volumes: int = 5, seed: int = 0, indentation: bool = True) -> dict
     sc = OCTScanner(cfg, seed)
     model, data, tissue, pose = bench_scene()
     load_flat = _loadavg()
-    vol, flat_s, flat_cpu, flat_t = _time_volumes(lambda: sc.scan(tissue, model, data, scan_pose=pose), n_volumes)
+    vol, flat_s, flat_cpu, flat_t, flat_st = _time_volumes(lambda: sc.scan(tissue, model, data, scan_pose=pose),
+                                                           n_volumes, sc)
     ind = {}
     if indentation:
         t0 = time.perf_counter()
@@ -185,7 +207,7 @@ def measure(n_volumes: int = 5, seed: int = 0, indentation: bool = True) -> dict
         setup_s = time.perf_counter() - t0
         sc_i = OCTScanner(OCTConfig(), seed)
         load_ind = _loadavg()
-        vol_i, ind_s, ind_cpu, ind_t = _time_volumes(lambda: scan_simulation(sim, sc_i), n_volumes)
+        vol_i, ind_s, ind_cpu, ind_t, ind_st = _time_volumes(lambda: scan_simulation(sim, sc_i), n_volumes, sc_i)
         ti = vol_i.truth
         ind = {
             "indentation_volume_s": ind_s, "indentation_volume_cpu_s": ind_cpu,
@@ -194,6 +216,7 @@ def measure(n_volumes: int = 5, seed: int = 0, indentation: bool = True) -> dict
             "indentation_surface_px": [float(np.nanmin(ti.surface_depth_px)), float(np.nanmax(ti.surface_depth_px))],
             "loadavg_indentation": load_ind,
             "indentation_timing": ind_t.fields(),
+            "indentation_stages_s": ind_st,
         }
     volume_s = ind.get("indentation_volume_s", flat_s)
     timing = ind_t if indentation else flat_t
@@ -247,6 +270,8 @@ def measure(n_volumes: int = 5, seed: int = 0, indentation: bool = True) -> dict
         "flat_volume_s": flat_s,
         "flat_volume_cpu_s": flat_cpu,
         "flat_timing": flat_t.fields(),
+        "flat_stages_s": flat_st,
+        "stages_s": ind.get("indentation_stages_s", flat_st),
         "loadavg_flat": load_flat,
         **ind,
         "imaged": {
@@ -296,9 +321,15 @@ def run(args) -> int:
             ["mu_t fit relative error", "flat", d["attenuation_rel_err"], "<= 0.05"],
         ]
         print_table(["check", "scene", "value", "target"], rows)
+        st = d.get("stages_s") or {}
+        if st:
+            tot = sum(st.values())
+            print(f"where the time goes ({ts} scene, median wall per stage of the timed volumes):")
+            print_table(["stage", "ms", "share"], [[k, 1e3 * v, f"{100 * v / tot:.0f} %"] for k, v in st.items()])
 
     res["blas_single_thread"] = blas
     keys = ("ascans_per_s", "volume_s", "surface_rms_px", "normal_err_deg", "speckle_contrast", "attenuation_rel_err",
-            "timed_scene", "flat_ascans_per_s", "ascans_per_s_best", "runs", "spread", "load_before", "load_after")
+            "timed_scene", "flat_ascans_per_s", "ascans_per_s_best", "runs", "spread", "load_before", "load_after",
+            "stages_s")
     emit({k: res[k] for k in keys} if args.json else res, args.json, table)
     return 0

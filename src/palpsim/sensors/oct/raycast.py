@@ -292,11 +292,9 @@ def cast_rigid(model, data, origins: np.ndarray, direction: np.ndarray, max_dist
     geomid = np.full(R, -1, dtype=np.int32)
     dist = np.full(R, -1.0)
     normal = np.zeros((R, 3))
-    # only the rays that pass a geom's bounding sphere can hit it (exact culling; planes
-    # and other unbounded geoms, rbound 0, keep every ray)
-    cand = _ray_candidates(model, data, virtual, vec, group, exclude_body)
-    if cand is None:
-        cand = np.arange(R)
+    # only the rays whose segment from the objective plane to max_dist beyond it meets a
+    # geom's bounding box can hit it there (exact culling: the others have no hit)
+    cand = _ray_candidates(model, data, virtual, vec, group, exclude_body, lead - 1e-6, lead + max_dist + 1e-6)
     if len(cand):
         gid_c = np.full(len(cand), -1, dtype=np.int32)
         dist_c = np.full(len(cand), -1.0)
@@ -322,43 +320,63 @@ def cast_rigid(model, data, origins: np.ndarray, direction: np.ndarray, max_dist
     return RigidHits(dist_obj, geomid.astype(np.int64), normal)
 
 
-def _ray_candidates(model, data, origin, vec, group, exclude_body):
-    """Indices of the rays ``origin + t·vec[r]`` (unit vec) that pass within a bounding
-    sphere (``geom_rbound`` about ``geom_xpos``, 1 um slack) of a geom ray casts can
-    see (its group on, not in ``exclude_body``); None where a visible geom is unbounded
-    (rbound 0: planes), i.e. every ray is a candidate. A ray that misses every sphere
-    cannot hit a geom."""
+def _ray_candidates(model, data, origin, vec, group, exclude_body, t0, t1):
+    """Indices of the rays ``origin + t·vec[r]`` (unit vec), t in [t0[r], t1[r]], that meet
+    the bounding box (``geom_aabb`` in the geom frame, 1 um slack) of a geom that ray
+    casts can see (group on, not in ``exclude_body``, not transparent). A ray whose segment misses every
+    box cannot hit a geom on it (exact culling; planes have unbounded boxes)."""
     gg = model.geom_group
     ok = (gg >= 0) & (gg < 6)
     ok[ok] = group[gg[ok]] > 0
     if exclude_body >= 0:
         ok &= model.geom_bodyid != exclude_body
+    # MuJoCo's ray casts skip transparent geoms (alpha 0 of the geom, or of its material)
+    mat = model.geom_matid
+    alpha = np.where(mat >= 0, model.mat_rgba[np.maximum(mat, 0), 3] if model.nmat else 1.0, model.geom_rgba[:, 3])
+    ok &= alpha != 0.0
     idx = np.flatnonzero(ok)
+    hit = np.zeros(vec.shape[0], dtype=np.bool_)
     if not len(idx):
         return np.zeros(0, dtype=np.int64)
+    # geoms whose bounding sphere misses the sphere around all segments are out (planes,
+    # rbound 0, stay for the box test)
+    ends = np.concatenate([origin + t0[:, None] * vec, origin + t1[:, None] * vec])
+    cen = 0.5 * (ends.min(axis=0) + ends.max(axis=0))
+    rad = float(np.max(np.linalg.norm(ends - cen, axis=1)))
     rb = model.geom_rbound[idx]
-    if np.any(rb <= 0.0):
-        return None
-    c = data.geom_xpos[idx] - origin  # (G, 3)
-    hit = np.zeros(vec.shape[0], dtype=np.bool_)
-    _sphere_rays(vec, c, rb + 1e-6, hit)
+    near = (rb <= 0.0) | (np.linalg.norm(data.geom_xpos[idx] - cen, axis=1) <= rb + rad + 1e-6)
+    idx = idx[near]
+    if len(idx):
+        R = np.ascontiguousarray(data.geom_xmat[idx].reshape(-1, 3, 3))
+        _box_rays(vec, np.ascontiguousarray(origin - data.geom_xpos[idx]), R,
+                  np.ascontiguousarray(model.geom_aabb[idx]), t0, t1, 1e-6, hit)
     return np.flatnonzero(hit)
 
 
 @njit(cache=True)
-def _sphere_rays(vec, c, rb, hit):
-    # hit[r]: the line from the origin along vec[r] passes within rb[g] of c[g] (ahead of it)
-    for g in range(c.shape[0]):
-        c0, c1, c2 = c[g, 0], c[g, 1], c[g, 2]
-        r2 = rb[g] * rb[g]
+def _box_rays(vec, o, R, aabb, t0, t1, slack, hit):
+    # hit[r]: the segment t in [t0, t1] of the line o[g] + t vec[r] (geom g's frame origin
+    # subtracted, R[g] its rotation) meets the box aabb[g] (centre, half sizes; local)
+    for g in range(o.shape[0]):
+        ol = np.empty(3)
+        for q in range(3):
+            ol[q] = o[g, 0] * R[g, 0, q] + o[g, 1] * R[g, 1, q] + o[g, 2] * R[g, 2, q] - aabb[g, q]
         for r in range(vec.shape[0]):
             if hit[r]:
                 continue
-            t = c0 * vec[r, 0] + c1 * vec[r, 1] + c2 * vec[r, 2]
-            if t < -rb[g]:
-                continue
-            p0 = c0 - t * vec[r, 0]
-            p1 = c1 - t * vec[r, 1]
-            p2 = c2 - t * vec[r, 2]
-            if p0 * p0 + p1 * p1 + p2 * p2 <= r2:
+            lo = t0[r]
+            hi = t1[r]
+            for q in range(3):
+                v = vec[r, 0] * R[g, 0, q] + vec[r, 1] * R[g, 1, q] + vec[r, 2] * R[g, 2, q]
+                h = aabb[g, 3 + q] + slack
+                if abs(v) < 1e-300:
+                    if abs(ol[q]) > h:
+                        lo = 1.0
+                        hi = 0.0
+                    continue
+                ta = (-h - ol[q]) / v
+                tb = (h - ol[q]) / v
+                lo = max(lo, min(ta, tb))
+                hi = min(hi, max(ta, tb))
+            if lo <= hi:
                 hit[r] = True
