@@ -490,35 +490,56 @@ class OCTScanner:
         if not len(r):
             return X
         ray_of = hit_idx[r]  # grid A-scan of each ray solved
-        XS = X[ray_of] + u_surf[r, None, :]  # the points x (len(r), J, 3)
-        XM = X[ray_of]  # start: x minus the surface displacement
+        hrow = np.full(c.n_ascans, -1, dtype=np.int64)
+        hrow[hit_idx] = np.arange(len(hit_idx))
+        xh = np.ascontiguousarray(x_hit)
+        dt = np.ascontiguousarray(d_t)
 
         def solve(sel):
-            # the fixed point on rays sel (indices into r), all J samples
-            sub_x = XS[sel].reshape(-1, 3)
-            Xf = XM[sel].reshape(-1, 3)
+            # the fixed point on the grid A-scans sel, all J samples
+            sub_x = _points(xh, dt, hrow, sel, dpc, J).reshape(-1, 3)
+            Xf = X[sel].reshape(-1, 3)
             for _ in range(c.displacement_iterations):
                 Xf = sub_x - np.asarray(displacement(Xf), dtype=float).reshape(-1, 3)
-            XM[sel] = Xf.reshape(len(sel), J, 3)
+            X[sel] = Xf.reshape(len(sel), J, 3)
 
         row_of = np.full(c.n_ascans, -1, dtype=np.int64)
-        row_of[ray_of] = np.arange(len(r))
-        plan = _coarse_plan(row_of.reshape(c.n_y, c.n_x), COARSE_STRIDE, len(r)) if COARSE_STRIDE > 1 else None
+        row_of[ray_of] = ray_of
+        plan = self._coarse_plan_cached(row_of) if COARSE_STRIDE > 1 else None
         if plan is None:
-            solve(np.arange(len(r)))
-        else:
-            first, corners, weights, cell_of, centres, n_cells = plan
-            solve(first)
-            D = XM - XS  # offsets X - x (valid on the rays solved)
-            need = np.ones(len(r), dtype=np.bool_)
-            need[first] = False
-            exact = _interpolate_offsets(D, need, corners, weights, cell_of, centres, n_cells, COARSE_TOL_M)
-            done = need & ~exact
-            XM[done] = XS[done] + D[done]
-            if exact.any():
-                solve(np.flatnonzero(exact))
-        X[ray_of] = XM
+            solve(ray_of)
+            return X
+        first, corners, weights, cell_of, (cen, cw), n_cells = plan
+        solve(first)
+        bad = np.ones(n_cells, dtype=np.bool_)
+        _check_cells(X, xh, dt, hrow, dpc, cen, cw, bad, COARSE_TOL_M)
+        exact = _fill_offsets(X, xh, dt, hrow, dpc, corners, weights, cell_of, bad)
+        if len(exact):
+            solve(exact)
         return X
+
+    def _coarse_plan_cached(self, row_of: np.ndarray):
+        """:func:`_coarse_plan` of the grid A-scans ``row_of`` (n_ascans,), reused while
+        the set of A-scans to solve is the same."""
+        key = getattr(self, "_plan_key", None)
+        if key is not None and key.shape == row_of.shape and np.array_equal(key, row_of):
+            return self._plan
+        c = self.config
+        self._plan = _coarse_plan(row_of.reshape(c.n_y, c.n_x), COARSE_STRIDE, c.n_ascans)
+        self._plan_key = row_of.copy()
+        return self._plan
+
+
+@njit(cache=True)
+def _points(xh, dt, hrow, sel, dpc, J):
+    # the points x = x_hit + j dpc d_t of the grid A-scans sel (len(sel), J, 3)
+    out = np.empty((sel.shape[0], J, 3))
+    for n in range(sel.shape[0]):
+        h = hrow[sel[n]]
+        for j in range(J):
+            for q in range(3):
+                out[n, j, q] = xh[h, q] + j * dpc * dt[h, q]
+    return out
 
 
 @njit(cache=True)
@@ -594,45 +615,53 @@ def _coarse_plan(row_of: np.ndarray, s: int, n_rows: int):
     return first, corners, weights, cell_of, (centres, cw), (len(gy) - 1) * ncx
 
 
-def _interpolate_offsets(D, need, corners, weights, cell_of, centres, n_cells, tol):
-    """Check each cell at its centre, fill D by bilinear interpolation on the rows
-    ``need`` of checked cells; returns the rows to solve exactly (bool)."""
-    cen, cw = centres
-    bad = np.ones(n_cells, dtype=np.bool_)
-    _check_cells(D, cen, cw, bad, tol)
-    return _fill_offsets(D, need, corners, weights, cell_of, bad)
+@njit(cache=True)
+def _offset(X, xh, dt, hrow, dpc, a, j, q):
+    # X - x of grid A-scan a, sample j, component q
+    h = hrow[a]
+    return X[a, j, q] - (xh[h, q] + j * dpc * dt[h, q])
 
 
 @njit(cache=True)
-def _bilinear(D, r, c00, c10, c01, c11, tx, ty, j, q):
-    return (1.0 - ty) * ((1.0 - tx) * D[c00, j, q] + tx * D[c10, j, q]) + ty * ((1.0 - tx) * D[c01, j, q] + tx * D[c11, j, q])
-
-
-@njit(cache=True)
-def _check_cells(D, cen, cw, bad, tol):
-    J = D.shape[1]
+def _check_cells(X, xh, dt, hrow, dpc, cen, cw, bad, tol):
+    """bad[cell] = False where the bilinear interpolation of the corner offsets meets
+    the cell's centre A-scan (solved) within ``tol`` [m] on every sample."""
+    J = X.shape[1]
     for n in range(cen.shape[0]):
-        r, cell = cen[n, 0], cen[n, 1]
+        a, cell = cen[n, 0], cen[n, 1]
+        tx, ty = cw[n, 0], cw[n, 1]
         err = 0.0
         for j in range(J):
             for q in range(3):
-                v = _bilinear(D, r, cen[n, 2], cen[n, 3], cen[n, 4], cen[n, 5], cw[n, 0], cw[n, 1], j, q)
-                err = max(err, abs(v - D[r, j, q]))
+                v = (1.0 - ty) * ((1.0 - tx) * _offset(X, xh, dt, hrow, dpc, cen[n, 2], j, q)
+                                  + tx * _offset(X, xh, dt, hrow, dpc, cen[n, 3], j, q)) \
+                    + ty * ((1.0 - tx) * _offset(X, xh, dt, hrow, dpc, cen[n, 4], j, q)
+                            + tx * _offset(X, xh, dt, hrow, dpc, cen[n, 5], j, q))
+                err = max(err, abs(v - _offset(X, xh, dt, hrow, dpc, a, j, q)))
         bad[cell] = err > tol
 
 
 @njit(cache=True)
-def _fill_offsets(D, need, corners, weights, cell_of, bad):
-    exact = np.zeros(D.shape[0], dtype=np.bool_)
-    J = D.shape[1]
-    for r in range(D.shape[0]):
-        if not need[r]:
+def _fill_offsets(X, xh, dt, hrow, dpc, corners, weights, cell_of, bad):
+    """X = x + bilinear offsets on the A-scans of good cells (corners[a, 0] >= 0);
+    returns the A-scans of bad cells (to solve exactly)."""
+    J = X.shape[1]
+    n_ex = 0
+    exact = np.empty(X.shape[0], dtype=np.int64)
+    for a in range(X.shape[0]):
+        if corners[a, 0] < 0:
             continue
-        if corners[r, 0] < 0 or bad[cell_of[r]]:
-            exact[r] = True
+        if bad[cell_of[a]]:
+            exact[n_ex] = a
+            n_ex += 1
             continue
+        tx, ty = weights[a, 0], weights[a, 1]
+        h = hrow[a]
         for j in range(J):
             for q in range(3):
-                D[r, j, q] = _bilinear(D, r, corners[r, 0], corners[r, 1], corners[r, 2], corners[r, 3],
-                                       weights[r, 0], weights[r, 1], j, q)
-    return exact
+                v = (1.0 - ty) * ((1.0 - tx) * _offset(X, xh, dt, hrow, dpc, corners[a, 0], j, q)
+                                  + tx * _offset(X, xh, dt, hrow, dpc, corners[a, 1], j, q)) \
+                    + ty * ((1.0 - tx) * _offset(X, xh, dt, hrow, dpc, corners[a, 2], j, q)
+                            + tx * _offset(X, xh, dt, hrow, dpc, corners[a, 3], j, q))
+                X[a, j, q] = xh[h, q] + j * dpc * dt[h, q] + v
+    return exact[:n_ex]
