@@ -293,3 +293,88 @@ def test_high_attenuation_stops_early_without_artefacts():
 def test_scanner_needs_an_explicit_generator():
     with pytest.raises(ConfigError, match="oct.rng"):
         OCTScanner(OCTConfig())
+
+
+# ---- issue 19: the fast paths give the volumes of the reference walk -------------------------
+
+def test_matrix_path_equals_region_walk():
+    # a region of matrix material routes the A-scans it may touch through the per-voxel
+    # region walk; the others take the matrix-only path: the volume is the same
+    from palpsim.sensors.oct import SphereRegion
+
+    cfg = _cfg(n_x=32, n_y=32)
+    v, t = plane_mesh(0.006, 64)
+    pose = pose_matrix((0, 0, TOP))
+    same = SphereRegion((0.5e-3, 0.0, -0.6e-3), 0.4e-3, GELATIN_TIO2)
+    a = OCTScanner(cfg, 5).scan(TissueInput(v, t), scan_pose=pose)
+    b = OCTScanner(cfg, 5).scan(TissueInput(v, t, regions=(same,)), scan_pose=pose)
+    # the float32 sums of the matrix path differ from the walk's float64 sums by rounding only
+    assert np.max(np.abs(a.data - b.data)) < 5e-3
+
+
+def test_rigid_culling_finds_every_hit():
+    # the bounding-box culling of cast_rigid gives the hits of mj_multiRay on all rays
+    import mujoco
+
+    from palpsim.sensors.oct import raycast
+
+    model, data, _, pose = bench_scene(instrument=True)
+    sc = OCTScanner(_cfg(), 0)
+    o = sc.ray_grid() + pose[:3, 3] + np.array([0.0, 0.0, 20e-3])
+    d = np.array([0.0, 0.0, -1.0])
+    hits = raycast.cast_rigid(model, data, o, d, 25e-3)
+    n = len(o)
+    gid = np.full(n, -1, dtype=np.int32)
+    dist = np.full(n, -1.0)
+    group = np.ones(6, dtype=np.uint8)
+    for r in range(n):  # brute force, one ray at a time from its own origin
+        x = mujoco.mj_ray(model, data, o[r], d, group, 1, -1, gid[r:r + 1], np.zeros(3))
+        dist[r] = x
+    ref = np.where((gid >= 0) & (dist <= 25e-3), dist, np.inf)
+    assert (hits.geom >= 0).sum() > 0
+    np.testing.assert_array_equal(np.isfinite(hits.dist), np.isfinite(ref))
+    ok = np.isfinite(ref)
+    np.testing.assert_array_equal(hits.geom[ok], gid[ok])
+    # cast_rigid's rays start at a virtual point 100 m back (angles < 1e-4 rad): a few um
+    # along a 45 deg rod
+    np.testing.assert_allclose(hits.dist[ok], ref[ok], atol=5e-6)
+
+
+def test_coarse_displacement_grid_follows_the_exact_solve(monkeypatch):
+    # a smooth field is interpolated from the coarse grid; a kinked one is solved where
+    # the centre check fails; both stay within the tolerance of the exact solve
+    from palpsim.sensors.oct import scanner as S
+
+    cfg = _cfg(n_x=48, n_y=48)
+    v, t = plane_mesh(0.006, 96)
+    pose = pose_matrix((0, 0, TOP))
+
+    def smooth(X):
+        r2 = X[:, 0] ** 2 + X[:, 1] ** 2
+        u = np.zeros_like(X)
+        u[:, 0] = 20e-6 * np.exp(-r2 / (1.5e-3) ** 2)
+        u[:, 2] = -30e-6 * np.exp(-r2 / (1.0e-3) ** 2)
+        return u
+
+    def kinked(X):
+        u = np.zeros_like(X)
+        u[:, 2] = -0.05 * np.abs(X[:, 0] - 0.1e-3)
+        return u
+
+    captured = {}
+    orig = S.OCTScanner._material_coords
+
+    def spy(self, *a, **k):
+        X = orig(self, *a, **k)
+        captured.setdefault(S.COARSE_STRIDE, []).append(X.copy())
+        return X
+
+    monkeypatch.setattr(S.OCTScanner, "_material_coords", spy)
+    for field in (smooth, kinked):
+        captured.clear()
+        for stride in (4, 1):
+            monkeypatch.setattr(S, "COARSE_STRIDE", stride)
+            OCTScanner(cfg, 3).scan(TissueInput(v, t, displacement=field), scan_pose=pose)
+        err = np.abs(captured[4][0] - captured[1][0]).max()
+        # interpolation error, checked at the cells' centres against COARSE_TOL_M
+        assert err < 10 * S.COARSE_TOL_M, (field.__name__, err)
