@@ -139,7 +139,7 @@ def _speckle_run(bre, bim, k0, i0, i1, ax, bx, ay, by, az, bz, cx, cy, q0, q1, q
         bim[k] += sv * im
 
 
-@njit(cache=True, fastmath=_FAST)
+@njit(cache=True, fastmath=_FAST, error_model="numpy")
 def synthesize(
     out, nz, s_surf, spec_amp, spec_phase, trans2, dfocus, Xc, inv_dpc,
     s_rig, rig_amp, rig_X0, rig_d, rig_in_tissue,
