@@ -39,6 +39,8 @@ def add_arguments(parser, command: str = "oct") -> None:
     parser.add_argument("--seed", type=int, default=0, help="scanner seed")
     parser.add_argument("--flat-only", action="store_true",
                         help="time the flat bench scene only (skip the oct_indentation FE scene)")
+    parser.add_argument("--profile", action="store_true",
+                        help="print the CPU time per scan stage of the indentation scene (cProfile) instead")
 
 
 def bench_scene(tilt_deg: float = 0.0, instrument: bool = True, top_m: float = SURFACE_BELOW_TOP_M):
@@ -289,6 +291,10 @@ def run(args) -> int:
     from ._table import emit, print_table
 
     os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+    if getattr(args, "profile", False):
+        from .oct_profile import main
+
+        return main()
     blas = single_thread_blas()
     res = measure(args.volumes, args.seed, indentation=not getattr(args, "flat_only", False))
 
@@ -330,6 +336,6 @@ def run(args) -> int:
     res["blas_single_thread"] = blas
     keys = ("ascans_per_s", "volume_s", "surface_rms_px", "normal_err_deg", "speckle_contrast", "attenuation_rel_err",
             "timed_scene", "flat_ascans_per_s", "ascans_per_s_best", "runs", "spread", "load_before", "load_after",
-            "stages_s")
+            "stages_s", "volume_cpu_s")
     emit({k: res[k] for k in keys} if args.json else res, args.json, table)
     return 0
