@@ -564,13 +564,17 @@ COARSE_TOL_M = 0.01e-6
 
 
 def _coarse_plan(row_of: np.ndarray, s: int, n_rows: int):
-    """Coarse grid of the displacement solve on the scan grid.
+    """Coarse grid of the displacement solve on the scan grid (every ``s``-th A-scan in x
+    and y, plus the last row and column).
 
-    ``row_of`` (ny, nx): row (hit-array index) of each grid A-scan to solve, -1 none.
-    Returns None if the grid is too small, else (rows to solve first: grid nodes, cell
-    centres and the A-scans of cells with a corner or centre missing; corners (n_rows, 4) [c00, c10, c01, c11] rows, -1 where a row is not
-    interpolated; weights (n_rows, 2) (tx, ty); cell_of (n_rows,); centres (n, 8):
-    centre row, its cell, its corner rows and weights x1e9 (int); number of cells).
+    ``row_of`` (ny, nx): the A-scan index of each grid A-scan to solve, -1 where none
+    (shadow, off the tissue); ``n_rows`` = number of A-scans. Returns None if the grid
+    is too small, else (first: A-scans to solve in the first batch, i.e. the grid
+    nodes, the cell centres and every A-scan of a cell with a corner or its centre
+    missing; corners (n_rows, 4): the A-scans [c00, c10, c01, c11] each interpolated
+    A-scan reads, -1 where it is not interpolated; weights (n_rows, 2): (tx, ty);
+    cell_of (n_rows,): its cell; (centres (n, 6): centre A-scan, cell, its four corners;
+    (n, 2) the centre's weights); number of cells).
     """
     ny, nx = row_of.shape
     if ny < 2 * s or nx < 2 * s:
