@@ -6,10 +6,13 @@ along the refracted ray); this kernel walks each A-scan once, adding in the comp
 domain the specular surface peak, the single-scattering tissue signal times the
 material-attached speckle field, the rigid-geom reflection and its subsurface tail,
 and the complex Gaussian noise floor, and writes 10·log10 of the intensity (the log
-compression runs on the A-scan while it is in cache). The tissue walk has two
-passes: the attenuation/confocal/material-coordinate recurrence, then the speckle
-lattice sampled per run of constant lattice column (four column hashes per run, the
-nodes down a column are consecutive table entries). Contributions bounded below
+compression runs on the A-scan while it is in cache). An A-scan whose material
+samples cannot reach a region (bounding box) takes the matrix-only path: amplitudes
+from an attenuation table in a loop of their own, lattice coordinates linear per
+sample interval, the speckle lattice per run of constant lattice column (run ends
+solved from the linear coordinates; four column hashes per run, the nodes down a
+column are consecutive entries of the padded table). The others walk voxel by voxel
+with the region test, then sample the lattice per run. Contributions bounded below
 ``NEGLIGIBLE_DB`` under the noise amplitude are not computed (early exit).
 ``to_db`` / ``to_uint8`` convert whole arrays (uint8 output, external use).
 """
