@@ -292,8 +292,18 @@ def cast_rigid(model, data, origins: np.ndarray, direction: np.ndarray, max_dist
     geomid = np.full(R, -1, dtype=np.int32)
     dist = np.full(R, -1.0)
     normal = np.zeros((R, 3))
-    mujoco.mj_multiRay(model, data, virtual, vec.ravel(), group, 1, int(exclude_body), geomid, dist,
-                       normal.ravel(), R, float(VIRTUAL_DISTANCE * 2 + max_dist))
+    # only the rays whose segment from the objective plane to max_dist beyond it meets a
+    # geom's bounding box can hit it there (exact culling: the others have no hit)
+    cand = _ray_candidates(model, data, virtual, vec, group, exclude_body, lead - 1e-6, lead + max_dist + 1e-6)
+    if len(cand):
+        gid_c = np.full(len(cand), -1, dtype=np.int32)
+        dist_c = np.full(len(cand), -1.0)
+        nrm_c = np.zeros((len(cand), 3))
+        mujoco.mj_multiRay(model, data, virtual, np.ascontiguousarray(vec[cand]).ravel(), group, 1, int(exclude_body),
+                           gid_c, dist_c, nrm_c.ravel(), len(cand), float(VIRTUAL_DISTANCE * 2 + max_dist))
+        geomid[cand] = gid_c
+        dist[cand] = dist_c
+        normal[cand] = nrm_c
     dist_obj = np.where(geomid >= 0, dist - lead, np.inf)
     behind = (geomid >= 0) & (dist_obj < 0.0)
     if behind.any():
@@ -308,3 +318,65 @@ def cast_rigid(model, data, origins: np.ndarray, direction: np.ndarray, max_dist
     geomid[far] = -1
     dist_obj[far] = np.inf
     return RigidHits(dist_obj, geomid.astype(np.int64), normal)
+
+
+def _ray_candidates(model, data, origin, vec, group, exclude_body, t0, t1):
+    """Indices of the rays ``origin + t·vec[r]`` (unit vec), t in [t0[r], t1[r]], that meet
+    the bounding box (``geom_aabb`` in the geom frame, 1 um slack) of a geom that ray
+    casts can see (group on, not in ``exclude_body``, not transparent). A ray whose segment misses every
+    box cannot hit a geom on it (exact culling; planes have unbounded boxes)."""
+    gg = model.geom_group
+    ok = (gg >= 0) & (gg < 6)
+    ok[ok] = group[gg[ok]] > 0
+    if exclude_body >= 0:
+        ok &= model.geom_bodyid != exclude_body
+    # MuJoCo's ray casts skip transparent geoms (alpha 0 of the geom, or of its material)
+    mat = model.geom_matid
+    alpha = np.where(mat >= 0, model.mat_rgba[np.maximum(mat, 0), 3] if model.nmat else 1.0, model.geom_rgba[:, 3])
+    ok &= alpha != 0.0
+    idx = np.flatnonzero(ok)
+    hit = np.zeros(vec.shape[0], dtype=np.bool_)
+    if not len(idx):
+        return np.zeros(0, dtype=np.int64)
+    # geoms whose bounding sphere misses the sphere around all segments are out (planes,
+    # rbound 0, stay for the box test)
+    ends = np.concatenate([origin + t0[:, None] * vec, origin + t1[:, None] * vec])
+    cen = 0.5 * (ends.min(axis=0) + ends.max(axis=0))
+    rad = float(np.max(np.linalg.norm(ends - cen, axis=1)))
+    rb = model.geom_rbound[idx]
+    near = (rb <= 0.0) | (np.linalg.norm(data.geom_xpos[idx] - cen, axis=1) <= rb + rad + 1e-6)
+    idx = idx[near]
+    if len(idx):
+        R = np.ascontiguousarray(data.geom_xmat[idx].reshape(-1, 3, 3))
+        _box_rays(vec, np.ascontiguousarray(origin - data.geom_xpos[idx]), R,
+                  np.ascontiguousarray(model.geom_aabb[idx]), t0, t1, 1e-6, hit)
+    return np.flatnonzero(hit)
+
+
+@njit(cache=True)
+def _box_rays(vec, o, R, aabb, t0, t1, slack, hit):
+    # hit[r]: the segment t in [t0, t1] of the line o[g] + t vec[r] (geom g's frame origin
+    # subtracted, R[g] its rotation) meets the box aabb[g] (centre, half sizes; local)
+    for g in range(o.shape[0]):
+        ol = np.empty(3)
+        for q in range(3):
+            ol[q] = o[g, 0] * R[g, 0, q] + o[g, 1] * R[g, 1, q] + o[g, 2] * R[g, 2, q] - aabb[g, q]
+        for r in range(vec.shape[0]):
+            if hit[r]:
+                continue
+            lo = t0[r]
+            hi = t1[r]
+            for q in range(3):
+                v = vec[r, 0] * R[g, 0, q] + vec[r, 1] * R[g, 1, q] + vec[r, 2] * R[g, 2, q]
+                h = aabb[g, 3 + q] + slack
+                if abs(v) < 1e-300:
+                    if abs(ol[q]) > h:
+                        lo = 1.0
+                        hi = 0.0
+                    continue
+                ta = (-h - ol[q]) / v
+                tb = (h - ol[q]) / v
+                lo = max(lo, min(ta, tb))
+                hi = min(hi, max(ta, tb))
+            if lo <= hi:
+                hit[r] = True

@@ -25,6 +25,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from ...errors import ConfigError
 from . import optics
@@ -130,6 +131,12 @@ class OCTVolume:
         return 10.0 ** (self.data.astype(np.float64) / 10.0)
 
 
+def _stage(st: dict, name: str, t0: float) -> float:
+    t = _time.perf_counter()
+    st[name] = t - t0
+    return t
+
+
 def _available_bytes() -> int | None:
     try:
         return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
@@ -165,6 +172,10 @@ class OCTScanner:
                                            table=self._tissue_field.table)
         self._noise_table = gaussian_table(self.rng)
         self.n_scans = 0
+        # wall time [s] of each stage of the last scan: surface (tissue ray cast, optics),
+        # rigid (MuJoCo ray casts), material (coordinates, displacement field), synthesis
+        # (kernel, uint8), truth (ground truth, metadata)
+        self.last_stage_s: dict[str, float] = {}
         self._consts: dict | None = None
         self._mesh_key: tuple | None = None
         self._mesh: SurfaceMesh | None = None
@@ -189,6 +200,8 @@ class OCTScanner:
             # |S| <= sqrt(8) max|table| (Cauchy-Schwarz on the renormalised trilinear sum)
             "field_max": math.sqrt(8.0) * float(np.sqrt(np.max(np.sum(table.astype(np.float64) ** 2, axis=1)))),
             "noise_sigma": sigma,
+            # the table flattened, entry 0 repeated at the end: nodes e and e + 1 without wrapping
+            "tab": np.ascontiguousarray(np.concatenate([table, table[:1]]).reshape(-1)),
             "cut": sigma * 10.0 ** (-NEGLIGIBLE_DB / 20.0),
         }
         return k
@@ -267,6 +280,8 @@ class OCTScanner:
         s_f = c.focus_opl
         rolloff_per_m = c.rolloff_db_per_mm * 1e3
 
+        st = {}  # stage wall times [s] (self.last_stage_s)
+        t_st = _time.perf_counter()
         # tissue surface
         s_surf = np.full(na, np.inf)
         spec_amp = np.zeros(na)
@@ -274,7 +289,7 @@ class OCTScanner:
         trans2 = np.ones(na)
         dfocus = np.zeros(na)
         J = c.displacement_samples
-        Xc = np.zeros((na, J, 3))
+        Xc = np.zeros((na, 2, 3))  # material coordinates (replaced below where the tissue is hit)
         surf_pt = np.full((na, 3), np.nan)
         surf_n = np.full((na, 3), np.nan)
         materials = [GELATIN_TIO2 if tissue is None else tissue.matrix]
@@ -314,8 +329,6 @@ class OCTScanner:
             p_max = c.imaging_depth_opl / min(m.group_index for m in materials) + dz
             dpc = p_max / (J - 1)
             x_hit = hits.point[hit]
-            pj = np.arange(J) * dpc
-            xs = x_hit[:, None, :] + pj[None, :, None] * d_t[:, None, :]
             ng_min = min(m.group_index for m in materials)
             surf_pt[hit] = (hits.point[hit] - tp) @ Rp  # back to world
             surf_n[hit] = n_hit @ Rp
@@ -323,6 +336,7 @@ class OCTScanner:
             dpc = 1.0
         inv_dpc = 1.0 / dpc
 
+        t_st = _stage(st, "surface", t_st)
         # rigid geoms
         s_rig = np.full(na, np.inf)
         rig_amp = np.zeros(na)
@@ -356,6 +370,7 @@ class OCTScanner:
             rig_X0[rhit] = np.einsum("nji,nj->ni", gR, pw - gx)
             rig_d[rhit] = np.einsum("nji,j->ni", gR, d_w)
 
+        t_st = _stage(st, "rigid", t_st)
         # material coordinates, only where the kernel reads them: A-scans that reach the
         # tissue (not shadowed) and samples down to the image bottom (the kernel
         # interpolates between samples j0 and j0 + 1 with j0 = int(path / dpc))
@@ -364,8 +379,10 @@ class OCTScanner:
             path_max = np.maximum(nz - s_surf[hit], 0.0) * dz / ng_min
             j_need = np.minimum(J - 1, (path_max / dpc).astype(np.int64) + 2)
             n_used = int(j_need[used].max()) + 1 if used.any() else 0
-            Xc[hit] = self._material_coords(xs, x_hit, hits, hit, mesh, tissue.displacement, used, n_used)
+            # only the samples the kernel reads (it interpolates inside 0..n_used - 1)
+            Xc = self._material_coords(x_hit, d_t, dpc, max(n_used, 2), hits, hit, mesh, tissue.displacement, used)
 
+        t_st = _stage(st, "material", t_st)
         # synthesis
         lc_air = c.axial_resolution_air
         mat_mu_t = np.array([m.mu_t for m in materials])
@@ -389,12 +406,13 @@ class OCTScanner:
             c.rigid_mu_b_per_mm * 1e3 * lc_air / c.rigid_group_index, c.rigid_group_index,
             K["noise_sigma"], tf.table, K["noise_re"], K["noise_im"], np.uint64(tf.seed), np.uint64(rf.seed),
             np.uint64(seed_n), inv_cell_t, rf.inv_cell, psf_a, c.speckle, c.noise,
-            K["field_max"], K["cut"] if c.noise else 0.0, LOG2_COEFFS, top_db,
+            K["field_max"], K["cut"] if c.noise else 0.0, LOG2_COEFFS, top_db, K["tab"],
         )
         vol = out.reshape(c.n_y, c.n_x, nz)
         if c.output == "uint8":
             vol = to_uint8(vol, floor_db, c.dynamic_range_db)
 
+        t_st = _stage(st, "synthesis", t_st)
         # ground truth in the scan frame
         shape = (c.n_y, c.n_x)
         sd = np.where(np.isfinite(s_surf), s_surf, np.nan)
@@ -430,19 +448,32 @@ class OCTScanner:
             "materials": [m.__dict__ for m in materials],
             "compute_time_s": _time.perf_counter() - t_wall,
         }
+        _stage(st, "truth", t_st)
+        self.last_stage_s = st
         return OCTVolume(vol, meta, truth)
 
-    def _material_coords(self, xs, x_hit, hits, hit, mesh: SurfaceMesh, displacement, rows=None,
-                         n_samples: int | None = None) -> np.ndarray:
-        """Reference coordinates of the points ``xs`` (n, J, 3) along the refracted rays.
+    def _material_coords(self, x_hit, d_t, dpc, n_samples: int, hits, hit, mesh: SurfaceMesh, displacement,
+                         rows=None) -> np.ndarray:
+        """Reference coordinates (n_ascans, n_samples, 3) of the points x = x_hit + j·dpc·d_t
+        along the refracted rays of the A-scans ``hit`` (zero elsewhere, never read).
 
         The surface point's reference position comes from the mesh's reference vertices
         (exact, barycentric); below it X solves x = X + u(X) by fixed-point iteration
         X ← x − u(X) started from the surface displacement (exact for a rigid shift,
         first order in the displacement gradient otherwise). The iteration runs on the
-        first ``n_samples`` samples of the rays ``rows`` (n,) bool (the others keep the
-        surface shift; the kernel never reads them); None: all.
+        rays ``rows`` (n_hit,) bool (the others keep the surface shift; the kernel
+        never reads them); None: all.
+
+        The iteration runs on a coarse lateral grid (every :data:`COARSE_STRIDE` th
+        A-scan in x and y of the scan grid) and the offsets X − x are interpolated
+        bilinearly in between, cell by cell where it is smooth: each coarse cell is
+        checked at its centre A-scan (solved exactly too), and solved on every A-scan
+        where the interpolation misses the centre by more than :data:`COARSE_TOL_M`
+        (a second batch), or where a corner or the centre is missing (shadow, edge of
+        the tissue; in the first batch).
         """
+        c = self.config
+        J = int(n_samples)
         if mesh.reference is not None:
             tri = mesh.triangles[hits.triangle[hit]]
             u, w = hits.bary[hit, 0:1], hits.bary[hit, 1:2]
@@ -450,14 +481,191 @@ class OCTScanner:
             u_surf = x_hit - X_hit
         else:
             u_surf = np.zeros_like(x_hit)
-        X = xs - u_surf[:, None, :]
-        if displacement is not None:
-            r = np.arange(xs.shape[0]) if rows is None else np.flatnonzero(rows)
-            J = xs.shape[1] if n_samples is None else min(int(n_samples), xs.shape[1])
-            if len(r) and J > 0:
-                sub_x = xs[r, :J].reshape(-1, 3)
-                Xf = X[r, :J].reshape(-1, 3)
-                for _ in range(self.config.displacement_iterations):
-                    Xf = sub_x - np.asarray(displacement(Xf), dtype=float).reshape(-1, 3)
-                X[r, :J] = Xf.reshape(len(r), J, 3)
+        hit_idx = np.flatnonzero(hit)
+        X = np.zeros((c.n_ascans, J, 3))
+        _ray_samples(X, hit_idx, np.ascontiguousarray(x_hit), np.ascontiguousarray(d_t), u_surf, dpc)
+        if displacement is None:
+            return X
+        r = np.arange(len(hit_idx)) if rows is None else np.flatnonzero(rows)
+        if not len(r):
+            return X
+        ray_of = hit_idx[r]  # grid A-scan of each ray solved
+        hrow = np.full(c.n_ascans, -1, dtype=np.int64)
+        hrow[hit_idx] = np.arange(len(hit_idx))
+        xh = np.ascontiguousarray(x_hit)
+        dt = np.ascontiguousarray(d_t)
+
+        def solve(sel):
+            # the fixed point on the grid A-scans sel, all J samples
+            sub_x = _points(xh, dt, hrow, sel, dpc, J).reshape(-1, 3)
+            Xf = X[sel].reshape(-1, 3)
+            for _ in range(c.displacement_iterations):
+                Xf = sub_x - np.asarray(displacement(Xf), dtype=float).reshape(-1, 3)
+            X[sel] = Xf.reshape(len(sel), J, 3)
+
+        row_of = np.full(c.n_ascans, -1, dtype=np.int64)
+        row_of[ray_of] = ray_of
+        plan = self._coarse_plan_cached(row_of) if COARSE_STRIDE > 1 else None
+        if plan is None:
+            solve(ray_of)
+            return X
+        first, corners, weights, cell_of, (cen, cw), n_cells = plan
+        solve(first)
+        bad = np.ones(n_cells, dtype=np.bool_)
+        _check_cells(X, xh, dt, hrow, dpc, cen, cw, bad, COARSE_TOL_M)
+        exact = _fill_offsets(X, xh, dt, hrow, dpc, corners, weights, cell_of, bad)
+        if len(exact):
+            solve(exact)
         return X
+
+    def _coarse_plan_cached(self, row_of: np.ndarray):
+        """:func:`_coarse_plan` of the grid A-scans ``row_of`` (n_ascans,), reused while
+        the set of A-scans to solve is the same."""
+        key = getattr(self, "_plan_key", None)
+        if key is not None and key.shape == row_of.shape and np.array_equal(key, row_of):
+            return self._plan
+        c = self.config
+        self._plan = _coarse_plan(row_of.reshape(c.n_y, c.n_x), COARSE_STRIDE, c.n_ascans)
+        self._plan_key = row_of.copy()
+        return self._plan
+
+
+@njit(cache=True)
+def _points(xh, dt, hrow, sel, dpc, J):
+    # the points x = x_hit + j dpc d_t of the grid A-scans sel (len(sel), J, 3)
+    out = np.empty((sel.shape[0], J, 3))
+    for n in range(sel.shape[0]):
+        h = hrow[sel[n]]
+        for j in range(J):
+            for q in range(3):
+                out[n, j, q] = xh[h, q] + j * dpc * dt[h, q]
+    return out
+
+
+@njit(cache=True)
+def _ray_samples(X, hit_idx, x_hit, d_t, u_surf, dpc):
+    # X[a, j] = x_hit + j dpc d_t - u_surf for the A-scans hit (the fixed point's start)
+    for h in range(hit_idx.shape[0]):
+        a = hit_idx[h]
+        for j in range(X.shape[1]):
+            pj = j * dpc
+            for q in range(3):
+                X[a, j, q] = x_hit[h, q] + pj * d_t[h, q] - u_surf[h, q]
+
+
+# Coarse lateral grid of the displacement solve (_material_coords): every COARSE_STRIDE-th
+# A-scan in x and y is solved exactly, the offsets X - x in between are interpolated
+# bilinearly where the cell's centre A-scan, solved too, lies within COARSE_TOL_M of the
+# interpolation (elsewhere every A-scan of the cell is solved).
+COARSE_STRIDE = 4
+# [m] assumed: 0.2 % of the axial speckle lattice cell (7.46 um / 1.40 = 5.3 um); measured
+# on the bench's indentation scene: largest error of an interpolated point 0.064 um
+COARSE_TOL_M = 0.01e-6
+
+
+def _coarse_plan(row_of: np.ndarray, s: int, n_rows: int):
+    """Coarse grid of the displacement solve on the scan grid (every ``s``-th A-scan in x
+    and y, plus the last row and column).
+
+    ``row_of`` (ny, nx): the A-scan index of each grid A-scan to solve, -1 where none
+    (shadow, off the tissue); ``n_rows`` = number of A-scans. Returns None if the grid
+    is too small, else (first: A-scans to solve in the first batch, i.e. the grid
+    nodes, the cell centres and every A-scan of a cell with a corner or its centre
+    missing; corners (n_rows, 4): the A-scans [c00, c10, c01, c11] each interpolated
+    A-scan reads, -1 where it is not interpolated; weights (n_rows, 2): (tx, ty);
+    cell_of (n_rows,): its cell; (centres (n, 6): centre A-scan, cell, its four corners;
+    (n, 2) the centre's weights); number of cells).
+    """
+    ny, nx = row_of.shape
+    if ny < 2 * s or nx < 2 * s:
+        return None
+    gy = np.unique(np.r_[np.arange(0, ny, s), ny - 1])
+    gx = np.unique(np.r_[np.arange(0, nx, s), nx - 1])
+    node = row_of[np.ix_(gy, gx)]
+    ncx = len(gx) - 1
+    cy = np.clip(np.searchsorted(gy, np.arange(ny), side="right") - 1, 0, len(gy) - 2)
+    cx = np.clip(np.searchsorted(gx, np.arange(nx), side="right") - 1, 0, ncx - 1)
+    ty = (np.arange(ny) - gy[cy]) / (gy[cy + 1] - gy[cy])
+    tx = (np.arange(nx) - gx[cx]) / (gx[cx + 1] - gx[cx])
+    corner_ok = (node[:-1, :-1] >= 0) & (node[:-1, 1:] >= 0) & (node[1:, :-1] >= 0) & (node[1:, 1:] >= 0)
+    my = (gy[:-1] + gy[1:]) // 2
+    mx = (gx[:-1] + gx[1:]) // 2
+    cen = row_of[np.ix_(my, mx)]
+    cell_ok = corner_ok & (cen >= 0)
+    is_node = np.zeros((ny, nx), dtype=bool)
+    is_node[np.ix_(gy, gx)] = True
+    is_cen = np.zeros((ny, nx), dtype=bool)
+    is_cen[np.ix_(my, mx)] = cell_ok
+    valid = row_of >= 0
+    interp = valid & cell_ok[cy[:, None], cx[None, :]] & ~is_node & ~is_cen
+    # first: the nodes, the centres and every A-scan of an incomplete cell (one batch)
+    first = np.sort(row_of[valid & ~interp])
+    rr = row_of[interp]
+    Y, Xg = np.nonzero(interp)
+    corners = np.full((n_rows, 4), -1, dtype=np.int64)
+    corners[rr] = np.stack([node[cy[Y], cx[Xg]], node[cy[Y], cx[Xg] + 1], node[cy[Y] + 1, cx[Xg]],
+                            node[cy[Y] + 1, cx[Xg] + 1]], axis=1)
+    weights = np.zeros((n_rows, 2))
+    weights[rr, 0] = tx[Xg]
+    weights[rr, 1] = ty[Y]
+    cell_of = np.full(n_rows, -1, dtype=np.int64)
+    cell_of[rr] = cy[Y] * ncx + cx[Xg]
+    ky, kx = np.nonzero(cell_ok)
+    wcx = (mx[kx] - gx[kx]) / (gx[kx + 1] - gx[kx])
+    wcy = (my[ky] - gy[ky]) / (gy[ky + 1] - gy[ky])
+    centres = np.stack([cen[ky, kx], ky * ncx + kx, node[ky, kx], node[ky, kx + 1], node[ky + 1, kx],
+                        node[ky + 1, kx + 1]], axis=1).astype(np.int64)
+    cw = np.stack([wcx, wcy], axis=1)
+    return first, corners, weights, cell_of, (centres, cw), (len(gy) - 1) * ncx
+
+
+@njit(cache=True)
+def _offset(X, xh, dt, hrow, dpc, a, j, q):
+    # X - x of grid A-scan a, sample j, component q
+    h = hrow[a]
+    return X[a, j, q] - (xh[h, q] + j * dpc * dt[h, q])
+
+
+@njit(cache=True)
+def _check_cells(X, xh, dt, hrow, dpc, cen, cw, bad, tol):
+    """bad[cell] = False where the bilinear interpolation of the corner offsets meets
+    the cell's centre A-scan (solved) within ``tol`` [m] on every sample."""
+    J = X.shape[1]
+    for n in range(cen.shape[0]):
+        a, cell = cen[n, 0], cen[n, 1]
+        tx, ty = cw[n, 0], cw[n, 1]
+        err = 0.0
+        for j in range(J):
+            for q in range(3):
+                v = (1.0 - ty) * ((1.0 - tx) * _offset(X, xh, dt, hrow, dpc, cen[n, 2], j, q)
+                                  + tx * _offset(X, xh, dt, hrow, dpc, cen[n, 3], j, q)) \
+                    + ty * ((1.0 - tx) * _offset(X, xh, dt, hrow, dpc, cen[n, 4], j, q)
+                            + tx * _offset(X, xh, dt, hrow, dpc, cen[n, 5], j, q))
+                err = max(err, abs(v - _offset(X, xh, dt, hrow, dpc, a, j, q)))
+        bad[cell] = err > tol
+
+
+@njit(cache=True)
+def _fill_offsets(X, xh, dt, hrow, dpc, corners, weights, cell_of, bad):
+    """X = x + bilinear offsets on the A-scans of good cells (corners[a, 0] >= 0);
+    returns the A-scans of bad cells (to solve exactly)."""
+    J = X.shape[1]
+    n_ex = 0
+    exact = np.empty(X.shape[0], dtype=np.int64)
+    for a in range(X.shape[0]):
+        if corners[a, 0] < 0:
+            continue
+        if bad[cell_of[a]]:
+            exact[n_ex] = a
+            n_ex += 1
+            continue
+        tx, ty = weights[a, 0], weights[a, 1]
+        h = hrow[a]
+        for j in range(J):
+            for q in range(3):
+                v = (1.0 - ty) * ((1.0 - tx) * _offset(X, xh, dt, hrow, dpc, corners[a, 0], j, q)
+                                  + tx * _offset(X, xh, dt, hrow, dpc, corners[a, 1], j, q)) \
+                    + ty * ((1.0 - tx) * _offset(X, xh, dt, hrow, dpc, corners[a, 2], j, q)
+                            + tx * _offset(X, xh, dt, hrow, dpc, corners[a, 3], j, q))
+                X[a, j, q] = xh[h, q] + j * dpc * dt[h, q] + v
+    return exact[:n_ex]
