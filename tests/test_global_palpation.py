@@ -8,6 +8,8 @@ import pytest
 from palpsim.campaign.trials import TrialContext, get_trial_kind
 from palpsim.errors import ConfigError
 from palpsim.tissue.fe import build_condensed_fe
+from palpsim.tissue import SphereProbe
+from palpsim.tissue.phantom import ContactOptions, Phantom
 from palpsim.tissue.sites import SiteCondenser
 from palpsim.tissue.spec import MeshSpec, otte2016_phantom
 
@@ -26,6 +28,32 @@ def test_site_operators_equal_the_phantom_built_for_that_site():
         np.testing.assert_allclose(op.G, ref.G, rtol=0, atol=1e-6 * np.abs(ref.G).max())
         # a unit load on any candidate is carried by the base: force balance of the operators
         np.testing.assert_allclose(op.R[:3].sum(axis=0).reshape(-1, 3).sum(axis=0), [len(op.cand)] * 3, rtol=1e-6)
+        # vertical loads only (frictionless reference contact): the z columns equal the full operator's
+        z = sc.operators(site, 4e-3, display_radius=1.0, loads="z")
+        zc = 3 * np.arange(len(op.cand)) + 2
+        assert z.loads == "z" and z.C.shape == op.C.shape and z.G.shape == op.G.shape
+        np.testing.assert_allclose(z.C[:, zc], op.C[:, zc], rtol=0, atol=1e-10 * np.abs(ref.C).max())
+        np.testing.assert_allclose(z.C[zc, :], op.C[zc, :], rtol=0, atol=1e-10 * np.abs(ref.C).max())
+        np.testing.assert_allclose(z.G[:, zc], op.G[:, zc], rtol=0, atol=1e-6 * np.abs(ref.G).max())
+        np.testing.assert_allclose(z.R[:, zc], op.R[:, zc], rtol=0, atol=1e-10 * np.abs(ref.R).max())
+        xy = np.setdiff1d(np.arange(3 * len(op.cand)), zc)
+        assert not z.C[np.ix_(xy, xy)].any() and not z.G[:, xy].any()  # not formed, and marked so
+        R8 = 4e-3
+        ms1 = MeshSpec(size_local=2.0e-3, contact_radius=4e-3, sites=(site,))
+        with pytest.raises(ConfigError, match="fe.loads"):
+            Phantom(ph, SphereProbe(R8), ms1, ContactOptions(friction=0.3, viscoelastic=False), fe=z)
+        with pytest.raises(ConfigError, match="fe.loads"):
+            Phantom(ph, SphereProbe(R8), ms1, ContactOptions(friction=0.0, geometry="current", viscoelastic=False), fe=z)
+        # a frictionless indentation on either operator: the same forces (1.5 mm, 10 steps)
+        forces = []
+        for fe in (op, z):
+            pz = Phantom(ph, SphereProbe(R8), ms1, ContactOptions(friction=0.0, viscoelastic=False), fe=fe)
+            for k in range(1, 11):
+                r = pz.step([site[0], site[1], R8 - 1.5e-3 * k / 10])
+            forces.append(np.concatenate([r.force_on_probe, r.torque_on_probe, r.base_force, r.base_torque,
+                                          [r.max_indentation, r.n_active]]))
+        assert forces[0][2] > 0.05 and forces[0][-1] > 10  # a real contact patch
+        np.testing.assert_allclose(forces[1], forces[0], rtol=1e-9, atol=1e-12 * abs(forces[0][2]))
         local = sc.operators((-0.005, 0.002), 4e-3)  # another site, the local surface only
         assert len(local.top_nodes) < len(ref.top_nodes) and local.G.shape == (3 * len(local.top_nodes), 3 * len(local.cand))
         with pytest.raises(ConfigError, match="site"):

@@ -44,6 +44,9 @@ class CondensedFE:
         cand: (nc,) indices into top_nodes of the candidate (contact) nodes.
         C, G, R: condensed operators.
         n_dofs: FE system size; build_s: wall time of the condensation [s].
+        loads: "xyz" (every candidate DOF loaded, the default) or "z": only the vertical
+            load columns were formed (``SiteCondenser.operators(loads="z")``, for
+            frictionless contact on the reference geometry); the rest of C, G, R is zero.
     """
 
     top_nodes: np.ndarray
@@ -56,6 +59,7 @@ class CondensedFE:
     n_dofs: int
     n_tets: int
     build_s: float
+    loads: str = "xyz"
 
 
 def _p2_nodes(mesh):

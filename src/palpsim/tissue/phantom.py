@@ -164,6 +164,9 @@ class Phantom:
         # site chosen at run time); else condensed here for mesh.sites (cached on disk)
         self.fe: CondensedFE = fe if fe is not None else build_condensed_fe(spec, self.mesh_spec, use_cache=use_cache)
         fe = self.fe
+        if getattr(fe, "loads", "xyz") != "xyz" and (self.options.friction > 0 or self.options.geometry != "reference"):
+            raise ConfigError("fe.loads", fe.loads, "'xyz' (operators with every load column) for a contact with "
+                              "friction or geometry='current'; 'z' holds only the vertical load columns")
         self.X = fe.top_nodes[fe.cand]  # (nc, 3) reference positions of the candidates
         self._upright_only = isinstance(probe, ParaboloidProbe)
         self.nc = len(fe.cand)

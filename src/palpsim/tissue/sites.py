@@ -24,8 +24,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ConfigError, check_positive
-from .fe import CondensedFE, _p2_nodes, _top_surface, assemble_stiffness, base_wrench, dof_layout
-from .mesh import build_mesh
+from .cache import load_npz, save_npz
+from .fe import FE_VERSION, CondensedFE, _p2_nodes, _top_surface, assemble_stiffness, base_wrench, dof_layout
+from .mesh import MESH_VERSION, build_mesh
 from .spec import MeshSpec, PhantomSpec
 
 __all__ = ["SiteCondenser", "region_mesh"]
@@ -57,38 +58,85 @@ class _Layout:
     area: np.ndarray
 
 
+SITES_VERSION = 1  # version of the cached assembled system below (bump when its content changes)
+
+
+def _assembled(phantom: PhantomSpec, mesh: MeshSpec, use_cache: bool):
+    """(Kff upper triangle csr, Kdf csr, nodes, tris, area, n_dofs, n_tets) of ``phantom`` on
+    ``mesh``, cached on disk: the P2 assembly is the slowest part of a new condenser (measured
+    61 s of 80 s for a 60 mm box at 1.5 mm under load 3), and every trial of a layout needs it."""
+    import scipy.sparse as sp
+
+    key = f"sitesK_v{SITES_VERSION}_fe{FE_VERSION}_m{MESH_VERSION}_{phantom.key()}_{mesh.key()}"
+    if use_cache and (hit := load_npz(key)) is not None:
+        n = int(hit["n_free"])
+        Kup = sp.csr_matrix((hit["Kup_data"], hit["Kup_indices"], hit["Kup_indptr"]), shape=(n, n))
+        Kdf = sp.csr_matrix((hit["Kdf_data"], hit["Kdf_indices"], hit["Kdf_indptr"]), shape=(int(hit["n_fixed"]), n))
+        return Kup, Kdf, hit["nodes"], hit["tris"], hit["area"], int(hit["n_dofs"]), int(hit["n_tets"])
+    tm = build_mesh(phantom, mesh, use_cache=use_cache)
+    K, skmesh, _ = assemble_stiffness(tm, phantom)
+    nodes = _p2_nodes(skmesh)
+    top, _, fixed, free, _ = dof_layout(nodes, phantom.thickness)
+    tris, area = _top_surface(skmesh, nodes, top)
+    Kup = sp.triu(K[free][:, free], format="csr")
+    Kup.sort_indices()
+    Kdf = K[np.nonzero(fixed)[0]][:, free].tocsr()
+    n_dofs, n_tets = K.shape[0], len(tm.tets)
+    if use_cache:
+        save_npz(key, Kup_data=Kup.data, Kup_indices=Kup.indices, Kup_indptr=Kup.indptr, Kdf_data=Kdf.data,
+                 Kdf_indices=Kdf.indices, Kdf_indptr=Kdf.indptr, n_free=np.array(len(free)),
+                 n_fixed=np.array(Kdf.shape[0]), nodes=nodes, tris=tris, area=area, n_dofs=np.array(n_dofs),
+                 n_tets=np.array(n_tets))
+    return Kup, Kdf, nodes, tris, area, n_dofs, n_tets
+
+
 class SiteCondenser:
     """One FE factorisation of ``phantom`` on ``mesh``; condensed operators per site.
 
-    Attributes after construction: ``n_dofs``, ``n_tets``, ``factor_s`` (assembly +
-    factorisation wall time [s]), ``factor_bytes`` (PARDISO's reported peak memory of the
-    factorisation [B], when available).
+    The free-DOF stiffness is symmetric positive definite (bonded base), so it is factorised
+    by PARDISO's Cholesky (``mtype=2``, upper triangle): half the memory and ~60 % of the
+    time of the general LU (measured 0.63 GB vs 1.18 GB, 8.2 s vs 13.6 s, 60 mm box at 1.5 mm,
+    103 k free DOFs, one thread).
+
+    Attributes after construction: ``n_dofs``, ``n_tets``, ``factor_s`` (assembly or cache
+    load + factorisation wall time [s]), ``assembly_s``, ``factorise_s`` (PARDISO alone),
+    ``factorise_cpu_s`` and ``setup_cpu_s`` (CPU time [s], which a shared machine's load
+    inflates less than wall time), ``factor_bytes`` (PARDISO's reported
+    peak memory of the factorisation [B], when available). ``block``: right-hand sides per
+    solve call (bounds the dense blocks: 96 x 100 k DOFs x 8 B = 77 MB each).
     """
 
-    def __init__(self, phantom: PhantomSpec, mesh: MeshSpec, use_cache: bool = True) -> None:
+    def __init__(self, phantom: PhantomSpec, mesh: MeshSpec, use_cache: bool = True, block: int = 96) -> None:
         import pypardiso
 
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         self.phantom, self.mesh_spec = phantom, mesh
-        tm = build_mesh(phantom, mesh, use_cache=use_cache)
-        K, skmesh, _ = assemble_stiffness(tm, phantom)
-        nodes = _p2_nodes(skmesh)
+        self._Kup, self._Kdf, nodes, tris, area, n, n_tets = _assembled(phantom, mesh, use_cache)
         top, bottom, fixed, free, pos = dof_layout(nodes, phantom.thickness)
-        n = K.shape[0]
-        tris, area = _top_surface(skmesh, nodes, top)
         self._lay = _Layout(nodes, top, free, pos, np.nonzero(fixed)[0], bottom, tris, area)
-        self._Kff = K[free][:, free].tocsr()
-        self._Kdf = K[self._lay.fixed_idx][:, free].tocsr()
-        self._solver = pypardiso.PyPardisoSolver()
-        self._solver.factorize(self._Kff)
-        self.n_dofs, self.n_tets = n, len(tm.tets)
+        self.assembly_s = time.perf_counter() - t0
+        tf, cf = time.perf_counter(), time.process_time()
+        # size_limit_storage=0: pypardiso keeps a hash of the matrix, not a copy
+        self._solver = pypardiso.PyPardisoSolver(mtype=2, size_limit_storage=0)
+        self._solver.factorize(self._Kup)
+        self.n_dofs, self.n_tets = n, n_tets
         self.factor_s = time.perf_counter() - t0
+        self.factorise_s = time.perf_counter() - tf  # the PARDISO factorisation alone [s]
+        self.factorise_cpu_s = time.process_time() - cf
+        self.setup_cpu_s = time.process_time() - c0
         try:  # iparm(15..17): peak / permanent memory of the factorisation [kB]
             ip = self._solver.get_iparms()
             self.factor_bytes = int(max(ip.get(15, 0), ip.get(16, 0) + ip.get(17, 0))) * 1024
         except Exception:  # pragma: no cover - iparm layout differs between MKL versions
             self.factor_bytes = None
+        self.block = int(block)  # right-hand sides per PARDISO solve call
         self.last_site_s = 0.0
+        self.last_solve_s = 0.0
+        self.last_solve_cpu_s = 0.0
+
+    def key(self) -> str:
+        """Identity of the factorised system (phantom and mesh)."""
+        return f"{self.phantom.key()}_{self.mesh_spec.key()}"
 
     @property
     def top_nodes(self) -> np.ndarray:
@@ -96,13 +144,26 @@ class SiteCondenser:
         return self._lay.nodes[self._lay.top]
 
     def operators(self, site: tuple[float, float], contact_radius: float,
-                  display_radius: float | None = None) -> CondensedFE:
+                  display_radius: float | None = None, loads: str = "xyz") -> CondensedFE:
         """Condensed operators for a probe at ``site`` (x, y) [m]: candidates within
-        ``contact_radius``, the local surface within ``display_radius`` (default 2 x)."""
+        ``contact_radius``, the local surface within ``display_radius`` (default 2 x).
+
+        ``loads="z"``: only the vertical load columns are solved for (nc right-hand sides
+        instead of 3 nc). That is all a frictionless contact on the reference geometry
+        (``ContactOptions(friction=0, geometry="reference")``) ever loads: its nodal forces are
+        vertical, exactly (the horizontal components are set to 0.0 and never changed).
+        ``C[:, z]``, ``G[:, z]``, ``R[:, z]`` and, by the symmetry of C, ``C[z, :]`` equal
+        those of ``loads="xyz"`` (tested); the horizontal-load block ``C[xy, xy]`` and the
+        columns ``G[:, xy]``, ``R[:, xy]`` are not formed (zero), and the returned operator
+        says so (``CondensedFE.loads == "z"``): :class:`~palpsim.tissue.phantom.Phantom`
+        refuses it with friction or ``geometry="current"``.
+        """
         check_positive("contact_radius", contact_radius, "m")
         dr = 2.0 * contact_radius if display_radius is None else check_positive("display_radius", display_radius, "m")
         if dr < contact_radius:
             raise ConfigError("display_radius", dr, f">= contact_radius = {contact_radius} m")
+        if loads not in ("xyz", "z"):
+            raise ConfigError("loads", loads, "'xyz' or 'z'")
         if not self.phantom.contains_xy(site[0], site[1], margin=contact_radius):
             raise ConfigError("site", tuple(site), f"a point at least contact_radius = {contact_radius:g} m "
                                                    "inside the footprint")
@@ -115,15 +176,34 @@ class SiteCondenser:
         if len(cand_in_local) == 0:
             raise ConfigError("contact_radius", contact_radius, "a radius that holds top-surface nodes of the mesh")
         cand_top = local[cand_in_local]
+        nc = len(cand_top)
         cand_dofs = (3 * L.top[cand_top][:, None] + np.arange(3)).ravel()
         local_dofs = (3 * L.top[local][:, None] + np.arange(3)).ravel()
-        B = np.zeros((len(L.free), len(cand_dofs)))
-        B[L.pos_in_free[cand_dofs], np.arange(len(cand_dofs))] = 1.0
-        X = self._solver.solve(self._Kff, B)
-        C = X[L.pos_in_free[cand_dofs]]
-        C = 0.5 * (C + C.T)
-        G = X[L.pos_in_free[local_dofs]].astype(np.float32)
-        R = base_wrench(self._Kdf, X, L.fixed_idx, L.bottom, L.nodes)
+        cols = np.arange(3 * nc) if loads == "xyz" else 3 * np.arange(nc) + 2  # loaded DOFs (into cand_dofs)
+        Xc = np.empty((3 * nc, len(cols)))  # candidate displacements per unit load
+        G = np.zeros((len(local_dofs), 3 * nc), dtype=np.float32)
+        R = np.zeros((6, 3 * nc))
+        self.last_solve_s = self.last_solve_cpu_s = 0.0
+        for b0 in range(0, len(cols), self.block):  # blocks of right-hand sides bound the memory
+            blk = cols[b0:b0 + self.block]
+            B = np.zeros((len(L.free), len(blk)), order="F")
+            B[L.pos_in_free[cand_dofs[blk]], np.arange(len(blk))] = 1.0
+            ts, cs = time.perf_counter(), time.process_time()
+            X = self._solver.solve(self._Kup, B)
+            self.last_solve_s += time.perf_counter() - ts
+            self.last_solve_cpu_s += time.process_time() - cs  # CPU time of this process (all its threads)
+            del B
+            Xc[:, b0:b0 + len(blk)] = X[L.pos_in_free[cand_dofs]]
+            G[:, blk] = X[L.pos_in_free[local_dofs]]
+            R[:, blk] = base_wrench(self._Kdf, X, L.fixed_idx, L.bottom, L.nodes)
+            del X
+        if loads == "xyz":
+            C = 0.5 * (Xc + Xc.T)
+        else:
+            C = np.zeros((3 * nc, 3 * nc))
+            C[:, cols] = Xc
+            C[cols, :] = Xc.T
+            C[np.ix_(cols, cols)] = 0.5 * (Xc[cols] + Xc[cols].T)
         # the local surface: triangles with all three nodes in it, renumbered
         g2l = -np.ones(len(L.top), dtype=np.int64)
         g2l[local] = np.arange(len(local))
@@ -131,7 +211,7 @@ class SiteCondenser:
         tris = g2l[L.tris[keep]]
         self.last_site_s = time.perf_counter() - t0
         return CondensedFE(tn[local], tris, L.area[local], cand_in_local, C, G, R, self.n_dofs, self.n_tets,
-                           self.last_site_s)
+                           self.last_site_s, loads=loads)
 
     def close(self) -> None:
         self._solver.free_memory(everything=True)

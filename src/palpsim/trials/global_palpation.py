@@ -108,7 +108,7 @@ def measure_site(condenser, spec, site, p: GlobalPalpationParams, ft) -> tuple[f
     from ..tissue.phantom import ContactOptions, Phantom
 
     rc = p.contact_radius_mm * 1e-3
-    ops = condenser.operators(site, rc)
+    ops = condenser.operators(site, rc, loads="z")  # frictionless: vertical loads only (exact, see loads)
     ms = MeshSpec(size_local=p.mesh_size_mm * 1e-3, contact_radius=rc, sites=(tuple(site),))
     R = probe_radius()
     ph = Phantom(spec, SphereProbe(R), ms, ContactOptions(friction=0.0, viscoelastic=False), fe=ops)
@@ -125,16 +125,38 @@ def measure_site(condenser, spec, site, p: GlobalPalpationParams, ft) -> tuple[f
     return E, f_meas, f_true
 
 
+_CONDENSER: dict = {}  # the last condenser of this worker process (see _condenser)
+
+
+def _condenser(spec, mesh):
+    """The SiteCondenser of ``spec`` on ``mesh``, reused when this process's previous trial
+    had the same phantom and mesh (a campaign runs each layout with several strategies and
+    budgets: the factorisation is the same). Returns (condenser, reused)."""
+    from ..tissue.sites import SiteCondenser
+
+    key = f"{spec.key()}_{mesh.key()}"
+    old = _CONDENSER.get("sc")
+    if old is not None and old.key() == key:
+        return old, True
+    _CONDENSER.clear()
+    if old is not None:
+        old.close()
+    sc = SiteCondenser(spec, mesh)
+    _CONDENSER["sc"] = sc
+    return sc, False
+
+
 def run_global_palpation(p: GlobalPalpationParams, rng: np.random.Generator, ctx: TrialContext) -> TrialResult:
     from ..search import Probe, Region, detect, evaluate, make_planner, stiffness_map, truth_mask
     from ..sensors.ft import FTSensor
-    from ..tissue.sites import SiteCondenser, region_mesh
+    from ..tissue.sites import region_mesh
 
     t0 = time.perf_counter()
     spec = _phantom(p)
     h = 0.5 * p.size_mm * 1e-3 - p.margin_mm * 1e-3
     region = Region(-h, h, -h, h)
-    condenser = SiteCondenser(spec, region_mesh((-h, h, -h, h), p.mesh_size_mm * 1e-3))
+    condenser, reused = _condenser(spec, region_mesh((-h, h, -h, h), p.mesh_size_mm * 1e-3))
+    t_fact = time.perf_counter() - t0
     plan_rng, ft_rng = rng.spawn(2)
     ft = FTSensor("nano17", 1000.0, p.noise_scale, rng=ft_rng, filter_span=21)
     planner = make_planner(p.strategy)
@@ -144,11 +166,20 @@ def run_global_palpation(p: GlobalPalpationParams, rng: np.random.Generator, ctx
     if rec is not None:
         rec.log_points("world/nodules", np.array([[n.x, n.y, n.centre[2]] for n in spec.nodules]).reshape(-1, 3),
                        radii=[0.5 * n.diameter for n in spec.nodules], static=True)
-    f_meas, f_true, site_s = [], [], []
+    f_meas, f_true, site_s, solve_s, solve_cpu, probe_s, plan_s = [], [], [], [], [], [], []
     try:
-        while (site := planner.propose(hist)) is not None:
+        while True:
+            tp = time.perf_counter()
+            site = planner.propose(hist)
+            plan_s.append(time.perf_counter() - tp)
+            if site is None:
+                break
+            tp = time.perf_counter()
             E, fm, fe = measure_site(condenser, spec, site, p, ft)
+            probe_s.append(time.perf_counter() - tp - condenser.last_site_s)
             site_s.append(condenser.last_site_s)
+            solve_s.append(condenser.last_solve_s)
+            solve_cpu.append(condenser.last_solve_cpu_s)
             hist.append(Probe(site[0], site[1], E))
             f_meas.append(fm)
             f_true.append(fe)
@@ -156,8 +187,11 @@ def run_global_palpation(p: GlobalPalpationParams, rng: np.random.Generator, ctx
                 rec.set_time(float(len(hist)))
                 rec.log_points("world/probes", np.array([[q.x, q.y, 0.0] for q in hist]), radii=0.5e-3)
                 rec.log_scalar("probe/E_kPa", E / 1e3)
-    finally:
+    except BaseException:
+        _CONDENSER.clear()  # a failed trial does not leave its factorisation to the next
         condenser.close()
+        raise
+    tm = time.perf_counter()
     xs, ys, mu, sd = stiffness_map(hist, region)
     level = p.level_factor * float(np.median([q.value for q in hist]))
     dets = detect(mu, xs, ys, level)
@@ -166,6 +200,7 @@ def run_global_palpation(p: GlobalPalpationParams, rng: np.random.Generator, ctx
         rec.log_image("map/E_mean", (255 * (mu - lo) / max(hi - lo, 1e-9)).astype(np.uint8)[::-1], static=True)
         rec.log_text("map/range", f"E {lo / 1e3:.1f} .. {hi / 1e3:.1f} kPa; level {level / 1e3:.1f} kPa")
     m = evaluate(dets, list(spec.nodules), mu > level, truth_mask(spec.nodules, xs, ys))
+    map_s = time.perf_counter() - tm
     res = TrialResult()
     res.attrs.update(strategy=p.strategy, n_nodules=len(spec.nodules), layout_seed=p.layout_seed,
                      measurement="static FE indentation, Nano17 model, eq. 2 (nu = 0.5)")
@@ -194,6 +229,15 @@ def run_global_palpation(p: GlobalPalpationParams, rng: np.random.Generator, ctx
     res.add_scalar("level_Pa", level, "Pa")
     res.add_scalar("factor_s", condenser.factor_s, "s")
     res.add_scalar("site_prepare_s_median", float(np.median(site_s)), "s")
+    res.add_scalar("factor_reused", int(reused), "1")  # 1: this worker's previous trial factorised it
+    res.add_scalar("setup_s", t_fact, "s")  # phantom, assembly (or cache load) and factorisation in this trial
+    res.add_scalar("site_prepare_s_total", float(np.sum(site_s)), "s")
+    res.add_scalar("site_solve_s_median", float(np.median(solve_s)), "s")  # the PARDISO solve alone
+    res.add_scalar("site_solve_cpu_s_median", float(np.median(solve_cpu)), "s")  # its CPU time (load-independent-ish)
+    res.add_scalar("factorise_s", 0.0 if reused else condenser.factorise_s, "s")  # PARDISO, in this trial
+    res.add_scalar("probe_s_total", float(np.sum(probe_s)), "s")  # contact solves, Nano17 model, eq. 2
+    res.add_scalar("plan_s_total", float(np.sum(plan_s)), "s")  # the planner (GP fits for gp)
+    res.add_scalar("map_s", map_s, "s")  # final GP map, detection, metrics
     res.add_scalar("factor_MB", nan if condenser.factor_bytes is None else condenser.factor_bytes / 1e6, "MB")
     res.add_scalar("n_dofs", condenser.n_dofs, "1")
     res.add_scalar("sim_time_s", 0.0, "s")  # quasi-static probes: no simulated time
