@@ -119,6 +119,14 @@ class SiteCondenser:
         # size_limit_storage=0: pypardiso keeps a hash of the matrix, not a copy
         self._solver = pypardiso.PyPardisoSolver(mtype=2, size_limit_storage=0)
         self._solver.factorize(self._Kup)
+        # No iterative refinement at the solve (PARDISO's default for mtype 2 is up to 2 steps,
+        # and it took both on every solve: 3 solves for one). Cholesky of this SPD matrix is
+        # backward stable without it: measured on the 60 mm box at 1.5 mm, 80 unit loads, the
+        # residual max|K x - b| is 4.3e-13 without and 6.3e-13 with refinement, the solutions
+        # differ by 4e-14 of their maximum, and the solve takes 1.43 s instead of 6.63 s (CPU).
+        # iparm(1) = 1: use the iparm array as given (factorize has filled it with the defaults).
+        self._solver.set_iparm(1, 1)
+        self._solver.set_iparm(8, 0)
         self.n_dofs, self.n_tets = n, n_tets
         self.factor_s = time.perf_counter() - t0
         self.factorise_s = time.perf_counter() - tf  # the PARDISO factorisation alone [s]
