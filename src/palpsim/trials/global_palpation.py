@@ -246,7 +246,18 @@ def run_global_palpation(p: GlobalPalpationParams, rng: np.random.Generator, ctx
 
 
 def _estimate_s(p: GlobalPalpationParams) -> float:
-    return 60.0 + 3.0 * p.budget  # factorisation + per-site condensation (measured order, 2 cores shared)
+    """Wall time of one trial [s] on the shared 2-core machine (load 4-5), from measurements
+    (docs/global_palpation.md "Measured"): DOFs ~ 16.7 k + 0.102 k x (search side / mesh)^2
+    (31 k at 40 mm / 2 mm, 104.5 k at 60 mm / 1.5 mm); a site's vertical-load solve costs
+    18 ms CPU per candidate node at 104.5 k DOFs, scaling as DOFs^1.3, x 2.2 for the load;
+    setup 8 s + 0.5 s per k DOF (the factorisation every trial, the mesh and assembly once per
+    layout, shared through the disk cache by its ~4 trials); GP planning 0.45 s per probe."""
+    h = p.mesh_size_mm
+    n_k = 16.7 + 0.102 * (p.size_mm - 2.0 * p.margin_mm) ** 2 / h**2
+    nc = 1.17 * np.pi * p.contact_radius_mm**2 / (0.5 * h) ** 2
+    site = 2.2 * 0.018 * (n_k / 104.5) ** 1.3 * nc
+    plan = 0.45 if p.strategy != "raster" else 0.0
+    return 8.0 + 0.5 * n_k + p.budget * (site + plan)
 
 
 register_trial_kind(
