@@ -60,8 +60,13 @@ def _table(rows) -> list[dict]:
                     "nodule_sensitivity": found / present if present else None,
                     "false_detections": int(sum(x["n_false"] for x in s)),
                     "localisation_error_mm": _mean([x["localisation_error_mm"] for x in s]),
-                    "wall_s": _mean([x["wall_s"] for x in s])})
+                    "wall_s": _mean([x["wall_s"] for x in s]),
+                    **{k: _mean([x.get(k) for x in s]) for k in _TIME_KEYS}})
     return out
+
+
+# where a trial's wall time goes (summary fields; absent in trials of earlier versions)
+_TIME_KEYS = ("setup_s", "site_prepare_s_total", "site_prepare_s_median", "probe_s_total", "plan_s_total", "map_s")
 
 
 def _fmt(v, f="{:.3g}"):
@@ -124,6 +129,15 @@ def write_report(campaign_dir: str | Path, out_dir: str | Path | None = None) ->
         md.append(f"| {t['strategy']} | {t['budget']} | {t['n_trials']} | {_fmt(t['sensitivity'])} | "
                   f"{_fmt(t['specificity'])} | {t['nodules_found']} / {t['nodules_present']} | {t['false_detections']} | "
                   f"{_fmt(t['localisation_error_mm'])} | {_fmt(t['wall_s'], '{:.0f}')} |")
+    md += ["", "Where the wall time goes (means per trial, seconds): setup = phantom, mesh and assembly (or their "
+           "disk cache) and the factorisation (0 when the worker's previous trial had the same layout); sites = "
+           "the per-site condensation (PARDISO solves); probes = contact solves and the Nano17 model; "
+           "planning = the planner (GP fits for gp); map = final GP map, detection and metrics.", "",
+           "| strategy | budget | wall | setup | sites | per site | probes | planning | map |",
+           "|---|---|---|---|---|---|---|---|---|"]
+    for t in table:
+        md.append(f"| {t['strategy']} | {t['budget']} | {_fmt(t['wall_s'], '{:.1f}')} | "
+                  + " | ".join(_fmt(t[k], '{:.2f}') for k in _TIME_KEYS) + " |")
     md += ["", "Published figures (other phantoms, sensors and protocols; context, not targets):", "",
            "| source | method | reported |", "|---|---|---|"]
     md += [f"| {a} | {b} | {c} |" for a, b, c in PUBLISHED]

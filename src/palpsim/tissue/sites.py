@@ -2,9 +2,10 @@
 
 :func:`palpsim.tissue.fe.build_condensed_fe` condenses the FE model to the candidate nodes
 of the sites known when the phantom is built. Global palpation probes sites chosen while
-it runs, so :class:`SiteCondenser` keeps the sparse factorisation of the free-DOF
-stiffness (PARDISO) of a mesh refined over the whole search region, and condenses for a
-new site in one blocked solve with 3 x (candidate nodes) right-hand sides:
+it runs, so :class:`SiteCondenser` keeps the sparse Cholesky factorisation (PARDISO,
+``mtype=2``) of the free-DOF stiffness of a mesh refined over the whole search region, and
+condenses for a new site by solves with one right-hand side per loaded candidate DOF
+(3 per candidate node, or 1 with ``loads="z"`` for frictionless contact), in blocks:
 
 - ``C`` (3nc x 3nc) compliance of the site's candidate DOFs [m/N];
 - ``G`` (3nl x 3nc) displacement of the top nodes within ``display_radius`` of the site
@@ -13,7 +14,9 @@ new site in one blocked solve with 3 x (candidate nodes) right-hand sides:
 
 These are the fields of :class:`~palpsim.tissue.fe.CondensedFE` with ``top_nodes`` the local
 surface, so a contact solve on them is the same as on the phantom built for that site
-(tested against :func:`build_condensed_fe` on the same mesh).
+(tested against :func:`build_condensed_fe` on the same mesh). The assembled system is
+cached on disk (key: phantom, mesh, FE and mesh versions, ``SITES_VERSION``).
+Measurements: docs/global_palpation.md.
 """
 
 from __future__ import annotations
