@@ -9,8 +9,10 @@ the Nano17 model (noise, 1/320 N quantisation, MA-21), and seed 001's eq. 2 stif
 ``E = 3 F (1 + nu) / (8 d sqrt(R d))`` with nu = 0.5 as the value the planner sees.
 
 The phantom's FE model is factorised once per trial on a mesh refined over the whole search
-region; each new site's contact operators come from that factorisation
-(:class:`palpsim.tissue.sites.SiteCondenser`). After the last probe a GP map of the values
+region (or not at all when the worker's previous trial had the same phantom and mesh); each
+new site's contact operators come from that factorisation
+(:class:`palpsim.tissue.sites.SiteCondenser`), vertical-load columns only (the probe is
+frictionless on the reference geometry). After the last probe a GP map of the values
 over a 1 mm grid is thresholded at ``level_factor`` x the median probe value, its connected
 components are the detected nodules, and :func:`palpsim.search.metrics.evaluate` scores
 them against the true layout (cells inside a nodule's lateral disc).
