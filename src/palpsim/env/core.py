@@ -71,7 +71,7 @@ class PalpationEnvConfig:
     filter_span: int | None = 21
 
     def __post_init__(self) -> None:
-        from ..trials.konstantinova2017 import LOCATIONS
+        from ..scenes.robotic_palpation import LOCATIONS
 
         if self.location not in LOCATIONS:
             raise ConfigError("env.location", self.location, f"one of {sorted(LOCATIONS)}")
@@ -126,11 +126,11 @@ class PalpationCore:
         from ..control.base import rate_limit
         from ..scenes.arm_rig import ArmRig
         from ..scenes.robotic_palpation import PROBE_DOWN, arm_kinematics
-        from ..trials.konstantinova2017 import KonstantinovaParams, build_location
+        from ..scenes.robotic_palpation import location_simulation
 
         self.config = c = config or PalpationEnvConfig()
-        p = KonstantinovaParams(location=c.location, friction=c.friction, mesh_size_mm=c.mesh_size_mm)
-        self.sim, self.site_xy = build_location(p)
+        # the seed 001 trial kind's rig defaults (contact radius 6 mm, viscoelastic)
+        self.sim, self.site_xy = location_simulation(c.location, mesh_size_mm=c.mesh_size_mm, friction=c.friction)
         self.kin = arm_kinematics()
         self._rot = PROBE_DOWN
         self._runner = RunnerConfig(max_indentation=c.max_indentation, force_limit=c.force_limit)

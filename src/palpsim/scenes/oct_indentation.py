@@ -22,7 +22,8 @@ from ..tissue.spec import otte2016_phantom
 from ..tissue.types import CapsuleProbe
 from ._common import add_ati, add_phantom, add_world, attach_at_site, load_part, quat_from_matrix, set_gravcomp
 
-__all__ = ["build_oct_indentation", "HexapodRig", "SURFACE_HEIGHT", "INSTRUMENT_TILT_DEG", "rod_bending_stiffness",
+__all__ = ["build_oct_indentation", "HexapodRig", "MODULI_KPA", "APPROACH_CLEARANCE", "indentation_simulation",
+           "clear_simulation_cache", "oct_config", "SURFACE_HEIGHT", "INSTRUMENT_TILT_DEG", "rod_bending_stiffness",
            "TROCAR_CLEARANCE", "TROCAR_WALL_STIFFNESS"]
 
 SURFACE_HEIGHT = 0.200  # m, phantom top above the table (assumed)
@@ -51,6 +52,8 @@ TROCAR_SOLREF = [0.004, 1.0]
 TROCAR_SOLIMP = [0.99, 0.999, 0.0005, 0.5, 2.0]
 OCT_WORKING_DISTANCE = 0.025  # m, scanner frame above the surface (LSM03 ~25 mm: 2H, assumed)
 NANO43_HEIGHT = 0.0115  # m, must match models/ati_nano43
+MODULI_KPA = (18.1, 38.0, 82.7)  # kPa, seed 000 gelatin phantoms (C)
+APPROACH_CLEARANCE = 1e-3  # m above P0 for the tissue-free approach (assumed)
 
 
 def _rod_axis() -> np.ndarray:
@@ -317,3 +320,62 @@ class HexapodRig:
 
 def _shifted(pose: HexapodPose, dz: float) -> HexapodPose:
     return HexapodPose(pose.x, pose.y, pose.z + dz, pose.u, pose.v, pose.w)
+
+
+# (E_kpa, E_true, mesh_size_mm, refined_radius_mm, friction) -> (scene, phantom): one FE
+# phantom per physical phantom per worker process, shared by the trials that worker runs
+_CACHE: dict[tuple, tuple] = {}
+
+
+def indentation_simulation(E_kpa: float, E_true: float | None = None, mesh_size_mm: float = 1.0,
+                           refined_radius_mm: float = 5.0, friction: float = 0.0):
+    """A fresh :class:`palpsim.sim.Simulation` of the seed 000 rig on the process's cached
+    scene and FE phantom.
+
+    Args:
+        E_kpa: nominal gelatin modulus, one of :data:`MODULI_KPA` [kPa] (the scene's phantom).
+        E_true: the physical phantom's modulus [Pa] (None: nominal; a scattered phantom is the
+            same gelatin with its own modulus, and its own FE cache key).
+        mesh_size_mm: FE element size within ``refined_radius_mm`` of the centre [mm].
+        refined_radius_mm: refined region and contact-operator radius [mm].
+        friction: probe-tissue Coulomb coefficient [-].
+    """
+    from dataclasses import replace
+
+    from ..materials import get_material
+    from ..scene import build_scene
+    from ..sim import Simulation
+    from ..tissue import MeshSpec
+    from ..tissue.phantom import ContactOptions, Phantom
+
+    E_true = float(E_kpa) * 1e3 if E_true is None else float(E_true)
+    key = (float(E_kpa), E_true, float(mesh_size_mm), float(refined_radius_mm), float(friction))
+    if key not in _CACHE:
+        scene = build_scene("oct_indentation", E_kpa=float(E_kpa))
+        r = refined_radius_mm * 1e-3
+        mesh = MeshSpec(size_local=mesh_size_mm * 1e-3, local_radius=r, contact_radius=r, sites=((0.0, 0.0),))
+        spec = scene.phantom
+        mat = get_material(spec.material)
+        if E_true != mat.E:  # a scattered phantom: same gelatin, its own modulus (the FE cache key has E)
+            spec = replace(spec, material=replace(mat, name=f"{mat.name}_E{E_true:.0f}Pa", E=E_true,
+                                                  source=f"{mat.source}; E scattered (E_scatter_pct, assumed)"))
+        phantom = Phantom(spec, scene.probe, mesh, ContactOptions(friction=friction))
+        _CACHE[key] = (scene, phantom)
+    scene, phantom = _CACHE[key]
+    phantom.reset()
+    return Simulation(scene, phantom=phantom)
+
+
+def clear_simulation_cache() -> None:
+    """Drop the process's cached seed 000 scenes and FE phantoms."""
+    _CACHE.clear()
+
+
+def oct_config(name: str, offset_y: float, **overrides):
+    """The seed 000 OCT pattern ``name`` (``"telesto"`` 128 x 128 or ``"fast64"`` 64 x 64) with
+    the scan field centred ``offset_y`` [m] ahead (+y) of the phantom centre; ``overrides``
+    are further :class:`palpsim.sensors.oct.OCTConfig` fields."""
+    from ..sensors.oct import OCTConfig
+
+    kw = {"frame_position_mm": (0.0, offset_y * 1e3, 0.0), **overrides}
+    return OCTConfig.telesto(**kw) if name == "telesto" else OCTConfig.fast64(**kw)

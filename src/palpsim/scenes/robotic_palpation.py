@@ -17,7 +17,20 @@ from ..tissue.spec import PhantomSpec, konstantinova2017_phantom
 from ..tissue.types import SphereProbe
 from ._common import add_ati, add_phantom, add_world, attach_at_site, load_part
 
-__all__ = ["build_robotic_palpation", "TABLE_HEIGHT", "PHANTOM_XY", "TCP_IN_TOOL0", "PROBE_DOWN", "arm_kinematics"]
+__all__ = ["build_robotic_palpation", "TABLE_HEIGHT", "PHANTOM_XY", "TCP_IN_TOOL0", "PROBE_DOWN", "arm_kinematics",
+           "LOCATIONS", "location_simulation"]
+
+# Seed 001 palpation sites (Konstantinova 2017, human study layout; the layer below the trial
+# kinds, the environments and the benches, so all of them take the sites from here):
+# location -> (nodule diameters of its phantom [mm] at x = -25, +25 mm; site (x, y) [mm]; nodule under the site [mm] or 0)
+LOCATIONS: dict[str, tuple[tuple[float, float], tuple[float, float], float]] = {
+    "none": ((3.0, 6.0), (0.0, 0.0), 0.0),
+    "d3": ((3.0, 6.0), (-25.0, 0.0), 3.0),
+    "d6": ((3.0, 6.0), (25.0, 0.0), 6.0),
+    "d9": ((9.0, 12.0), (-25.0, 0.0), 9.0),
+    "d12": ((9.0, 12.0), (25.0, 0.0), 12.0),
+    "d15": ((15.0, 18.0), (-25.0, 0.0), 15.0),
+}
 
 TABLE_HEIGHT = 0.300  # m, table top above the floor (assumed)
 PHANTOM_XY = (0.700, 0.0)  # m, phantom centre in the arm base frame (assumed)
@@ -114,3 +127,26 @@ def build_robotic_palpation(phantom: PhantomSpec | None = None, mini40: bool = T
             "phantom_top": (PHANTOM_XY[0], PHANTOM_XY[1], top),
         },
     )
+
+
+def location_simulation(location: str, mesh_size_mm: float = 1.5, contact_radius_mm: float = 6.0,
+                        friction: float = 0.5, viscoelastic: bool = True):
+    """(Simulation, site (x, y) [m]) of the seed 001 rig at ``location`` (a :data:`LOCATIONS`
+    key): the phantom with that location's nodule pair, no Mini40, the FE mesh refined to
+    ``mesh_size_mm`` [mm] within ``contact_radius_mm`` [mm] of the site."""
+    from ..errors import ConfigError
+    from ..sim import Simulation
+    from ..tissue import MeshSpec
+    from ..tissue.phantom import ContactOptions
+
+    if location not in LOCATIONS:
+        raise ConfigError("location", location, f"one of {sorted(LOCATIONS)}")
+    (d1, d2), (sx, sy), _ = LOCATIONS[location]
+    phantom = konstantinova2017_phantom(d1 * 1e-3, d2 * 1e-3)
+    scene = build_robotic_palpation(phantom, mini40=False)
+    site = (sx * 1e-3, sy * 1e-3)
+    rc = contact_radius_mm * 1e-3
+    mesh = MeshSpec(size_local=mesh_size_mm * 1e-3, size_far=6e-3, local_radius=rc, grade_distance=12e-3,
+                    contact_radius=rc, sites=(site,))
+    sim = Simulation(scene, mesh=mesh, contact=ContactOptions(friction=friction, viscoelastic=viscoelastic))
+    return sim, site

@@ -20,6 +20,7 @@ from pydantic import Field, model_validator
 
 from ..campaign.trials import merge_case, TrialContext, TrialParams, TrialResult, register_trial_kind
 from ..errors import SimulationDiverged
+from ..scenes.robotic_palpation import LOCATIONS  # the sites live with the scene (one source)
 
 __all__ = ["PalpationRigParams", "KonstantinovaParams", "run_konstantinova2017", "LOCATIONS", "STRATEGIES", "build_location",
            "add_palpation_outputs", "rerun_observer", "resolved_depth", "contact_model_name", "CONTACT_MODEL"]
@@ -43,15 +44,6 @@ def resolved_depth(element_size: float, radius: float) -> float:
     it (or below the sensor's force resolution) are flagged, never dropped."""
     return element_size**2 / radius
 
-# location -> (nodule diameters of its phantom [mm] at x = -25, +25 mm; site (x, y) [mm]; nodule under the site [mm] or 0)
-LOCATIONS: dict[str, tuple[tuple[float, float], tuple[float, float], float]] = {
-    "none": ((3.0, 6.0), (0.0, 0.0), 0.0),
-    "d3": ((3.0, 6.0), (-25.0, 0.0), 3.0),
-    "d6": ((3.0, 6.0), (25.0, 0.0), 6.0),
-    "d9": ((9.0, 12.0), (-25.0, 0.0), 9.0),
-    "d12": ((9.0, 12.0), (25.0, 0.0), 12.0),
-    "d15": ((15.0, 18.0), (-25.0, 0.0), 15.0),
-}
 STRATEGIES = ("combined", "lateral_only", "normal_only", "static")
 
 
@@ -98,21 +90,12 @@ class KonstantinovaParams(PalpationRigParams):
 
 
 def build_location(p: KonstantinovaParams):
-    """(Simulation, site (x, y) [m]) for the trial's location."""
-    from ..scenes.robotic_palpation import build_robotic_palpation
-    from ..sim import Simulation
-    from ..tissue import MeshSpec, konstantinova2017_phantom
-    from ..tissue.phantom import ContactOptions
+    """(Simulation, site (x, y) [m]) for the trial's location
+    (:func:`palpsim.scenes.robotic_palpation.location_simulation` with the trial's rig parameters)."""
+    from ..scenes.robotic_palpation import location_simulation
 
-    (d1, d2), (sx, sy), _ = LOCATIONS[p.location]
-    phantom = konstantinova2017_phantom(d1 * 1e-3, d2 * 1e-3)
-    scene = build_robotic_palpation(phantom, mini40=False)
-    site = (sx * 1e-3, sy * 1e-3)
-    rc = p.contact_radius_mm * 1e-3
-    mesh = MeshSpec(size_local=p.mesh_size_mm * 1e-3, size_far=6e-3, local_radius=rc, grade_distance=12e-3,
-                    contact_radius=rc, sites=(site,))
-    sim = Simulation(scene, mesh=mesh, contact=ContactOptions(friction=p.friction, viscoelastic=p.viscoelastic))
-    return sim, site
+    return location_simulation(p.location, mesh_size_mm=p.mesh_size_mm, contact_radius_mm=p.contact_radius_mm,
+                               friction=p.friction, viscoelastic=p.viscoelastic)
 
 
 def make_controller(p: KonstantinovaParams):

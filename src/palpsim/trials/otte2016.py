@@ -43,6 +43,7 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from ..campaign.trials import merge_case, TrialContext, TrialParams, TrialResult, register_trial_kind
+from ..scenes.oct_indentation import APPROACH_CLEARANCE, MODULI_KPA  # the rig's numbers (one source)
 
 __all__ = ["OtteParams", "run_otte2016", "TRAJECTORIES", "MODULI_KPA", "SETS_PER_TRAJECTORY", "get_simulation", "clear_cache"]
 
@@ -57,8 +58,6 @@ TRAJECTORIES: dict[str, tuple[str, float]] = {
     "right": ("right", math.nan),
 }
 SETS_PER_TRAJECTORY = {"downwards": 10, "forward5": 5, "forward10": 5, "forward15": 5, "left": 10, "right": 10}  # Table I (C)
-MODULI_KPA = (18.1, 38.0, 82.7)  # kPa, seed 000 gelatin phantoms (C)
-APPROACH_CLEARANCE = 1e-3  # m above P0 for the tissue-free approach (assumed)
 NANO43_LABEL = "ATI Nano43 SI-18-0.25"
 
 
@@ -114,11 +113,6 @@ class OtteParams(TrialParams):
         return self
 
 
-# (E_kpa, E_true, mesh_size_mm, refined_radius_mm, friction) -> (scene, phantom): one FE
-# phantom per physical phantom per worker process, shared by the trials that worker runs
-_CACHE: dict[tuple, tuple] = {}
-
-
 def phantom_E(p: OtteParams) -> float:
     """Young's modulus of the physical phantom a set uses [Pa]: nominal x (1 -/+ scatter),
     phantom 0 (even set_index) soft side, phantom 1 (odd) stiff side."""
@@ -127,42 +121,24 @@ def phantom_E(p: OtteParams) -> float:
 
 
 def get_simulation(p: OtteParams):
-    """A fresh :class:`palpsim.sim.Simulation` on the worker's cached scene and phantom."""
-    from dataclasses import replace
+    """A fresh :class:`palpsim.sim.Simulation` on the worker's cached scene and phantom
+    (:func:`palpsim.scenes.oct_indentation.indentation_simulation` for the trial's phantom)."""
+    from ..scenes.oct_indentation import indentation_simulation
 
-    from ..materials import get_material
-    from ..scene import build_scene
-    from ..sim import Simulation
-    from ..tissue import MeshSpec
-    from ..tissue.phantom import ContactOptions, Phantom
-
-    E_true = phantom_E(p)
-    key = (float(p.E_kpa), E_true, float(p.mesh_size_mm), float(p.refined_radius_mm), float(p.friction))
-    if key not in _CACHE:
-        scene = build_scene("oct_indentation", E_kpa=float(p.E_kpa))
-        r = p.refined_radius_mm * 1e-3
-        mesh = MeshSpec(size_local=p.mesh_size_mm * 1e-3, local_radius=r, contact_radius=r, sites=((0.0, 0.0),))
-        spec = scene.phantom
-        mat = get_material(spec.material)
-        if E_true != mat.E:  # a scattered phantom: same gelatin, its own modulus (the FE cache key has E)
-            spec = replace(spec, material=replace(mat, name=f"{mat.name}_E{E_true:.0f}Pa", E=E_true,
-                                                  source=f"{mat.source}; E scattered (E_scatter_pct, assumed)"))
-        phantom = Phantom(spec, scene.probe, mesh, ContactOptions(friction=p.friction))
-        _CACHE[key] = (scene, phantom)
-    scene, phantom = _CACHE[key]
-    phantom.reset()
-    return Simulation(scene, phantom=phantom)
+    return indentation_simulation(float(p.E_kpa), phantom_E(p), float(p.mesh_size_mm), float(p.refined_radius_mm),
+                                  float(p.friction))
 
 
 def clear_cache() -> None:
-    _CACHE.clear()
+    from ..scenes.oct_indentation import clear_simulation_cache
+
+    clear_simulation_cache()
 
 
 def _oct_config(name: str, offset_y: float):
-    from ..sensors.oct import OCTConfig
+    from ..scenes.oct_indentation import oct_config
 
-    kw = {"frame_position_mm": (0.0, offset_y * 1e3, 0.0)}
-    return OCTConfig.telesto(**kw) if name == "telesto" else OCTConfig.fast64(**kw)
+    return oct_config(name, offset_y)
 
 
 def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> TrialResult:
