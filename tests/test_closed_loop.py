@@ -60,8 +60,10 @@ def test_report_on_stored_trial(tmp_path):
                  "hold_mean_true_force": 0.0095, "hold_error_true": -5e-4, "max_true_force": 0.0099}.items():
         res.add_scalar(k, v, "N")
     (tmp_path / "trials").mkdir()
+    (tmp_path / "training.json").write_text("{}")  # the loader re-validates the params: training must exist
     meta = {"trial_id": "t0", "index": 0, "campaign": "c", "kind": "closed_loop_indentation", "seed": 1,
-            "repetition": 0, "status": "ok", "reason": "", "failure_type": "", "traceback": "", "params": {},
+            "repetition": 0, "status": "ok", "reason": "", "failure_type": "", "traceback": "",
+            "params": {"training": "training.json"},
             "point": {}, "identity": {}, "wall_s": 1.0, "started_utc": "", "finished_utc": "",
             "palpsim_version": "0", "pid": 0}
     write_trial(tmp_path / "trials" / "t0.h5", meta, res)

@@ -118,10 +118,15 @@ def test_report_on_synthetic_campaign(tmp_path):
 
 
 def test_grnn_bench_reads_a_campaign_directory(tmp_path):
+    from palpsim.bench.grnn import _load
     from palpsim.estimation.data import load_dataset
+    from palpsim.trials.otte2016 import load_design
 
     _synthetic_campaign(tmp_path, np.random.default_rng(0))
-    ds = load_dataset(tmp_path, feature_set="B")
+    ds = load_design(tmp_path, feature_set="B")
+    assert _load(tmp_path).X.shape == (len(ds.y), 108)  # bench grnn --data DIR: features C
+    with pytest.raises(ConfigError, match="load_design"):
+        load_dataset(tmp_path)  # the estimation layer reads design matrices, not campaigns
     collected = report.collect(tmp_path)
     np.testing.assert_array_equal(ds.X, collected["X"]["B"])
     np.testing.assert_array_equal(ds.y, collected["y"])

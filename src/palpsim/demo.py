@@ -174,19 +174,18 @@ def write_campaigns(out: Path, size: str) -> dict[str, Path]:
 
 def _demo_rrd(path: Path, campaign_dirs: list[Path]) -> int:
     """Every trial's stored F/T, ground-truth, estimator and controller signals on one recording."""
-    from .campaign.store import read_trial
+    from .campaign.dataset import Dataset
     from .viz.rerun import RerunSink
 
     n = 0
     sink = RerunSink("save", str(path)).prepare()
     with sink.open("demo", 0) as rec:
         for cd in campaign_dirs:
-            for f in sorted((cd / "trials").glob("*.h5")):
-                td = read_trial(f)
+            for td in Dataset.from_campaign(cd):
                 if td.status != "ok":
                     continue
                 rec.trial_index = n
-                tag = f"{cd.name}/{td.attrs.get('trial_id', f.stem)}"
+                tag = f"{cd.name}/{td.trial_id}"
                 for group in ("ft", "ground_truth", "estimator", "controller"):
                     for key, v in td.arrays.items():
                         parts = key.split("/")

@@ -27,9 +27,21 @@ def add_arguments(parser: argparse.ArgumentParser, command: str = "grnn") -> Non
     parser.add_argument("--seed", type=int, default=0, help="seed of the splits (and of the synthetic data)")
 
 
+def _load(path):
+    """A campaign directory through the campaign loader, else a design-matrix file."""
+    from pathlib import Path
+
+    p = Path(path)
+    if p.is_dir() and (p / "trials").is_dir() and not (p / "features.npz").is_file():
+        from ..trials.otte2016 import load_design
+
+        return load_design(p)
+    return load_dataset(p)
+
+
 def run(args: argparse.Namespace) -> int:
     rng = np.random.default_rng(args.seed)
-    ds = synthetic_dataset(rng) if args.data is None else load_dataset(args.data)
+    ds = synthetic_dataset(rng) if args.data is None else _load(args.data)
     t0 = time.perf_counter()
     res = spread_search(ds.X, ds.y, rng, spreads=SPREADS, n_repeats=args.repeats)
     seconds = time.perf_counter() - t0

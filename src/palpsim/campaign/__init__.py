@@ -7,10 +7,13 @@ Public API:
 - :func:`register_trial_kind`, :class:`TrialParams`, :class:`TrialResult`,
   :class:`TrialContext`, :func:`get_trial_kind`, :func:`trial_kinds`;
 - :func:`run_campaign`, :class:`RunReport`;
+- :class:`Dataset` (``Dataset.from_campaign(path)``: the one loader of campaign results),
+  :class:`TrialRecord`;
 - :func:`read_trial`, :class:`TrialData`, :func:`read_index`, :func:`read_manifest`;
 - :func:`trial_seed`.
 """
 
+from .dataset import Dataset, TrialRecord
 from .seeding import trial_seed
 from .spec import Campaign, CampaignConfigError, CampaignSpec, ExistingFile, RecordSpec, TrialSpec, load_campaign
 from .store import TrialData, read_index, read_manifest, read_trial
@@ -28,5 +31,5 @@ def __getattr__(name):  # the runner pulls in concurrent.futures/tqdm only when 
 __all__ = [
     "Campaign", "CampaignConfigError", "CampaignSpec", "ExistingFile", "RecordSpec", "TrialSpec", "load_campaign",
     "TrialContext", "TrialParams", "TrialResult", "get_trial_kind", "register_trial_kind", "trial_kinds",
-    "run_campaign", "RunReport", "TrialData", "read_index", "read_manifest", "read_trial", "trial_seed",
+    "run_campaign", "RunReport", "Dataset", "TrialRecord", "TrialData", "read_index", "read_manifest", "read_trial", "trial_seed",
 ]

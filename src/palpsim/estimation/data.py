@@ -51,12 +51,14 @@ class Dataset:
 
 
 def load_dataset(path, feature_set: str = "C") -> Dataset:
-    """Load a seed 000 campaign directory (features of ``feature_set`` and Nano43 force labels
-    of its ok ``otte2016_pose_set`` trials), a ``.npz`` design matrix (module docstring), or
-    ``features.npz`` inside a directory."""
+    """Load a ``.npz`` design matrix (module docstring), or ``features.npz`` inside a directory.
+    A seed 000 campaign directory is read by :func:`palpsim.trials.otte2016.load_design`
+    (through the campaign loader, a layer above this one); ``feature_set`` is for that case
+    and is checked here only for a campaign directory, which is an error naming it."""
     p = pathlib.Path(path)
     if p.is_dir() and any((p / "trials").glob("*.h5")) and not (p / "features.npz").is_file():
-        return _from_campaign(p, feature_set)
+        raise ConfigError("data", str(path), "a .npz design matrix; a campaign directory is read by "
+                          f"palpsim.trials.otte2016.load_design(path, feature_set={feature_set!r})")
     if p.is_dir():
         p = p / "features.npz"
     if p.suffix != ".npz" or not p.is_file():
@@ -78,19 +80,6 @@ def load_dataset(path, feature_set: str = "C") -> Dataset:
             set_id=z["set_id"] if "set_id" in z.files else None,
             source=str(p),
         )
-
-
-def _from_campaign(d: pathlib.Path, feature_set: str) -> Dataset:
-    from ..report.otte2016 import collect
-
-    try:
-        ds = collect(d)
-    except ValueError as exc:
-        raise ConfigError("data", str(d), f"a campaign with ok otte2016_pose_set trials ({exc})") from None
-    if feature_set not in ds["X"]:
-        raise ConfigError("feature_set", feature_set, f"one of {sorted(ds['X'])}")
-    return Dataset(X=ds["X"][feature_set], y=ds["y"], modulus=ds["modulus"], trajectory=ds["trajectory"],
-                   pose=ds["pose"], set_id=ds["set_id"], source=str(d))
 
 
 def synthetic_dataset(rng: np.random.Generator, n_features_: int | None = None, noise_n: float = 0.3e-3) -> Dataset:

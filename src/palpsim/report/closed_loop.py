@@ -18,16 +18,15 @@ __all__ = ["write_report", "collect"]
 
 def collect(campaign_dir: str | Path) -> list[dict]:
     """One dict per ok trial: time series [s, N] and scalars."""
-    from ..campaign.store import read_trial
+    from ..campaign.dataset import Dataset
 
     rows = []
-    for f in sorted((Path(campaign_dir) / "trials").glob("*.h5")):
-        td = read_trial(f)
+    for td in Dataset.from_campaign(campaign_dir):
         if td.status != "ok" or "estimator/force" not in td.arrays:
             continue
         a = td.arrays
         rows.append({
-            "trial_id": str(td.attrs.get("trial_id", f.stem)), "stop_reason": str(td.attrs.get("result.stop_reason", td.attrs.get("stop_reason", ""))),
+            "trial_id": td.trial_id, "stop_reason": str(td.attrs.get("result.stop_reason", td.attrs.get("stop_reason", ""))),
             "t": np.asarray(a["estimator/time"], float), "oct": np.asarray(a["estimator/force"], float),
             "nano43": np.asarray(a["estimator/nano43_force"], float), "true": np.asarray(a["estimator/true_force"], float),
             "gt_t": np.asarray(a["ground_truth/time"], float), "gt_F": np.asarray(a["ground_truth/force_magnitude"], float),

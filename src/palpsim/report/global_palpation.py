@@ -27,15 +27,14 @@ PUBLISHED = [
 
 
 def collect(campaign_dir: str | Path) -> list[dict]:
-    from ..campaign.store import read_trial
+    from ..campaign.dataset import Dataset
 
     rows = []
-    for f in sorted((Path(campaign_dir) / "trials").glob("*.h5")):
-        td = read_trial(f)
+    for td in Dataset.from_campaign(campaign_dir):
         if td.status != "ok" or "estimator/map/E_mean" not in td.arrays:
             continue
         s = {k: v[0] for k, v in td.summary.items()}
-        rows.append({"trial_id": str(td.attrs.get("trial_id", f.stem)), "strategy": td.params.get("strategy", "raster"),
+        rows.append({"trial_id": td.trial_id, "strategy": td.params.get("strategy", "raster"),
                      "budget": int(td.params.get("budget", s.get("probes", 0))),
                      "layout": td.params.get("layout_seed", 0) if td.params.get("nodules") is None else "explicit",
                      "summary": s, "a": td.arrays})

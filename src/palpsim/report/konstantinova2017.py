@@ -80,13 +80,12 @@ def _arr(a: dict, key: str):
 def collect(campaign_dir: str | Path) -> tuple[list[dict], list[dict]]:
     """(ok trials, failed trials). One dict per trial: location, strategy, repetition,
     reading, contact model and the iteration arrays (SI) or the failure reason."""
-    from ..campaign.store import read_trial
+    from ..campaign.dataset import Dataset
 
     rows, failed = [], []
-    for f in sorted((Path(campaign_dir) / "trials").glob("*.h5")):
-        td = read_trial(f)
+    for td in Dataset.from_campaign(campaign_dir):
         p = td.params
-        base = {"trial_id": td.attrs.get("trial_id", f.stem), "location": p.get("location"),
+        base = {"trial_id": td.trial_id, "location": p.get("location"),
                 "strategy": p.get("strategy", "combined"), "repetition": int(td.attrs.get("repetition", 0)),
                 "reading": reading_name(p), "filter_span": int(p.get("filter_span", MA_SPAN)),
                 "init": p.get("init", "project"), "ar_mean": p.get("ar_mean", "zero")}

@@ -40,16 +40,15 @@ def _scalar(td, k):
 def collect(campaign_dir: str | Path, force_source: str | None = None) -> list[dict]:
     """One dict per ok palpation trial of an ``oct_ar_palpation`` or
     ``konstantinova2017_palpation`` campaign (the latter: ``force_source`` "ft")."""
-    from ..campaign.store import read_trial
+    from ..campaign.dataset import Dataset
 
     rows = []
-    for f in sorted((Path(campaign_dir) / "trials").glob("*.h5")):
-        td = read_trial(f)
+    for td in Dataset.from_campaign(campaign_dir):
         if td.status != "ok":
             continue
         p, a = td.params, td.arrays
         row = {
-            "trial_id": str(td.attrs.get("trial_id", f.stem)), "file": str(f),
+            "trial_id": td.trial_id, "file": str(td.file),
             "location": p["location"], "strategy": p.get("strategy", "combined"),
             "force_source": force_source or p.get("force_source", "ft"),
             "repetition": int(td.attrs.get("repetition", 0)),

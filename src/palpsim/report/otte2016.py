@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 from .. import jsonio
+from ..trials.otte2016 import collect  # the one seed 000 design-matrix loader (re-exported)
 
 __all__ = ["write_report", "collect", "analyse", "PAPER", "FINDINGS"]
 
@@ -47,63 +48,6 @@ FINDINGS = {
         f"leave-one-modulus-out: the outer moduli (18.1, 82.7 kPa) have an RMSE > the middle one + {TOL_MN} mN",
 }
 FEATURE_BOUNDS = {"A": (0, 36), "B": (0, 72), "C": (0, 36, 108)}  # fields: dS (36 blocks), dn (72)
-
-
-def collect(campaign_dir: str | Path) -> dict:
-    """Design matrices and labels from the ok trials: ``{"X": {A,B,C}, "y" [N], "modulus" [Pa],
-    "trajectory", "pose", "set_id", "n_trials"}`` for poses P1..PN (the paper's samples), and
-    ``"zero"``: the zero-force samples at P0 where the trials recorded them (``{"X": {A,B,C},
-    "y" [N], "modulus", "trajectory", "set_id"}``, empty arrays otherwise)."""
-    from ..campaign.store import read_trial
-
-    X = {"A": [], "B": [], "C": []}
-    y, mod, traj, pose, sid = [], [], [], [], []
-    Z = {"X": {"A": [], "B": [], "C": []}, "y": [], "modulus": [], "trajectory": [], "set_id": [], "force": []}
-    setno, disp, tipd, ftrue, fvec = [], [], [], [], []
-    n = 0
-    for k, f in enumerate(sorted((Path(campaign_dir) / "trials").glob("*.h5"))):
-        td = read_trial(f)
-        if td.status != "ok" or "features/C" not in td.arrays:
-            continue
-        n += 1
-        Fm = np.asarray(td.arrays["ft/nano43/force_magnitude"], float)[1:]  # P1..PN
-        for fs in X:
-            X[fs].append(np.asarray(td.arrays[f"features/{fs}"], float))
-        m = len(Fm)
-        y.append(Fm)
-        mod.append(np.full(m, float(td.params["E_kpa"]) * 1e3))
-        traj.append(np.full(m, str(td.params["trajectory"]), dtype=object))
-        pose.append(np.arange(1, m + 1))
-        sid.append(np.full(m, k))
-        setno.append(np.full(m, int(td.params.get("set_index", 0))))
-        fvec.append(np.asarray(td.arrays["ft/nano43/force"], float)[1:])
-        a = td.arrays
-        cmd = np.asarray(a["poses/hexapod/command"], float) if "poses/hexapod/command" in a else np.zeros((m + 1, 3))
-        disp.append(cmd[1:] - cmd[0])
-        tipd.append(np.asarray(a["poses/tip/depth"], float)[1:] - float(a["poses/tip/depth"][0])
-                    if "poses/tip/depth" in a else np.full(m, np.nan))
-        ftrue.append(np.asarray(a["ground_truth/force_magnitude"], float)[1:]
-                     if "ground_truth/force_magnitude" in a else np.full(m, np.nan))
-        if "features/C_zero" in td.arrays:
-            for fs in X:
-                Z["X"][fs].append(np.asarray(td.arrays[f"features/{fs}_zero"], float))
-            Z["y"].append(np.linalg.norm(np.asarray(td.arrays["ft/nano43/zero_force"], float), axis=1))
-            Z["force"].append(np.asarray(td.arrays["ft/nano43/zero_force"], float).reshape(-1, 3))
-            Z["modulus"].append(float(td.params["E_kpa"]) * 1e3)
-            Z["trajectory"].append(str(td.params["trajectory"]))
-            Z["set_id"].append(k)
-    if not n:
-        raise ValueError(f"{campaign_dir}: no ok otte2016_pose_set trials with features")
-    nf = {fs: X[fs][0].shape[1] for fs in X}
-    zero = {"X": {fs: np.vstack(v) if v else np.zeros((0, nf[fs])) for fs, v in Z["X"].items()},
-            "y": np.concatenate(Z["y"]) if Z["y"] else np.zeros(0), "modulus": np.asarray(Z["modulus"], float),
-            "trajectory": np.asarray(Z["trajectory"], dtype=str), "set_id": np.asarray(Z["set_id"], int),
-            "force": np.vstack(Z["force"]) if Z["force"] else np.zeros((0, 3))}
-    return {"X": {fs: np.vstack(v) for fs, v in X.items()}, "y": np.concatenate(y), "modulus": np.concatenate(mod),
-            "trajectory": np.concatenate(traj).astype(str), "pose": np.concatenate(pose),
-            "set_id": np.concatenate(sid), "set_index": np.concatenate(setno), "n_trials": n, "zero": zero,
-            "force": np.vstack(fvec),
-            "displacement": np.vstack(disp), "tip_depth": np.concatenate(tipd), "force_true": np.concatenate(ftrue)}
 
 
 def analyse(ds: dict, rng: np.random.Generator, n_repeats: int = 1000, spreads=None) -> dict:

@@ -79,25 +79,15 @@ def load_training(campaign_dir, zero_samples: bool = True, label: str = "normal"
     with ``zero_samples`` the trials' zero-force samples at P0 (depth 0) are appended.
     ``label``: ``"normal"`` (-Fz of the tared Nano43: the push on the phantom, unbiased at zero
     force) or ``"magnitude"`` (|F|, the paper's label; |F| of the noise alone is > 0)."""
-    from ..report.otte2016 import collect
+    from .otte2016 import collect
 
     if label not in ("magnitude", "normal"):
         raise ConfigError("label", label, "'magnitude' or 'normal'")
-    ds = collect(campaign_dir)
+    ds = collect(campaign_dir)  # each trial file read once; step_mm from the validated OtteParams
     if label == "normal":
         ds["y"] = -ds["force"][:, 2]
         ds["zero"]["y"] = -ds["zero"]["force"][:, 2]
-    from pathlib import Path
-
-    from ..campaign.store import read_trial
-
-    step = []
-    for f in sorted((Path(campaign_dir) / "trials").glob("*.h5")):
-        td = read_trial(f)
-        if td.status == "ok" and "features/C" in td.arrays:
-            n = len(td.arrays["ft/nano43/force_magnitude"]) - 1
-            step.append(np.arange(1, n + 1) * float(td.params.get("step_mm", 0.1)) * 1e-3)
-    ds["depth"] = np.concatenate(step)
+    ds["depth"] = ds["pose"] * ds["step_mm"] * 1e-3  # pose i at i x step_mm below P0 [m]
     z = ds["zero"]
     use = zero_samples and len(z["y"]) > 0
     if use:

@@ -297,25 +297,25 @@ register_trial_kind(
 
 # ============================================================================ training data
 def load_arm_training(manifest_or_dir, locations: tuple[str, ...] | None = None) -> dict:
-    """Features C, Nano17 labels [N], FE force [N], depth [m], location and trial params of
-    the ok trials of an ``arm_oct_training`` campaign (path to its manifest.json or folder)."""
-    from ..campaign.store import read_trial
+    """Features C, Nano17 labels [N], FE force [N], depth [m], location and the validated
+    :class:`ArmOCTTrainingParams` of the ok trials of an ``arm_oct_training`` campaign (path
+    to its manifest.json or folder), read through :meth:`palpsim.campaign.Dataset.from_campaign`."""
+    from ..campaign.dataset import Dataset
 
     d = Path(manifest_or_dir)
     d = d.parent if d.suffix == ".json" else d
     X, y, tr, dep, loc, params = [], [], [], [], [], []
-    for f in sorted((d / "trials").glob("*.h5")):
-        td = read_trial(f)
+    for td in Dataset.from_campaign(d, "arm_oct_training"):
         if td.status != "ok" or "features/C" not in td.arrays:
             continue
-        if locations and td.params.get("location") not in locations:
+        if locations and td.model.location not in locations:
             continue
         a = td.arrays
         n = len(a["features/ft_force"])
         X.append(np.asarray(a["features/C"], float)), y.append(np.asarray(a["features/ft_force"], float))
         tr.append(np.asarray(a["features/true_force"], float)), dep.append(np.asarray(a["features/depth"], float))
-        loc += [td.params.get("location", "")] * n
-        params.append(td.params)
+        loc += [td.model.location] * n
+        params.append(td.model)
     if not X:
         raise ConfigError("training", str(d), "an arm_oct_training campaign with ok trials")
     return {"X": np.concatenate(X), "y": np.concatenate(y), "true": np.concatenate(tr), "depth": np.concatenate(dep),
@@ -398,10 +398,10 @@ class OCTForceSource:
         return {k: np.asarray(v, float) for k, v in self.log.items()}
 
 
-def _check_training_match(p: OCTPalpationParams, params: list[dict]) -> None:
-    for tp in params:
+def _check_training_match(p: OCTPalpationParams, params: list) -> None:
+    for tp in params:  # validated ArmOCTTrainingParams (their defaults filled in)
         for k, v in (("pattern", p.pattern), ("oct_offset_y_mm", p.oct_offset_y_mm), ("oct_top_mm", p.oct_top_mm)):
-            got = tp.get(k, ArmOCTTrainingParams.model_fields[k].default)
+            got = getattr(tp, k)
             if (got != v) if isinstance(v, str) else not math.isclose(float(got), float(v)):
                 raise ConfigError(k, v, f"the training campaign's value {got!r} (same OCT placement)")
 

@@ -45,7 +45,8 @@ from pydantic import Field, model_validator
 from ..campaign.trials import merge_case, TrialContext, TrialParams, TrialResult, register_trial_kind
 from ..scenes.oct_indentation import APPROACH_CLEARANCE, MODULI_KPA  # the rig's numbers (one source)
 
-__all__ = ["OtteParams", "run_otte2016", "TRAJECTORIES", "MODULI_KPA", "SETS_PER_TRAJECTORY", "get_simulation", "clear_cache"]
+__all__ = ["OtteParams", "run_otte2016", "TRAJECTORIES", "MODULI_KPA", "SETS_PER_TRAJECTORY", "get_simulation", "clear_cache",
+           "collect", "load_design", "KIND"]
 
 # trajectory name -> (kind, angle_deg) of palpsim.control.trajectories (Table I, seed 000: C;
 # left/right angle: the library's assumed lateral angle, NaN here = its default)
@@ -59,6 +60,7 @@ TRAJECTORIES: dict[str, tuple[str, float]] = {
 }
 SETS_PER_TRAJECTORY = {"downwards": 10, "forward5": 5, "forward10": 5, "forward15": 5, "left": 10, "right": 10}  # Table I (C)
 NANO43_LABEL = "ATI Nano43 SI-18-0.25"
+KIND = "otte2016_pose_set"
 
 
 class OtteParams(TrialParams):
@@ -306,6 +308,85 @@ def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> 
     return res
 
 
+def collect(campaign_dir) -> dict:
+    """Design matrices and labels from the ok trials: ``{"X": {A,B,C}, "y" [N], "modulus" [Pa],
+    "trajectory", "pose", "set_id", "n_trials"}`` for poses P1..PN (the paper's samples), and
+    ``"zero"``: the zero-force samples at P0 where the trials recorded them (``{"X": {A,B,C},
+    "y" [N], "modulus", "trajectory", "set_id"}``, empty arrays otherwise).
+
+    ``campaign_dir``: a campaign directory, or a :class:`palpsim.campaign.Dataset` already
+    read (:meth:`~palpsim.campaign.Dataset.from_campaign`, parameters validated by
+    :class:`OtteParams`); each trial file is read once. Also ``"step_mm"``: the trials' pose
+    spacing per sample [mm] (the validated ``step_mm``)."""
+    from ..campaign.dataset import Dataset
+
+    X = {"A": [], "B": [], "C": []}
+    y, mod, traj, pose, sid = [], [], [], [], []
+    Z = {"X": {"A": [], "B": [], "C": []}, "y": [], "modulus": [], "trajectory": [], "set_id": [], "force": []}
+    setno, disp, tipd, ftrue, fvec, step = [], [], [], [], [], []
+    n = 0
+    ds = campaign_dir if isinstance(campaign_dir, Dataset) else Dataset.from_campaign(campaign_dir, KIND)
+    for k, td in enumerate(ds):
+        if td.status != "ok" or "features/C" not in td.arrays:
+            continue
+        n += 1
+        Fm = np.asarray(td.arrays["ft/nano43/force_magnitude"], float)[1:]  # P1..PN
+        for fs in X:
+            X[fs].append(np.asarray(td.arrays[f"features/{fs}"], float))
+        m = len(Fm)
+        y.append(Fm)
+        mod.append(np.full(m, float(td.model.E_kpa) * 1e3))
+        traj.append(np.full(m, str(td.model.trajectory), dtype=object))
+        pose.append(np.arange(1, m + 1))
+        sid.append(np.full(m, k))
+        setno.append(np.full(m, int(td.model.set_index)))
+        step.append(np.full(m, float(td.model.step_mm)))
+        fvec.append(np.asarray(td.arrays["ft/nano43/force"], float)[1:])
+        a = td.arrays
+        cmd = np.asarray(a["poses/hexapod/command"], float) if "poses/hexapod/command" in a else np.zeros((m + 1, 3))
+        disp.append(cmd[1:] - cmd[0])
+        tipd.append(np.asarray(a["poses/tip/depth"], float)[1:] - float(a["poses/tip/depth"][0])
+                    if "poses/tip/depth" in a else np.full(m, np.nan))
+        ftrue.append(np.asarray(a["ground_truth/force_magnitude"], float)[1:]
+                     if "ground_truth/force_magnitude" in a else np.full(m, np.nan))
+        if "features/C_zero" in td.arrays:
+            for fs in X:
+                Z["X"][fs].append(np.asarray(td.arrays[f"features/{fs}_zero"], float))
+            Z["y"].append(np.linalg.norm(np.asarray(td.arrays["ft/nano43/zero_force"], float), axis=1))
+            Z["force"].append(np.asarray(td.arrays["ft/nano43/zero_force"], float).reshape(-1, 3))
+            Z["modulus"].append(float(td.model.E_kpa) * 1e3)
+            Z["trajectory"].append(str(td.model.trajectory))
+            Z["set_id"].append(k)
+    if not n:
+        raise ValueError(f"{ds.path}: no ok otte2016_pose_set trials with features")
+    nf = {fs: X[fs][0].shape[1] for fs in X}
+    zero = {"X": {fs: np.vstack(v) if v else np.zeros((0, nf[fs])) for fs, v in Z["X"].items()},
+            "y": np.concatenate(Z["y"]) if Z["y"] else np.zeros(0), "modulus": np.asarray(Z["modulus"], float),
+            "trajectory": np.asarray(Z["trajectory"], dtype=str), "set_id": np.asarray(Z["set_id"], int),
+            "force": np.vstack(Z["force"]) if Z["force"] else np.zeros((0, 3))}
+    return {"X": {fs: np.vstack(v) for fs, v in X.items()}, "y": np.concatenate(y), "modulus": np.concatenate(mod),
+            "trajectory": np.concatenate(traj).astype(str), "pose": np.concatenate(pose),
+            "set_id": np.concatenate(sid), "set_index": np.concatenate(setno), "n_trials": n, "zero": zero,
+            "force": np.vstack(fvec), "step_mm": np.concatenate(step),
+            "displacement": np.vstack(disp), "tip_depth": np.concatenate(tipd), "force_true": np.concatenate(ftrue)}
+
+
+def load_design(path, feature_set: str = "C"):
+    """The GRNN design matrix (:class:`palpsim.estimation.Dataset`) of a seed 000 campaign
+    directory: features ``feature_set`` and Nano43 |F| labels of its ok trials."""
+    from ..errors import ConfigError
+    from ..estimation.data import Dataset as Design
+
+    try:
+        ds = collect(path)
+    except ValueError as exc:
+        raise ConfigError("data", str(path), f"a campaign with ok otte2016_pose_set trials ({exc})") from None
+    if feature_set not in ds["X"]:
+        raise ConfigError("feature_set", feature_set, f"one of {sorted(ds['X'])}")
+    return Design(X=ds["X"][feature_set], y=ds["y"], modulus=ds["modulus"], trajectory=ds["trajectory"],
+                  pose=ds["pose"], set_id=ds["set_id"], source=str(path))
+
+
 def _estimate_s(p: OtteParams) -> float:
     # measured on the dev box (2 CPUs, mesh 1.5 mm, frictionless): ~1 ms per coupled step,
     # ~0.6 s per fast64 volume; telesto assumed 4x the A-scans
@@ -326,7 +407,7 @@ def _estimate_bytes(p: OtteParams, record) -> float:
 
 
 register_trial_kind(
-    "otte2016_pose_set", OtteParams, run_otte2016,
+    KIND, OtteParams, run_otte2016,
     estimate_s=_estimate_s, estimate_bytes=_estimate_bytes,
     description="seed 000 pose set: hexapod instrument into gelatin on the Nano43, OCT volumes, features A/B/C",
 )
