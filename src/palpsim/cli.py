@@ -18,7 +18,8 @@ from . import __version__
 __all__ = ["main", "COMMANDS"]
 
 # group -> command -> (module, one-line help). A group with a single command
-# named "" runs directly (e.g. `palpsim demo`).
+# named "" runs directly (e.g. `palpsim demo`). The experiments add their bench commands
+# (palpsim.experiments: `bench grnn`, `bench palpation`, ...), see commands().
 COMMANDS: dict[str, dict[str, tuple[str, str]]] = {
     "bench": {
         "hertz": ("palpsim.bench.hertz", "FE sphere indentation vs Hertz x Dimitriadis, through MuJoCo"),
@@ -26,8 +27,6 @@ COMMANDS: dict[str, dict[str, tuple[str, str]]] = {
         "contact-physics": ("palpsim.bench.contact_physics", "deformed-configuration contact checks (issue 13): deep, sliding, nodule, capsule"),
         "oct": ("palpsim.bench.oct", "OCT emulator speed and physics checks"),
         "campaign": ("palpsim.bench.campaign", "campaign throughput with 1 and 2 workers"),
-        "grnn": ("palpsim.bench.grnn", "GRNN spread search with RRSV (seed 000)"),
-        "palpation": ("palpsim.bench.palpation", "wall time of one 55 s AR palpation trial (seed 001)"),
     },
     "scene": {
         "list": ("palpsim.scene_cli", "list the scenes"),
@@ -49,11 +48,23 @@ COMMANDS: dict[str, dict[str, tuple[str, str]]] = {
 }
 
 
+def commands() -> dict[str, dict[str, tuple[str, str]]]:
+    """:data:`COMMANDS` with the experiments' bench commands (their packages hold only names)."""
+    from .experiments import bench_commands
+
+    out = {g: dict(c) for g, c in COMMANDS.items()}
+    for name, entry in bench_commands().items():
+        if name in out["bench"]:
+            raise ValueError(f"bench command {name!r} of an experiment clashes with a built-in one")
+        out["bench"][name] = entry
+    return out
+
+
 def _top_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="palpsim", description=__doc__.splitlines()[0])
     p.add_argument("--version", action="version", version=f"palpsim {__version__}")
     lines = []
-    for group, cmds in COMMANDS.items():
+    for group, cmds in commands().items():
         for name, (_, help_) in cmds.items():
             lines.append(f"  {(group + ' ' + name).strip():<20} {help_}")
     p.epilog = "commands:\n" + "\n".join(lines)
@@ -71,7 +82,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     group, rest = argv[0], argv[1:]
     if group not in COMMANDS:
         top.error(f"unknown command group {group!r}; choose from {', '.join(COMMANDS)}")
-    cmds = COMMANDS[group]
+    cmds = commands()[group] if group == "bench" else COMMANDS[group]
     if "" in cmds:
         name = ""
     else:

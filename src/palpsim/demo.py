@@ -1,7 +1,9 @@
 """`palpsim demo`: a small end-to-end run of both papers plus one closed-loop trial.
 
-Three campaigns, written as TOML files into ``OUT/campaigns`` and run by
-:func:`palpsim.campaign.run_campaign` into ``OUT/<name>``:
+Every registered experiment with a demo part (:mod:`palpsim.experiments`, ``demo=``)
+adds its campaigns, knobs per size and reports; the built-in ones give these campaigns,
+written as TOML files into ``OUT/campaigns`` and run by
+:func:`palpsim.campaign.run_campaign` into ``OUT/<name>`` (plus the OCT palpation's):
 
 1. ``demo_otte2016`` (seed 000, ``otte2016_pose_set``): hexapod indentation with fast64 OCT
    on the 38 kPa gelatin, a few pose sets, coarse 1.5 mm mesh; its features and Nano43
@@ -22,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 from pathlib import Path
@@ -32,56 +33,40 @@ from . import jsonio
 
 __all__ = ["add_arguments", "run", "SIZES", "write_campaigns"]
 
-# size -> knobs. small: what the test runs (2 cores, a few minutes with a cold FE cache);
-# full: the default (< 10 min on 2 cores).
-SIZES: dict[str, dict] = {
-    "small": {"otte_trajectories": ["downwards", "left"], "otte_sets": [0, 1], "n_poses": 10,
-              "palp_duration_s": 1.5, "palp_friction": 0.0, "cl_duration_s": 1.8, "report_repeats": 50,
-              "cl_training_sets": list(range(10)), "octp_training_sites": ["none", "d9"],
-              "octp_duration_s": 1.5,
-              "octp_cases": [("none", "static", "oct"), ("none", "static", "ft"), ("none", "combined", "oct"),
-                             ("none", "combined", "ft"), ("d9", "combined", "oct"), ("d9", "combined", "ft")]},
-    "full": {"otte_trajectories": ["downwards", "forward5", "forward10", "forward15", "left", "right"],
-             "otte_sets": [0, 1], "n_poses": 10,
-             "palp_duration_s": 6.0, "palp_friction": 0.5, "cl_duration_s": 3.6, "report_repeats": 200,
-             "cl_training_sets": list(range(10)), "octp_training_sites": ["none", "d6", "d9", "d12"],
-             "octp_duration_s": 6.0,
-             "octp_cases": [(loc, st, src) for loc, st in (("none", "static"), ("none", "combined"), ("d9", "combined"))
-                            for src in ("oct", "ft")]},
-}
-# The closed loop's GRNN trains on its own campaign of the same rig and motion: straight-down
-# pose sets with their zero-force samples at P0, on the normal force -Fz, with the scalar-depth
-# feature (issue 14). Measured on the small demo's 10 training sets (110 samples), leave-one-set-
-# out on the training data alone: features C RMSE 3.9-4.0 mN with a -1.5 mN bias at 8-14 mN
-# (the loop then held 11.7 mN FE / 11.4 mN Nano43 for 10 mN); the deepest-block depth
-# (A_depth) RMSE 0.95 mN, bias +0.07 mN. Before issue 14 (rigid rod, no zero samples, |F|
-# labels, C): ~7 mN at zero deformation, 7.9 mN held with 10 sets.
 SEED = 8  # GitHub issue 8
 
 
+def demo_parts() -> dict:
+    """Experiment name -> its :class:`palpsim.experiments.DemoPart`, in the demo's run order."""
+    from .experiments import experiments
+
+    return {n: part for n, e in experiments().items() if (part := e.demo_part()) is not None}
+
+
+def sizes() -> dict[str, dict]:
+    """Size -> knobs: every experiment's demo knobs of that size, merged (a knob two
+    experiments set must agree). small: what the test runs (2 cores, a few minutes with a
+    cold FE cache); full: the default (< 10 min on 2 cores)."""
+    out: dict[str, dict] = {}
+    for name, part in demo_parts().items():
+        for size, knobs in part.sizes.items():
+            z = out.setdefault(size, {})
+            for k, v in knobs.items():
+                if k in z and z[k] != v:
+                    raise ValueError(f"demo knob {k!r} of size {size!r}: experiment {name} sets {v!r}, another {z[k]!r}")
+                z[k] = v
+    return out
+
+
+SIZES: dict[str, dict] = sizes()
+
+
 def detection(campaign_dir: Path) -> dict:
-    """Nodule detection of the palpation demo with the F/T force: sensitivity, specificity.
+    """Nodule detection of the palpation demo with the F/T force (moved to
+    :func:`palpsim.experiments.konstantinova2017.demo.detection`)."""
+    from .experiments.konstantinova2017.demo import detection as det
 
-    The threshold rule of :func:`palpsim.report.oct_palpation.detection` (a combined-AR trial
-    is a "nodule" when its mean E exceeds ``NODULE_FACTOR`` x the nodule-free site's static
-    E; assumed, the paper's classifier needs >= 2 repetitions per site), which the OCT
-    palpation report applies to both force sources."""
-    from .report.oct_palpation import NODULE_FACTOR, collect
-    from .report.oct_palpation import detection as threshold_rule
-
-    rows = collect(campaign_dir, force_source="ft")
-    if not any(r["location"] == "none" and r["strategy"] == "static" for r in rows):
-        return {"sensitivity": None, "specificity": None, "rule": "no nodule-free static baseline"}
-    d = threshold_rule(rows, "ft")
-
-    def rate(v):
-        return None if not math.isfinite(v) else float(v)
-
-    return {"sensitivity": rate(d["sensitivity"]), "specificity": rate(d["specificity"]),
-            "calls": {t["location"]: t["nodule_predicted"] for t in d["trials"]},
-            "E_baseline_none": d["baseline_kPa"] * 1e3,
-            "rule": f"combined E_mean > {NODULE_FACTOR} x static E at the nodule-free site", "force_source": "Nano17 (F/T)",
-            "oct_force": "see demo_oct_palpation (AR palpation on the OCT estimate, same rule)"}
+    return det(campaign_dir)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -126,44 +111,12 @@ def write_campaigns(out: Path, size: str) -> dict[str, Path]:
     d = out / "campaigns"
     d.mkdir(parents=True, exist_ok=True)
     rec = {"ft": True, "poses": True, "ground_truth": True, "controller": True, "estimator": True, "features": True}
-    files = {
-        "demo_otte2016": _toml(
-            "demo_otte2016", "otte2016_pose_set", "seed 000 demo: 38 kPa, fast64 OCT, 1.5 mm mesh",
-            {"E_kpa": 38.0, "oct": "fast64", "mesh_size_mm": 1.5, "friction": 0.0, "n_poses": z["n_poses"]},
-            # plain axes, not a `case` table: the reports read params["trajectory"] / ["location"]
-            {"trajectory": z["otte_trajectories"], "set_index": z["otte_sets"]}, rec),
-        "demo_konstantinova2017": _toml(
-            "demo_konstantinova2017", "konstantinova2017_palpation",
-            "seed 001 demo: 3 mm nodule and nodule-free site, static + combined AR, shortened",
-            {"duration_s": z["palp_duration_s"], "mesh_size_mm": 1.5, "friction": z["palp_friction"]},
-            {"location": ["none", "d3"], "strategy": ["static", "combined"]}, rec),
-        "demo_closed_loop_training": _toml(
-            "demo_closed_loop_training", "otte2016_pose_set",
-            "GRNN training data of the closed loop: seed 000 downwards pose sets on the same rig",
-            {"E_kpa": 38.0, "oct": "fast64", "mesh_size_mm": 1.5, "friction": 0.0, "n_poses": z["n_poses"],
-             "trajectory": "downwards"},
-            {"set_index": z["cl_training_sets"]}, {"ft": True, "ground_truth": True, "features": True}),
-        "demo_closed_loop": _toml(
-            "demo_closed_loop", "closed_loop_indentation", "hold 10 mN on the OCT/GRNN estimate only",
-            {"training": "../demo_closed_loop_training/manifest.json", "E_kpa": 38.0, "duration_s": z["cl_duration_s"],
-             "mesh_size_mm": 1.5, "features": "A_depth"},
-            {"target_force_mN": [10.0]}, rec),
-    }
-    # AR palpation on the OCT force (docs/oct_palpation.md): its own training on the arm rig,
-    # 1.5 mm off the palpation spots, then the same trials driven by the OCT estimate and by
-    # the Nano17 side by side
-    octp = {"mesh_size_mm": 1.5, "contact_radius_mm": 6.0, "friction": 0.5, "viscoelastic": True,
-            "pattern": "oct32"}
-    files["demo_oct_palpation_training"] = _toml(
-        "demo_oct_palpation_training", "arm_oct_training",
-        "arm rig OCT step-down: features C + Nano17 labels for the OCT-driven AR palpation",
-        {**octp, "site_dy_mm": 1.5, "oct_offset_y_mm": 6.0, "oct_top_mm": 0.3},
-        {"location": z["octp_training_sites"]}, {"ft": True, "ground_truth": True, "features": True})
-    cases = [{"location": a, "strategy": b, "force_source": c} for a, b, c in z["octp_cases"]]
-    files["demo_oct_palpation"] = _toml(
-        "demo_oct_palpation", "oct_ar_palpation", "AR palpation on the OCT force estimate vs on the Nano17",
-        {**octp, "training": "../demo_oct_palpation_training/manifest.json", "duration_s": z["octp_duration_s"],
-         "period_ms": 20.0}, {"case": cases}, rec)
+    files: dict[str, str] = {}
+    for part in demo_parts().values():  # each experiment's campaigns, in the registry's order
+        for name, text in part.campaigns(z, rec, _toml).items():
+            if name in files:
+                raise ValueError(f"demo campaign {name!r} written by two experiments")
+            files[name] = text
     paths = {}
     for name, text in files.items():
         p = d / f"{name}.toml"
@@ -204,10 +157,6 @@ def _demo_rrd(path: Path, campaign_dirs: list[Path]) -> int:
 
 def run(args) -> int:
     from .campaign import load_campaign, read_index, run_campaign
-    from .report import closed_loop as rep_cl
-    from .report import konstantinova2017 as rep_k
-    from .report import oct_palpation as rep_octp
-    from .report import otte2016 as rep_o
     from .viz.rerun import parse_rerun_arg
 
     t0 = time.perf_counter()
@@ -221,9 +170,10 @@ def run(args) -> int:
     make_output_dir("--out", out)
     z = SIZES[args.size]
     paths = write_campaigns(out, args.size)
-    reports = {"demo_otte2016": lambda d, o: rep_o.write_report(d, o, n_repeats=z["report_repeats"], seed=SEED),
-               "demo_konstantinova2017": rep_k.write_report, "demo_closed_loop": rep_cl.write_report,
-               "demo_oct_palpation": rep_octp.write_report}
+    reports, extras = {}, {}
+    for part in demo_parts().values():
+        reports.update(part.reports)
+        extras.update(part.extras)
     summary: dict = {"size": args.size, "out": str(out), "rerun": str(sink), "campaigns": {}}
     rc = 0
     for name, path in paths.items():
@@ -238,12 +188,13 @@ def run(args) -> int:
             rc = 1
         try:
             if name in reports:
-                entry["report"] = reports[name](out / name, out / name / "report")
+                entry["report"] = reports[name](out / name, out / name / "report", z, SEED)
         except Exception as exc:  # a report that cannot be made is a demo failure, said in the table
             entry["report_error"] = f"{type(exc).__name__}: {exc}"
             rc = 1
-        if name == "demo_konstantinova2017":
-            entry["detection"] = detection(out / name)
+        if name in extras:
+            key, value = extras[name](out / name)
+            entry[key] = value
         entry["wall_s"] = time.perf_counter() - t1
         summary["campaigns"][name] = entry
         del rep

@@ -57,7 +57,10 @@ RECORD_GROUPS = {
     "features": "features",
 }
 ENTRY_POINT_GROUP = "palpsim.trial_kinds"
-_BUILTIN_MODULES = ("palpsim.campaign.kinds", "palpsim.trials")
+_BUILTIN_MODULES = ("palpsim.campaign.kinds",)
+# the paper and project experiments register their kinds' modules in palpsim.experiments (one
+# package each); it is looked up by name at run time, so this layer imports nothing above it
+_EXPERIMENTS_REGISTRY = "palpsim.experiments"
 
 
 class TrialParams(BaseModel):
@@ -250,10 +253,13 @@ def register_trial_kind(
 
 
 def load_kind_modules(imports: tuple[str, ...] | list[str] = (), field_name: str = "imports") -> None:
-    """Import the built-in kinds, the entry points of ``palpsim.trial_kinds`` and ``imports``."""
+    """Import the built-in kinds (``palpsim.campaign.kinds`` and every registered experiment's
+    trial modules, :mod:`palpsim.experiments`), the entry points of ``palpsim.trial_kinds``
+    and ``imports``."""
     global _entry_points_loaded
     for m in _BUILTIN_MODULES:
         importlib.import_module(m)
+    importlib.import_module(_EXPERIMENTS_REGISTRY).load_trial_modules()
     if not _entry_points_loaded:
         _entry_points_loaded = True
         from importlib.metadata import entry_points

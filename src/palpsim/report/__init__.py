@@ -1,2 +1,2 @@
 """Campaign reports (`palpsim report DIR`): one module per paper trial kind, see
-:data:`palpsim.report.cli.REPORTS`."""
+:func:`palpsim.report.cli.reports` (from :mod:`palpsim.experiments`)."""

@@ -1,8 +1,9 @@
 """`palpsim report DIR`: figures, report.md and summary.json for a campaign directory.
 
-Dispatches on the trial kind in the campaign's manifest: :data:`REPORTS` maps a kind to
-the module that writes its report (a module exposing ``write_report(campaign_dir,
-out_dir) -> dict``). Add a kind by adding one entry.
+Dispatches on the trial kind in the campaign's manifest to the experiment that reports
+on it (:func:`palpsim.experiments.report_for_kind`; its report module exposes
+``write_report(campaign_dir, out_dir) -> dict``). A new experiment registers its report in
+its own package (docs/experiments.md); nothing is listed here.
 """
 
 from __future__ import annotations
@@ -14,15 +15,14 @@ from pathlib import Path
 
 from ..errors import make_output_dir
 
-__all__ = ["REPORTS", "add_arguments", "run", "campaign_kind"]
+__all__ = ["reports", "add_arguments", "run", "campaign_kind"]
 
-REPORTS: dict[str, str] = {
-    "konstantinova2017_palpation": "palpsim.report.konstantinova2017",
-    "otte2016_pose_set": "palpsim.report.otte2016",
-    "closed_loop_indentation": "palpsim.report.closed_loop",
-    "global_palpation": "palpsim.report.global_palpation",
-    "oct_ar_palpation": "palpsim.report.oct_palpation",
-}
+
+def reports() -> dict[str, str]:
+    """Trial kind -> report module, from the experiments registry."""
+    from ..experiments import experiments
+
+    return {k: e.report for e in experiments().values() if e.report for k in e.report_kinds}
 
 
 def add_arguments(parser: argparse.ArgumentParser, command: str = "") -> None:
@@ -51,10 +51,11 @@ def run(args) -> int:
     except (KeyError, ValueError) as exc:
         print(f"palpsim report: {exc}", file=sys.stderr)
         return 2
-    if kind not in REPORTS:
-        print(f"palpsim report: no report for trial kind {kind!r}; known: {', '.join(sorted(REPORTS))}", file=sys.stderr)
+    known = reports()
+    if kind not in known:
+        print(f"palpsim report: no report for trial kind {kind!r}; known: {', '.join(sorted(known))}", file=sys.stderr)
         return 2
-    mod = importlib.import_module(REPORTS[kind])
+    mod = importlib.import_module(known[kind])
     out = make_output_dir("--out", Path(args.out) if args.out else d / "report")
     summary = mod.write_report(d, out)
     if isinstance(summary, dict) and summary.get("table_md"):

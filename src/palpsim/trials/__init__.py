@@ -1,7 +1,6 @@
-"""Paper trial kinds registered with the campaign machinery."""
+"""Trial kinds of the paper and project experiments.
 
-from . import konstantinova2017  # noqa: F401  (registers konstantinova2017_palpation)
-from . import otte2016  # noqa: F401  (registers otte2016_pose_set)
-from . import closed_loop  # noqa: F401  (registers closed_loop_indentation)
-from . import oct_palpation  # noqa: F401  (registers arm_oct_training, oct_ar_palpation)
-from . import global_palpation  # noqa: F401  (registers global_palpation)
+Each module registers its kinds with the campaign machinery on import; the experiments
+registry (:mod:`palpsim.experiments`, one package per experiment) names the modules, and
+:func:`palpsim.campaign.trials.load_kind_modules` imports them. Nothing is listed here.
+"""
