@@ -90,3 +90,59 @@ def test_palpation_trial_streams_surface_probe_and_forces(tmp_path):
     ents = entities(next((tmp_path / "rrd").glob("*.rrd")))
     for e in ("/world/phantom/surface", "/world/probe", "/sensors/ft/nano17/force/z", "/ground_truth/force_z"):
         assert e in ents, (e, sorted(ents))
+
+
+class _Capture:
+    """Stand-in recorder: keeps what the trial kinds log (path -> arguments)."""
+
+    enabled = True
+
+    def __init__(self):
+        self.logged: dict[str, tuple] = {}
+
+    def set_time(self, t):
+        pass
+
+    def __getattr__(self, name):
+        def log(path, *args, **kw):
+            self.logged[path] = args
+        return log
+
+
+@pytest.mark.parametrize("rig", ["arm", "hexapod"])
+def test_world_entity_is_the_phantom_frame_for_both_rigs(rig):
+    """`world` is the phantom frame (origin at the centre of its top surface, z up): the
+    seed 001 observer and the seed 000 pose logger put the undeformed surface at z = 0 and
+    the probe / instrument and tip within a few cm of that origin (in MuJoCo world
+    coordinates the phantom top is 0.2-0.33 m up and the arm's site 0.7 m out)."""
+    rec = _Capture()
+    if rig == "arm":
+        from palpsim.scenes.robotic_palpation import location_simulation
+        from palpsim.sensors.ft import FTSensor
+        from palpsim.trials.konstantinova2017 import rerun_observer
+
+        import mujoco
+
+        sim, _ = location_simulation("none", friction=0.0, viscoelastic=False)
+        mujoco.mj_resetDataKeyframe(sim.model, sim.data, sim.model.key("home").id)  # probe 10 mm above the top
+        mujoco.mj_forward(sim.model, sim.data)
+        ctx = type("Ctx", (), {"rerun": rec})()
+        observe = rerun_observer(ctx, FTSensor("nano17", 1000.0, rng=np.random.default_rng(0)))
+        observe(sim)
+        pos = rec.logged["world/probe"][0]
+    else:
+        from palpsim.scenes.oct_indentation import indentation_simulation
+        from palpsim.trials.otte2016 import _log_pose
+
+        sim = indentation_simulation(38.0, mesh_size_mm=1.5)
+        o, R = sim.phantom_pose()
+        inst = sim.model.body(sim.scene.probe_body).id
+        tip = R.T @ (sim.data.site_xpos[sim.probe_site_id] - o)  # the trial passes the tip in the phantom frame
+        vol = type("Vol", (), {"data": np.zeros((4, 4, 8), np.float32)})()
+        _log_pose(rec, sim, vol, np.zeros(3), np.zeros(3), tip, inst, last=False)
+        pos = rec.logged["world/instrument"][0]
+        np.testing.assert_allclose(rec.logged["world/tip"][0][0], tip, atol=1e-12)
+    v = np.asarray(rec.logged["world/phantom/surface"][0])
+    assert np.abs(v[:, 2]).max() < 1e-9 and np.abs(v[:, :2]).max() < 0.1  # undeformed top at z = 0
+    assert np.linalg.norm(pos) < 0.15 and pos[2] > 0, pos  # above the top, within 15 cm of its centre
+    sim.close()

@@ -143,6 +143,16 @@ class Simulation:
         R = self.data.xmat[self._ph_body].reshape(3, 3)
         return points @ R.T + self.data.xpos[self._ph_body]
 
+    def world_to_phantom(self, position, rotation=None):
+        """A world-frame position (3,) or points (n, 3) [m], and optionally a rotation (3, 3)
+        (body -> world), in the phantom frame: the frame of Rerun's ``world`` entity
+        (:mod:`palpsim.viz.rerun`). Returns the position, or (position, rotation)."""
+        R = self.data.xmat[self._ph_body].reshape(3, 3)
+        p = (np.asarray(position, float) - self.data.xpos[self._ph_body]) @ R
+        if rotation is None:
+            return p
+        return p, R.T @ np.asarray(rotation, float).reshape(3, 3)
+
     def step(self, n: int = 1) -> ContactResult | None:
         """Advance ``n`` physics steps; returns the last contact result."""
         m, d = self.model, self.data

@@ -141,7 +141,7 @@ def run_konstantinova2017(p: KonstantinovaParams, rng: np.random.Generator, ctx:
 def rerun_observer(ctx: TrialContext, ft, period_s: float = 0.05):
     """``run_controller(on_step=...)`` callback streaming a palpation trial to Rerun every
     ``period_s`` of simulated time [s] (20 Hz): the deformed phantom surface and the probe
-    (world frame), the F/T sensor's latest force and the FE contact force. None when the
+    (phantom frame, Rerun's ``world``), the F/T sensor's latest force and the FE contact force. None when the
     trial has no Rerun recording (nothing is computed then)."""
     rec = ctx.rerun if ctx.rerun is not None and getattr(ctx.rerun, "enabled", False) else None
     if rec is None:
@@ -154,10 +154,11 @@ def rerun_observer(ctx: TrialContext, ft, period_s: float = 0.05):
             return
         state["next"] = t + period_s
         rec.set_time(t)
-        surf = sim.surface(world=True)
+        surf = sim.surface()  # Rerun's `world` is the phantom frame (palpsim.viz.rerun)
         rec.log_mesh("world/phantom/surface", surf.vertices, surf.triangles, surf.normals)
         d = sim.data
-        rec.log_transform("world/probe", d.site_xpos[sim.probe_site_id], d.site_xmat[sim.probe_site_id].reshape(3, 3))
+        rec.log_transform("world/probe", *sim.world_to_phantom(d.site_xpos[sim.probe_site_id],
+                                                               d.site_xmat[sim.probe_site_id]))
         if ft.latest is not None:
             rec.log_scalars("sensors/ft/nano17/force", [t], np.asarray(ft.latest.force, float)[None, :],
                             names=("x", "y", "z"))

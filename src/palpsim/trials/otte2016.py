@@ -414,16 +414,16 @@ register_trial_kind(
 
 
 def _log_pose(rec, sim, vol, F_ft, F_true, tip, inst_body: int, last: bool) -> None:
-    """Rerun: deformed phantom surface (world frame), instrument pose and tip, forces, the
-    central OCT B-scan, and the whole volume as a tensor at the last pose only (a
-    128 x 128 x 512 float32 volume is 32 MB)."""
+    """Rerun: deformed phantom surface, instrument pose and tip (all in the phantom frame,
+    Rerun's ``world``: :mod:`palpsim.viz.rerun`), forces, the central OCT B-scan, and the
+    whole volume as a tensor at the last pose only (a 128 x 128 x 512 float32 volume is
+    32 MB). ``tip`` is already in the phantom frame."""
     rec.set_time(sim.time)
     d = sim.data
-    rec.log_transform("world/instrument", d.xpos[inst_body], d.xmat[inst_body].reshape(3, 3))
-    surf = sim.surface(world=True)
+    rec.log_transform("world/instrument", *sim.world_to_phantom(d.xpos[inst_body], d.xmat[inst_body]))
+    surf = sim.surface()
     rec.log_mesh("world/phantom/surface", surf.vertices, surf.triangles, surf.normals)
-    o, R = sim.phantom_pose()
-    rec.log_points("world/tip", (R @ tip + o)[None, :])
+    rec.log_points("world/tip", np.asarray(tip, float)[None, :])
     rec.log_scalar("sensors/ft/nano43/force_magnitude", float(np.linalg.norm(F_ft)))
     rec.log_scalar("ground_truth/force_magnitude", float(np.linalg.norm(F_true)))
     data = np.asarray(vol.data)

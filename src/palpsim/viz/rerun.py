@@ -6,7 +6,10 @@ One recording per trial (``recording_id`` = trial id), on two timelines:
 - ``trial``: the trial's position in its campaign (a sequence timeline), so that
   several trials streamed to one viewer can be told apart and scrubbed.
 
-Entity-path conventions (every producer uses these, so the default blueprint works):
+Entity-path conventions (every producer uses these, so the default blueprint works).
+Everything under ``world`` is in the phantom frame; a producer holding MuJoCo world
+coordinates converts them with :meth:`palpsim.sim.Simulation.world_to_phantom` (the seed
+000 and seed 001 trial kinds do; ``tests/test_rerun.py`` checks both):
 
 ==============================  ===================================================
 ``world``                       phantom frame: origin at the centre of the top
