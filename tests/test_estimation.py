@@ -314,3 +314,25 @@ def test_pipeline_against_oct_emulator_truth():
     # NCC tracking, instrument-weighted template, while the dimple changes the tissue's MIP
     tracked = track_tip(make_template(smooth_mip(mip(data0)), det.position_px, mask=det.mask), smooth_mip(mip(data)))
     assert np.linalg.norm(tracked - det.position_px) < 2.0  # the tool did not move
+
+
+def test_named_axes_from_the_oct_volume_to_the_features():
+    """An OCTVolume names its axes (y, x, depth) with the voxel sizes in that order; the
+    pipeline takes both, reports the tip along the same names, and the features do not
+    depend on the naming (the lateral pitch is isotropic)."""
+    oct_ = pytest.importorskip("palpsim.sensors.oct")
+    angle = math.radians(30)
+    data0, _, _, meta = _emulated((0.5e-3, 0.2e-3), angle)
+    data1, _, _, _ = _emulated((0.5e-3, 0.2e-3), angle, dimple_depth_m=0.1e-3, seed=1)
+    vol = oct_.OCTVolume(data0, meta, None)
+    assert vol.axes == oct_.VOLUME_AXES == ("y", "x", "depth")
+    assert vol.voxel_size_of("x") == vol.voxel_size[1] and vol.voxel_size_of("depth") == pytest.approx(5.19e-6)
+    with pytest.raises(ConfigError, match="axis"):
+        vol.voxel_size_of("z")
+    named = process_sequence([data0, data1], vol.voxel_size, "A", axes=vol.axes)
+    plain = process_sequence([data0, data1], vol.voxel_size, "A")
+    assert named.lateral_axes == ("y", "x") and plain.lateral_axes == ("ix", "iy")
+    np.testing.assert_array_equal(named.X, plain.X)
+    assert named.X.min() < -5 * vol.voxel_size_of("depth")  # the dimple ahead of the tip
+    with pytest.raises(ConfigError, match="axes"):
+        process_sequence([data0, data1], vol.voxel_size, "A", axes=("depth", "x", "y"))

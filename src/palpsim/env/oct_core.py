@@ -198,6 +198,7 @@ class OCTIndentationCore:
         self.offset = np.zeros(3)
         self.ref = None
         self.voxel = None
+        self.axes = None
         self.t0 = 0.0
         self._samples: list = []
         self._features = np.zeros(self.n_features)
@@ -252,7 +253,7 @@ class OCTIndentationCore:
             raise SimulationDiverged(f"OCT indentation env reset: {exc}") from exc
         vol = self._scan()
         self.ref = vol.data
-        self.voxel = tuple(float(v) for v in vol.metadata["voxel_size_m"])
+        self.voxel, self.axes = vol.voxel_size, vol.axes  # (y, x, depth), passed on by name
         self._features = np.zeros(self.n_features)
         self._oct_error = ""
         self.t0 = sim.time
@@ -332,7 +333,8 @@ class OCTIndentationCore:
         vol = self._scan()
         self._oct_error = ""
         try:
-            sf = process_sequence(np.stack([self.ref, vol.data]), self.voxel, OCT_FEATURES, roi_size=self.roi_px)
+            sf = process_sequence(np.stack([self.ref, vol.data]), self.voxel, OCT_FEATURES, roi_size=self.roi_px,
+                                  axes=self.axes)
         except ConfigError as exc:
             self._oct_error = str(exc)
             return np.zeros(self.n_features)

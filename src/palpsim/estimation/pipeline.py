@@ -4,6 +4,12 @@ Every step is a pure function on arrays. Conventions (the estimator sees only th
 
 * A volume is indexed ``volume[ix, iy, iz]``, shape ``(n_x, n_y, n_z)``: two lateral axes,
   then the axial (A-scan) axis with the depth index ``iz`` growing away from the probe.
+  ``ix`` and ``iy`` are the volume's own first and second axes, whatever the scanner calls
+  them: an :class:`palpsim.sensors.oct.OCTVolume` is ``[y, x, depth]``, so for it ``ix`` is the
+  scanner's y (slow) axis. :func:`process_sequence` takes the names (``axes``) with the voxel
+  sizes in the same order, checks the third is ``"depth"``, and reports the tip positions
+  along those names (:attr:`SequenceFeatures.lateral_axes`). The lateral pitch must be
+  isotropic, so the lateral order never changes a feature's value.
 * Lateral positions are ``(x, y)`` in pixel indices (floats), i.e. ``(ix, iy)``. OpenCV works
   in ``(col, row)`` = ``(iy, ix)``; the conversion happens only inside this module.
 * Surface heights from :func:`segment_surface` are *depths* in axial pixels (continuous, voxel
@@ -160,6 +166,8 @@ class SequenceFeatures:
         depth0_px: P0 surface depth in each pose's ROI, ``(N, size, size)`` [axial px].
         depth_px: Pi surface depth in the same ROI, ``(N, size, size)`` [axial px].
         roi_shift_px: ROI border shifts, ``(N, 2)`` [px].
+        lateral_axes: names of the volume axes ``tip_px`` columns run along (the volume's
+            first two; ``("y", "x")`` for an :class:`palpsim.sensors.oct.OCTVolume`).
     """
 
     X: np.ndarray
@@ -169,6 +177,7 @@ class SequenceFeatures:
     depth0_px: np.ndarray
     depth_px: np.ndarray
     roi_shift_px: np.ndarray
+    lateral_axes: tuple[str, str] = ("ix", "iy")
 
 
 # --------------------------------------------------------------------------- projections
@@ -562,6 +571,7 @@ def process_sequence(
     roi_size: int = ROI_SIZE_PX,
     grid: int = FEATURE_GRID,
     border: str = "shift",
+    axes: Sequence[str] | None = None,
 ) -> SequenceFeatures:
     """Features of poses P1 … PN of one set from its OCT volumes ``[P0, P1, …, PN]``.
 
@@ -572,8 +582,15 @@ def process_sequence(
     scan positions), with the instrument's A-scans excluded (P0's mask, moved by the tracked
     offset for Pi) and filled from their neighbours, then smoothed; normals follow.
 
-    ``voxel_size = (dx, dy, dz)`` [m]; the lateral pitch must be isotropic (the ROI is rotated).
+    ``voxel_size = (dx, dy, dz)`` [m] along the volume's axes; the lateral pitch must be
+    isotropic (the ROI is rotated). ``axes``: the names of the volume's three axes in the
+    same order (an :class:`palpsim.sensors.oct.OCTVolume`'s ``axes``, ``("y", "x",
+    "depth")``); the third must be ``"depth"``. None: the module's ``(ix, iy, depth)``.
     """
+    if axes is not None:
+        axes = tuple(str(a) for a in axes)
+        if len(axes) != 3 or axes[2] != "depth" or len(set(axes)) != 3:
+            raise ConfigError("axes", axes, "three distinct names, the third 'depth' (e.g. ('y', 'x', 'depth'))")
     dx = check_positive("voxel_size[0]", voxel_size[0], "m")
     dy = check_positive("voxel_size[1]", voxel_size[1], "m")
     dz = check_positive("voxel_size[2]", voxel_size[2], "m")
@@ -611,4 +628,5 @@ def process_sequence(
         depth0_px=np.array(d0s),
         depth_px=np.array(dis),
         roi_shift_px=np.array(shifts),
+        lateral_axes=("ix", "iy") if axes is None else (axes[0], axes[1]),
     )

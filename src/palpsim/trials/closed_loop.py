@@ -116,14 +116,16 @@ class OCTForceEstimator:
     """F = GRNN(features of (reference volume, current volume)); trained on seed 000 data.
     ``features``: ``"C"`` (default, the paper's) or ``"A_depth"`` (see :func:`closed_loop_features`)."""
 
-    def __init__(self, X, y, voxel_size, spread: float, roi_size: int = 30, features: str = "C"):
+    def __init__(self, X, y, voxel_size, spread: float, roi_size: int = 30, features: str = "C",
+                 axes=("y", "x", "depth")):
         from ..estimation import fit_grnn
 
         if features not in FEATURES:
             raise ConfigError("features", features, f"one of {list(FEATURES)}")
         self.features = features
         self.model = fit_grnn(X, y, spread)
-        self.voxel = tuple(float(v) for v in voxel_size)
+        self.voxel = tuple(float(v) for v in voxel_size)  # along ``axes`` (an OCTVolume's: y, x, depth)
+        self.axes = tuple(axes)
         self.roi = int(roi_size)
         self.ref = None
 
@@ -136,7 +138,8 @@ class OCTForceEstimator:
         if self.ref is None:
             raise ConfigError("OCTForceEstimator.reference", None, "set_reference(volume at P0) first")
         fs = "C" if self.features == "C" else "A"
-        sf = process_sequence(np.stack([self.ref, np.asarray(volume)]), self.voxel, fs, roi_size=self.roi)
+        sf = process_sequence(np.stack([self.ref, np.asarray(volume)]), self.voxel, fs, roi_size=self.roi,
+                              axes=self.axes)
         x = sf.X if self.features == "C" else -sf.X.min(axis=1, keepdims=True)
         return float(self.model.predict(x)[0])
 
@@ -221,7 +224,7 @@ def run_closed_loop(p: ClosedLoopParams, rng: np.random.Generator, ctx: TrialCon
     hold(n_tare)
     ft.tare(n_tare)
     vol0 = scan_simulation(sim, scanner, rng=rng)
-    est = OCTForceEstimator(X, y, vol0.metadata["voxel_size_m"], spread, features=p.features)
+    est = OCTForceEstimator(X, y, vol0.voxel_size, spread, features=p.features, axes=vol0.axes)
     est.set_reference(vol0.data)
 
     F_tgt = p.target_force_mN * 1e-3

@@ -231,9 +231,10 @@ def run_arm_oct_training(p: ArmOCTTrainingParams, rng: np.random.Generator, ctx:
     def on_scan(obs, depth, lateral):
         vol = oct_.scan(rng)
         if state["ref"] is None:
-            state["ref"], state["voxel"] = vol.data, tuple(vol.metadata["voxel_size_m"])
+            state["ref"], state["voxel"], state["axes"] = vol.data, vol.voxel_size, vol.axes
             return
-        sf = process_sequence(np.stack([state["ref"], vol.data]), state["voxel"], "C", roi_size=oct_.roi)
+        sf = process_sequence(np.stack([state["ref"], vol.data]), state["voxel"], "C", roi_size=oct_.roi,
+                              axes=state["axes"])
         rows.append({"t": obs.t, "X": sf.X[0], "ft": obs.normal_force, "true": _normal_true(sim), "depth": depth,
                      "ind": obs.indentation, "lat": lateral, "tip": sf.tip_px[1] - sf.tip_px[0]})
 

@@ -251,13 +251,13 @@ def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> 
         if rec is not None:
             _log_pose(rec, sim, vols[-1], F_ft[i], F_true[i], tip[i], inst, last=i == len(poses) - 1)
 
-    voxel = tuple(float(v) for v in vols[0].metadata["voxel_size_m"])
+    voxel, axes = vols[0].voxel_size, vols[0].axes  # (y, x, depth): the pipeline takes them by name
     data = np.stack([v.data for v in vols])
     roi = 60 if p.oct == "telesto" else 30
-    feats = {fs: process_sequence(data, voxel, fs, roi_size=roi) for fs in ("A", "B", "C")}
+    feats = {fs: process_sequence(data, voxel, fs, roi_size=roi, axes=axes) for fs in ("A", "B", "C")}
     if zero is not None:
         pair = np.stack([data[0], zero[1]])
-        zfeats = {fs: process_sequence(pair, voxel, fs, roi_size=roi) for fs in ("A", "B", "C")}
+        zfeats = {fs: process_sequence(pair, voxel, fs, roi_size=roi, axes=axes) for fs in ("A", "B", "C")}
 
     res = TrialResult()
     res.attrs.update(trajectory=p.trajectory, trajectory_kind=kind, angle_deg=float(tset.angle_deg),
@@ -289,9 +289,11 @@ def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> 
     units = {"A": "m", "B": "1", "C": "m (first 36: dS), 1 (then dn_u, dn_v)"}
     for fs, sf in feats.items():
         res.add(f"features/{fs}", sf.X, units[fs], description=f"feature set {fs}, poses P1..PN (docs/estimation.md)")
-    res.add("features/tip_px", feats["C"].tip_px, "1", columns="x,y", description="tracked tip [px], P0..PN")
+    res.add("features/tip_px", feats["C"].tip_px, "1", columns=",".join(feats["C"].lateral_axes),
+            description="tracked tip [px] along the volume's y (slow) and x (fast) axes, P0..PN")
     res.add("features/roi_shift_px", feats["C"].roi_shift_px, "1", description="ROI border shifts [px]")
-    res.add("features/voxel_size", np.array(voxel), "m", columns="x,y,z")
+    res.add("features/voxel_size", np.array(voxel), "m", columns=",".join(axes),
+            description="voxel size along the volume's axes (y, x, depth)")
     if zero is not None:
         for fs, sf in zfeats.items():
             res.add(f"features/{fs}_zero", sf.X, units[fs],

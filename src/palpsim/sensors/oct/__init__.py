@@ -10,7 +10,7 @@ See docs/oct.md for the model, the sources and the ground-truth layout.
 from .config import CLEAR_GELATIN, GELATIN_TIO2, OCTConfig, OpticalMaterial, SphereRegion
 from .raycast import SurfaceMesh, cast_rigid, cast_surface, plane_mesh, vertex_normals
 from .sim_adapter import scan_simulation, tissue_from_simulation
-from .scanner import GroundTruth, OCTScanner, OCTVolume, TissueInput, pose_matrix, tissue_from_surface_state
+from .scanner import VOLUME_AXES, GroundTruth, OCTScanner, OCTVolume, TissueInput, pose_matrix, tissue_from_surface_state
 
 __all__ = [
     "OCTConfig",
@@ -20,6 +20,7 @@ __all__ = [
     "CLEAR_GELATIN",
     "OCTScanner",
     "OCTVolume",
+    "VOLUME_AXES",
     "GroundTruth",
     "TissueInput",
     "tissue_from_surface_state",

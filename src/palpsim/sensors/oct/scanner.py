@@ -33,7 +33,7 @@ from .raycast import SurfaceMesh, cast_rigid, cast_surface
 from .speckle import ScattererField, gaussian_table
 from .synth import LOG2_COEFFS, NEGLIGIBLE_DB, synthesize, to_uint8
 
-__all__ = ["TissueInput", "GroundTruth", "OCTVolume", "OCTScanner", "tissue_from_surface_state", "pose_matrix"]
+__all__ = ["TissueInput", "GroundTruth", "OCTVolume", "VOLUME_AXES", "OCTScanner", "tissue_from_surface_state", "pose_matrix"]
 
 Displacement = Callable[[np.ndarray], np.ndarray]
 
@@ -109,18 +109,36 @@ class GroundTruth:
     rigid_geom: np.ndarray
 
 
+VOLUME_AXES = ("y", "x", "depth")
+"""Axis names of every :class:`OCTVolume`'s ``data``: slow (B-scan index j), fast (A-scan
+index i), depth (pixel k); the voxel sizes come in the same order."""
+
+
 @dataclass
 class OCTVolume:
-    """One volume: data ``[y, x, depth]``, metadata (JSON-able) and ground truth."""
+    """One volume: data ``[y, x, depth]`` (:data:`VOLUME_AXES`), metadata (JSON-able) and
+    ground truth. Pass it on with its names: ``axes`` and ``voxel_size`` are in the same
+    order, ``voxel_size_of(name)`` picks one by name."""
 
     data: np.ndarray
     metadata: dict
     truth: GroundTruth
 
     @property
+    def axes(self) -> tuple[str, str, str]:
+        """Names of the data's axes, ``("y", "x", "depth")``."""
+        return tuple(self.metadata.get("axes", VOLUME_AXES))
+
+    @property
     def voxel_size(self) -> tuple[float, float, float]:
-        """(y, x, depth) voxel size [m] (depth as displayed)."""
-        return tuple(self.metadata["voxel_size_m"])
+        """Voxel size [m] along :attr:`axes` (y, x, depth; depth as displayed)."""
+        return tuple(float(v) for v in self.metadata["voxel_size_m"])
+
+    def voxel_size_of(self, axis: str) -> float:
+        """Voxel size [m] along the axis called ``axis`` (``"x"``, ``"y"`` or ``"depth"``)."""
+        if axis not in self.axes:
+            raise ConfigError("axis", axis, f"one of {list(self.axes)}")
+        return self.voxel_size[self.axes.index(axis)]
 
     def intensity(self) -> np.ndarray:
         """Linear intensity re a perfect reflector (float64) from dB or 8-bit data."""
