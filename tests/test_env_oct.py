@@ -112,3 +112,16 @@ def test_async_vector_env_of_two():
         assert not np.array_equal(obs[0, :3], obs[1, :3])  # different seeds, different P0 and noise
     finally:
         envs.close()
+
+
+def test_oct_only_scripted_example_stops_on_the_oct(root):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("gym_oct_example", root / "examples" / "gym_oct_indentation.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    out = mod.main(["--dS-um", "10", "--seconds", "1.2", "--small"])
+    assert out["reason"] == "duration"
+    assert 0.1 <= out["depth_mm"] < 1.0  # stopped by what the OCT saw, before the 10 steps ran out
+    assert out["median_dS_um"] <= -10.0
+    assert out["nano43_mN"] > 1.0 and out["nano43_mN"] == pytest.approx(out["fe_mN"], abs=2.0)
