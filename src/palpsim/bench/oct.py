@@ -292,9 +292,12 @@ def run(args) -> int:
 
     os.environ.setdefault("NUMBA_NUM_THREADS", "1")
     if getattr(args, "profile", False):
-        from .oct_profile import main
+        # a fresh process running the stand-alone profiler module (it imports this one for
+        # the scene, so importing it here would be a cycle; it also profiles older trees)
+        import subprocess
+        import sys
 
-        return main()
+        return subprocess.call([sys.executable, "-m", "palpsim.bench.oct_profile"])
     blas = single_thread_blas()
     res = measure(args.volumes, args.seed, indentation=not getattr(args, "flat_only", False))
 

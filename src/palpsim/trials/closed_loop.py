@@ -79,25 +79,15 @@ def load_training(campaign_dir, zero_samples: bool = True, label: str = "normal"
     with ``zero_samples`` the trials' zero-force samples at P0 (depth 0) are appended.
     ``label``: ``"normal"`` (-Fz of the tared Nano43: the push on the phantom, unbiased at zero
     force) or ``"magnitude"`` (|F|, the paper's label; |F| of the noise alone is > 0)."""
-    from ..report.otte2016 import collect
+    from .otte2016 import collect
 
     if label not in ("magnitude", "normal"):
         raise ConfigError("label", label, "'magnitude' or 'normal'")
-    ds = collect(campaign_dir)
+    ds = collect(campaign_dir)  # each trial file read once; step_mm from the validated OtteParams
     if label == "normal":
         ds["y"] = -ds["force"][:, 2]
         ds["zero"]["y"] = -ds["zero"]["force"][:, 2]
-    from pathlib import Path
-
-    from ..campaign.store import read_trial
-
-    step = []
-    for f in sorted((Path(campaign_dir) / "trials").glob("*.h5")):
-        td = read_trial(f)
-        if td.status == "ok" and "features/C" in td.arrays:
-            n = len(td.arrays["ft/nano43/force_magnitude"]) - 1
-            step.append(np.arange(1, n + 1) * float(td.params.get("step_mm", 0.1)) * 1e-3)
-    ds["depth"] = np.concatenate(step)
+    ds["depth"] = ds["pose"] * ds["step_mm"] * 1e-3  # pose i at i x step_mm below P0 [m]
     z = ds["zero"]
     use = zero_samples and len(z["y"]) > 0
     if use:
@@ -126,14 +116,16 @@ class OCTForceEstimator:
     """F = GRNN(features of (reference volume, current volume)); trained on seed 000 data.
     ``features``: ``"C"`` (default, the paper's) or ``"A_depth"`` (see :func:`closed_loop_features`)."""
 
-    def __init__(self, X, y, voxel_size, spread: float, roi_size: int = 30, features: str = "C"):
+    def __init__(self, X, y, voxel_size, spread: float, roi_size: int = 30, features: str = "C",
+                 axes=("y", "x", "depth")):
         from ..estimation import fit_grnn
 
         if features not in FEATURES:
             raise ConfigError("features", features, f"one of {list(FEATURES)}")
         self.features = features
         self.model = fit_grnn(X, y, spread)
-        self.voxel = tuple(float(v) for v in voxel_size)
+        self.voxel = tuple(float(v) for v in voxel_size)  # along ``axes`` (an OCTVolume's: y, x, depth)
+        self.axes = tuple(axes)
         self.roi = int(roi_size)
         self.ref = None
 
@@ -146,7 +138,8 @@ class OCTForceEstimator:
         if self.ref is None:
             raise ConfigError("OCTForceEstimator.reference", None, "set_reference(volume at P0) first")
         fs = "C" if self.features == "C" else "A"
-        sf = process_sequence(np.stack([self.ref, np.asarray(volume)]), self.voxel, fs, roi_size=self.roi)
+        sf = process_sequence(np.stack([self.ref, np.asarray(volume)]), self.voxel, fs, roi_size=self.roi,
+                              axes=self.axes)
         x = sf.X if self.features == "C" else -sf.X.min(axis=1, keepdims=True)
         return float(self.model.predict(x)[0])
 
@@ -231,7 +224,7 @@ def run_closed_loop(p: ClosedLoopParams, rng: np.random.Generator, ctx: TrialCon
     hold(n_tare)
     ft.tare(n_tare)
     vol0 = scan_simulation(sim, scanner, rng=rng)
-    est = OCTForceEstimator(X, y, vol0.metadata["voxel_size_m"], spread, features=p.features)
+    est = OCTForceEstimator(X, y, vol0.voxel_size, spread, features=p.features, axes=vol0.axes)
     est.set_reference(vol0.data)
 
     F_tgt = p.target_force_mN * 1e-3

@@ -20,6 +20,7 @@ from pydantic import Field, model_validator
 
 from ..campaign.trials import merge_case, TrialContext, TrialParams, TrialResult, register_trial_kind
 from ..errors import SimulationDiverged
+from ..scenes.robotic_palpation import LOCATIONS  # the sites live with the scene (one source)
 
 __all__ = ["PalpationRigParams", "KonstantinovaParams", "run_konstantinova2017", "LOCATIONS", "STRATEGIES", "build_location",
            "add_palpation_outputs", "rerun_observer", "resolved_depth", "contact_model_name", "CONTACT_MODEL"]
@@ -43,15 +44,6 @@ def resolved_depth(element_size: float, radius: float) -> float:
     it (or below the sensor's force resolution) are flagged, never dropped."""
     return element_size**2 / radius
 
-# location -> (nodule diameters of its phantom [mm] at x = -25, +25 mm; site (x, y) [mm]; nodule under the site [mm] or 0)
-LOCATIONS: dict[str, tuple[tuple[float, float], tuple[float, float], float]] = {
-    "none": ((3.0, 6.0), (0.0, 0.0), 0.0),
-    "d3": ((3.0, 6.0), (-25.0, 0.0), 3.0),
-    "d6": ((3.0, 6.0), (25.0, 0.0), 6.0),
-    "d9": ((9.0, 12.0), (-25.0, 0.0), 9.0),
-    "d12": ((9.0, 12.0), (25.0, 0.0), 12.0),
-    "d15": ((15.0, 18.0), (-25.0, 0.0), 15.0),
-}
 STRATEGIES = ("combined", "lateral_only", "normal_only", "static")
 
 
@@ -98,21 +90,12 @@ class KonstantinovaParams(PalpationRigParams):
 
 
 def build_location(p: KonstantinovaParams):
-    """(Simulation, site (x, y) [m]) for the trial's location."""
-    from ..scenes.robotic_palpation import build_robotic_palpation
-    from ..sim import Simulation
-    from ..tissue import MeshSpec, konstantinova2017_phantom
-    from ..tissue.phantom import ContactOptions
+    """(Simulation, site (x, y) [m]) for the trial's location
+    (:func:`palpsim.scenes.robotic_palpation.location_simulation` with the trial's rig parameters)."""
+    from ..scenes.robotic_palpation import location_simulation
 
-    (d1, d2), (sx, sy), _ = LOCATIONS[p.location]
-    phantom = konstantinova2017_phantom(d1 * 1e-3, d2 * 1e-3)
-    scene = build_robotic_palpation(phantom, mini40=False)
-    site = (sx * 1e-3, sy * 1e-3)
-    rc = p.contact_radius_mm * 1e-3
-    mesh = MeshSpec(size_local=p.mesh_size_mm * 1e-3, size_far=6e-3, local_radius=rc, grade_distance=12e-3,
-                    contact_radius=rc, sites=(site,))
-    sim = Simulation(scene, mesh=mesh, contact=ContactOptions(friction=p.friction, viscoelastic=p.viscoelastic))
-    return sim, site
+    return location_simulation(p.location, mesh_size_mm=p.mesh_size_mm, contact_radius_mm=p.contact_radius_mm,
+                               friction=p.friction, viscoelastic=p.viscoelastic)
 
 
 def make_controller(p: KonstantinovaParams):
@@ -158,7 +141,7 @@ def run_konstantinova2017(p: KonstantinovaParams, rng: np.random.Generator, ctx:
 def rerun_observer(ctx: TrialContext, ft, period_s: float = 0.05):
     """``run_controller(on_step=...)`` callback streaming a palpation trial to Rerun every
     ``period_s`` of simulated time [s] (20 Hz): the deformed phantom surface and the probe
-    (world frame), the F/T sensor's latest force and the FE contact force. None when the
+    (phantom frame, Rerun's ``world``), the F/T sensor's latest force and the FE contact force. None when the
     trial has no Rerun recording (nothing is computed then)."""
     rec = ctx.rerun if ctx.rerun is not None and getattr(ctx.rerun, "enabled", False) else None
     if rec is None:
@@ -171,10 +154,11 @@ def rerun_observer(ctx: TrialContext, ft, period_s: float = 0.05):
             return
         state["next"] = t + period_s
         rec.set_time(t)
-        surf = sim.surface(world=True)
+        surf = sim.surface()  # Rerun's `world` is the phantom frame (palpsim.viz.rerun)
         rec.log_mesh("world/phantom/surface", surf.vertices, surf.triangles, surf.normals)
         d = sim.data
-        rec.log_transform("world/probe", d.site_xpos[sim.probe_site_id], d.site_xmat[sim.probe_site_id].reshape(3, 3))
+        rec.log_transform("world/probe", *sim.world_to_phantom(d.site_xpos[sim.probe_site_id],
+                                                               d.site_xmat[sim.probe_site_id]))
         if ft.latest is not None:
             rec.log_scalars("sensors/ft/nano17/force", [t], np.asarray(ft.latest.force, float)[None, :],
                             names=("x", "y", "z"))

@@ -43,8 +43,10 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from ..campaign.trials import merge_case, TrialContext, TrialParams, TrialResult, register_trial_kind
+from ..scenes.oct_indentation import APPROACH_CLEARANCE, MODULI_KPA  # the rig's numbers (one source)
 
-__all__ = ["OtteParams", "run_otte2016", "TRAJECTORIES", "MODULI_KPA", "SETS_PER_TRAJECTORY", "get_simulation", "clear_cache"]
+__all__ = ["OtteParams", "run_otte2016", "TRAJECTORIES", "MODULI_KPA", "SETS_PER_TRAJECTORY", "get_simulation", "clear_cache",
+           "collect", "load_design", "KIND"]
 
 # trajectory name -> (kind, angle_deg) of palpsim.control.trajectories (Table I, seed 000: C;
 # left/right angle: the library's assumed lateral angle, NaN here = its default)
@@ -57,9 +59,8 @@ TRAJECTORIES: dict[str, tuple[str, float]] = {
     "right": ("right", math.nan),
 }
 SETS_PER_TRAJECTORY = {"downwards": 10, "forward5": 5, "forward10": 5, "forward15": 5, "left": 10, "right": 10}  # Table I (C)
-MODULI_KPA = (18.1, 38.0, 82.7)  # kPa, seed 000 gelatin phantoms (C)
-APPROACH_CLEARANCE = 1e-3  # m above P0 for the tissue-free approach (assumed)
 NANO43_LABEL = "ATI Nano43 SI-18-0.25"
+KIND = "otte2016_pose_set"
 
 
 class OtteParams(TrialParams):
@@ -114,11 +115,6 @@ class OtteParams(TrialParams):
         return self
 
 
-# (E_kpa, E_true, mesh_size_mm, refined_radius_mm, friction) -> (scene, phantom): one FE
-# phantom per physical phantom per worker process, shared by the trials that worker runs
-_CACHE: dict[tuple, tuple] = {}
-
-
 def phantom_E(p: OtteParams) -> float:
     """Young's modulus of the physical phantom a set uses [Pa]: nominal x (1 -/+ scatter),
     phantom 0 (even set_index) soft side, phantom 1 (odd) stiff side."""
@@ -127,42 +123,24 @@ def phantom_E(p: OtteParams) -> float:
 
 
 def get_simulation(p: OtteParams):
-    """A fresh :class:`palpsim.sim.Simulation` on the worker's cached scene and phantom."""
-    from dataclasses import replace
+    """A fresh :class:`palpsim.sim.Simulation` on the worker's cached scene and phantom
+    (:func:`palpsim.scenes.oct_indentation.indentation_simulation` for the trial's phantom)."""
+    from ..scenes.oct_indentation import indentation_simulation
 
-    from ..materials import get_material
-    from ..scene import build_scene
-    from ..sim import Simulation
-    from ..tissue import MeshSpec
-    from ..tissue.phantom import ContactOptions, Phantom
-
-    E_true = phantom_E(p)
-    key = (float(p.E_kpa), E_true, float(p.mesh_size_mm), float(p.refined_radius_mm), float(p.friction))
-    if key not in _CACHE:
-        scene = build_scene("oct_indentation", E_kpa=float(p.E_kpa))
-        r = p.refined_radius_mm * 1e-3
-        mesh = MeshSpec(size_local=p.mesh_size_mm * 1e-3, local_radius=r, contact_radius=r, sites=((0.0, 0.0),))
-        spec = scene.phantom
-        mat = get_material(spec.material)
-        if E_true != mat.E:  # a scattered phantom: same gelatin, its own modulus (the FE cache key has E)
-            spec = replace(spec, material=replace(mat, name=f"{mat.name}_E{E_true:.0f}Pa", E=E_true,
-                                                  source=f"{mat.source}; E scattered (E_scatter_pct, assumed)"))
-        phantom = Phantom(spec, scene.probe, mesh, ContactOptions(friction=p.friction))
-        _CACHE[key] = (scene, phantom)
-    scene, phantom = _CACHE[key]
-    phantom.reset()
-    return Simulation(scene, phantom=phantom)
+    return indentation_simulation(float(p.E_kpa), phantom_E(p), float(p.mesh_size_mm), float(p.refined_radius_mm),
+                                  float(p.friction))
 
 
 def clear_cache() -> None:
-    _CACHE.clear()
+    from ..scenes.oct_indentation import clear_simulation_cache
+
+    clear_simulation_cache()
 
 
 def _oct_config(name: str, offset_y: float):
-    from ..sensors.oct import OCTConfig
+    from ..scenes.oct_indentation import oct_config
 
-    kw = {"frame_position_mm": (0.0, offset_y * 1e3, 0.0)}
-    return OCTConfig.telesto(**kw) if name == "telesto" else OCTConfig.fast64(**kw)
+    return oct_config(name, offset_y)
 
 
 def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> TrialResult:
@@ -273,13 +251,13 @@ def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> 
         if rec is not None:
             _log_pose(rec, sim, vols[-1], F_ft[i], F_true[i], tip[i], inst, last=i == len(poses) - 1)
 
-    voxel = tuple(float(v) for v in vols[0].metadata["voxel_size_m"])
+    voxel, axes = vols[0].voxel_size, vols[0].axes  # (y, x, depth): the pipeline takes them by name
     data = np.stack([v.data for v in vols])
     roi = 60 if p.oct == "telesto" else 30
-    feats = process_sequences(data, voxel, ("A", "B", "C"), roi_size=roi)  # one segmentation, three feature sets
+    feats = process_sequences(data, voxel, ("A", "B", "C"), roi_size=roi, axes=axes)  # one segmentation, three sets
     if zero is not None:
         pair = np.stack([data[0], zero[1]])
-        zfeats = process_sequences(pair, voxel, ("A", "B", "C"), roi_size=roi)
+        zfeats = process_sequences(pair, voxel, ("A", "B", "C"), roi_size=roi, axes=axes)
 
     res = TrialResult()
     res.attrs.update(trajectory=p.trajectory, trajectory_kind=kind, angle_deg=float(tset.angle_deg),
@@ -311,9 +289,11 @@ def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> 
     units = {"A": "m", "B": "1", "C": "m (first 36: dS), 1 (then dn_u, dn_v)"}
     for fs, sf in feats.items():
         res.add(f"features/{fs}", sf.X, units[fs], description=f"feature set {fs}, poses P1..PN (docs/estimation.md)")
-    res.add("features/tip_px", feats["C"].tip_px, "1", columns="x,y", description="tracked tip [px], P0..PN")
+    res.add("features/tip_px", feats["C"].tip_px, "1", columns=",".join(feats["C"].lateral_axes),
+            description="tracked tip [px] along the volume's y (slow) and x (fast) axes, P0..PN")
     res.add("features/roi_shift_px", feats["C"].roi_shift_px, "1", description="ROI border shifts [px]")
-    res.add("features/voxel_size", np.array(voxel), "m", columns="x,y,z")
+    res.add("features/voxel_size", np.array(voxel), "m", columns=",".join(axes),
+            description="voxel size along the volume's axes (y, x, depth)")
     if zero is not None:
         for fs, sf in zfeats.items():
             res.add(f"features/{fs}_zero", sf.X, units[fs],
@@ -328,6 +308,85 @@ def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> 
     if p.store_volumes and (ctx.record is None or ctx.record.oct_volumes):
         res.add("oct/volumes", data, "dB", chunks=(1, *data.shape[1:]), description="[pose, y, x, depth], P0..PN")
     return res
+
+
+def collect(campaign_dir) -> dict:
+    """Design matrices and labels from the ok trials: ``{"X": {A,B,C}, "y" [N], "modulus" [Pa],
+    "trajectory", "pose", "set_id", "n_trials"}`` for poses P1..PN (the paper's samples), and
+    ``"zero"``: the zero-force samples at P0 where the trials recorded them (``{"X": {A,B,C},
+    "y" [N], "modulus", "trajectory", "set_id"}``, empty arrays otherwise).
+
+    ``campaign_dir``: a campaign directory, or a :class:`palpsim.campaign.Dataset` already
+    read (:meth:`~palpsim.campaign.Dataset.from_campaign`, parameters validated by
+    :class:`OtteParams`); each trial file is read once. Also ``"step_mm"``: the trials' pose
+    spacing per sample [mm] (the validated ``step_mm``)."""
+    from ..campaign.dataset import Dataset
+
+    X = {"A": [], "B": [], "C": []}
+    y, mod, traj, pose, sid = [], [], [], [], []
+    Z = {"X": {"A": [], "B": [], "C": []}, "y": [], "modulus": [], "trajectory": [], "set_id": [], "force": []}
+    setno, disp, tipd, ftrue, fvec, step = [], [], [], [], [], []
+    n = 0
+    ds = campaign_dir if isinstance(campaign_dir, Dataset) else Dataset.from_campaign(campaign_dir, KIND)
+    for k, td in enumerate(ds):
+        if td.status != "ok" or "features/C" not in td.arrays:
+            continue
+        n += 1
+        Fm = np.asarray(td.arrays["ft/nano43/force_magnitude"], float)[1:]  # P1..PN
+        for fs in X:
+            X[fs].append(np.asarray(td.arrays[f"features/{fs}"], float))
+        m = len(Fm)
+        y.append(Fm)
+        mod.append(np.full(m, float(td.model.E_kpa) * 1e3))
+        traj.append(np.full(m, str(td.model.trajectory), dtype=object))
+        pose.append(np.arange(1, m + 1))
+        sid.append(np.full(m, k))
+        setno.append(np.full(m, int(td.model.set_index)))
+        step.append(np.full(m, float(td.model.step_mm)))
+        fvec.append(np.asarray(td.arrays["ft/nano43/force"], float)[1:])
+        a = td.arrays
+        cmd = np.asarray(a["poses/hexapod/command"], float) if "poses/hexapod/command" in a else np.zeros((m + 1, 3))
+        disp.append(cmd[1:] - cmd[0])
+        tipd.append(np.asarray(a["poses/tip/depth"], float)[1:] - float(a["poses/tip/depth"][0])
+                    if "poses/tip/depth" in a else np.full(m, np.nan))
+        ftrue.append(np.asarray(a["ground_truth/force_magnitude"], float)[1:]
+                     if "ground_truth/force_magnitude" in a else np.full(m, np.nan))
+        if "features/C_zero" in td.arrays:
+            for fs in X:
+                Z["X"][fs].append(np.asarray(td.arrays[f"features/{fs}_zero"], float))
+            Z["y"].append(np.linalg.norm(np.asarray(td.arrays["ft/nano43/zero_force"], float), axis=1))
+            Z["force"].append(np.asarray(td.arrays["ft/nano43/zero_force"], float).reshape(-1, 3))
+            Z["modulus"].append(float(td.model.E_kpa) * 1e3)
+            Z["trajectory"].append(str(td.model.trajectory))
+            Z["set_id"].append(k)
+    if not n:
+        raise ValueError(f"{ds.path}: no ok otte2016_pose_set trials with features")
+    nf = {fs: X[fs][0].shape[1] for fs in X}
+    zero = {"X": {fs: np.vstack(v) if v else np.zeros((0, nf[fs])) for fs, v in Z["X"].items()},
+            "y": np.concatenate(Z["y"]) if Z["y"] else np.zeros(0), "modulus": np.asarray(Z["modulus"], float),
+            "trajectory": np.asarray(Z["trajectory"], dtype=str), "set_id": np.asarray(Z["set_id"], int),
+            "force": np.vstack(Z["force"]) if Z["force"] else np.zeros((0, 3))}
+    return {"X": {fs: np.vstack(v) for fs, v in X.items()}, "y": np.concatenate(y), "modulus": np.concatenate(mod),
+            "trajectory": np.concatenate(traj).astype(str), "pose": np.concatenate(pose),
+            "set_id": np.concatenate(sid), "set_index": np.concatenate(setno), "n_trials": n, "zero": zero,
+            "force": np.vstack(fvec), "step_mm": np.concatenate(step),
+            "displacement": np.vstack(disp), "tip_depth": np.concatenate(tipd), "force_true": np.concatenate(ftrue)}
+
+
+def load_design(path, feature_set: str = "C"):
+    """The GRNN design matrix (:class:`palpsim.estimation.Dataset`) of a seed 000 campaign
+    directory: features ``feature_set`` and Nano43 |F| labels of its ok trials."""
+    from ..errors import ConfigError
+    from ..estimation.data import Dataset as Design
+
+    try:
+        ds = collect(path)
+    except ValueError as exc:
+        raise ConfigError("data", str(path), f"a campaign with ok otte2016_pose_set trials ({exc})") from None
+    if feature_set not in ds["X"]:
+        raise ConfigError("feature_set", feature_set, f"one of {sorted(ds['X'])}")
+    return Design(X=ds["X"][feature_set], y=ds["y"], modulus=ds["modulus"], trajectory=ds["trajectory"],
+                  pose=ds["pose"], set_id=ds["set_id"], source=str(path))
 
 
 def _estimate_s(p: OtteParams) -> float:
@@ -352,23 +411,23 @@ def _estimate_bytes(p: OtteParams, record) -> float:
 
 
 register_trial_kind(
-    "otte2016_pose_set", OtteParams, run_otte2016,
+    KIND, OtteParams, run_otte2016,
     estimate_s=_estimate_s, estimate_bytes=_estimate_bytes,
     description="seed 000 pose set: hexapod instrument into gelatin on the Nano43, OCT volumes, features A/B/C",
 )
 
 
 def _log_pose(rec, sim, vol, F_ft, F_true, tip, inst_body: int, last: bool) -> None:
-    """Rerun: deformed phantom surface (world frame), instrument pose and tip, forces, the
-    central OCT B-scan, and the whole volume as a tensor at the last pose only (a
-    128 x 128 x 512 float32 volume is 32 MB)."""
+    """Rerun: deformed phantom surface, instrument pose and tip (all in the phantom frame,
+    Rerun's ``world``: :mod:`palpsim.viz.rerun`), forces, the central OCT B-scan, and the
+    whole volume as a tensor at the last pose only (a 128 x 128 x 512 float32 volume is
+    32 MB). ``tip`` is already in the phantom frame."""
     rec.set_time(sim.time)
     d = sim.data
-    rec.log_transform("world/instrument", d.xpos[inst_body], d.xmat[inst_body].reshape(3, 3))
-    surf = sim.surface(world=True)
+    rec.log_transform("world/instrument", *sim.world_to_phantom(d.xpos[inst_body], d.xmat[inst_body]))
+    surf = sim.surface()
     rec.log_mesh("world/phantom/surface", surf.vertices, surf.triangles, surf.normals)
-    o, R = sim.phantom_pose()
-    rec.log_points("world/tip", (R @ tip + o)[None, :])
+    rec.log_points("world/tip", np.asarray(tip, float)[None, :])
     rec.log_scalar("sensors/ft/nano43/force_magnitude", float(np.linalg.norm(F_ft)))
     rec.log_scalar("ground_truth/force_magnitude", float(np.linalg.norm(F_true)))
     data = np.asarray(vol.data)
