@@ -10,10 +10,11 @@ Used by ``palpsim bench hertz`` / ``bench contact`` and the coupling tests. Buil
 from __future__ import annotations
 
 import mujoco
+import numpy as np
 
 from .errors import ConfigError
 from .scene import FTMount, Scene, register_scene
-from .scenes._common import add_surface_mesh
+from .scenes._common import add_mesh_body_geoms, add_surface_mesh, phantom_footprint
 from .tissue.spec import PhantomSpec, otte2016_phantom
 from .tissue.types import ParaboloidProbe, SphereProbe
 
@@ -54,7 +55,11 @@ def build_minimal_indentation(phantom: PhantomSpec | None = None, probe_radius: 
         type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[NANO43_DIAMETER / 2, NANO43_HEIGHT / 2, 0],
         pos=[0, 0, NANO43_HEIGHT / 2], rgba=[0.6, 0.6, 0.65, 1], contype=0, conaffinity=0,
     )
-    plate_r = 0.5 * (ph.diameter if ph.shape == "cylinder" else max(ph.size_x, ph.size_y)) + 0.005
+    if ph.shape == "mesh":
+        lo, hi = phantom_footprint(ph)
+        plate_r = float(np.hypot(*np.maximum(np.abs(lo[:2]), np.abs(hi[:2])))) + 0.005
+    else:
+        plate_r = 0.5 * (ph.diameter if ph.shape == "cylinder" else max(ph.size_x, ph.size_y)) + 0.005
     plate = sensor.add_body(name="plate", pos=[0, 0, NANO43_HEIGHT])
     plate.add_site(name="nano43_sensing", pos=[0, 0, NANO43_DZ - NANO43_HEIGHT])
     plate.add_geom(
@@ -64,7 +69,9 @@ def build_minimal_indentation(phantom: PhantomSpec | None = None, probe_radius: 
     )
     phantom_body = plate.add_body(name="phantom", pos=[0, 0, PLATE_THICKNESS + H])
     rho = ph.matrix_material.density
-    if ph.shape == "cylinder":
+    if ph.shape == "mesh":
+        add_mesh_body_geoms(spec, phantom_body, ph)
+    elif ph.shape == "cylinder":
         phantom_body.add_geom(
             type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[ph.diameter / 2, H / 2, 0], pos=[0, 0, -H / 2],
             density=rho, rgba=[0.95, 0.85, 0.6, 0.5], contype=0, conaffinity=0, group=1,

@@ -29,6 +29,7 @@ import numpy as np
 from .errors import ConfigError, SimulationDiverged
 from .scene import Scene
 from .tissue.phantom import ContactOptions, Phantom
+from .tissue.surface_phantom import make_phantom
 from .tissue.spec import MeshSpec
 from .tissue.types import ContactResult, SurfaceState
 
@@ -63,7 +64,7 @@ class Simulation:
         self.data = mujoco.MjData(self.model)
         if phantom is None and scene.phantom is not None:
             mesh = mesh or MeshSpec(sites=tuple(tuple(s) for s in scene.sites_of_interest))
-            phantom = Phantom(scene.phantom, scene.probe, mesh, contact)
+            phantom = make_phantom(scene.phantom, scene.probe, mesh, contact)
         self.phantom = phantom
         m = self.model
         self._ph_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, scene.phantom_body)

@@ -7,6 +7,12 @@ probe's simulated pose. References: Hertz (paraboloid), Hertz x Dimitriadis bond
 layer (the acceptance reference, ``ratio`` = force / dimitriadis), and the exact
 sphere (Sneddon) x Dimitriadis, which separates the sphere-vs-paraboloid geometry
 from the FE's own error.
+
+``--shape box`` indents a square box (side ``--diameter-mm``) and ``--shape mesh-box`` the
+same box given as a closed surface mesh (an STL through the mesh-phantom path: trimesh
+checks, gmsh surface remeshing, site-frame contact); the mesh-box rows carry the native
+box's force beside them (``native_box_force_N``, ``mesh_over_native``): the two must agree
+within 1 % (issue 17, tested).
 """
 
 from __future__ import annotations
@@ -22,6 +28,29 @@ from ._table import emit, print_table
 
 DEFAULT_E_KPA = (18.1, 38.0, 82.7)  # seed 000 gelatin moduli (Otte et al. 2016)
 DEFAULT_DEPTHS_MM = (0.1, 0.25, 0.5, 1.0, 2.0, 3.0)
+SHAPES = ("cylinder", "box", "mesh-box")
+
+
+def bench_phantom(shape: str, material, H: float, diameter: float):
+    """The bench's phantom: a cylinder, a square box of side ``diameter`` [m], or that box
+    as an STL surface mesh (written once into the cache folder, keyed by its size)."""
+    from ..tissue.spec import BodyMesh, PhantomSpec
+
+    if shape == "cylinder":
+        return PhantomSpec(shape="cylinder", diameter=diameter, thickness=H, material=material)
+    if shape == "box":
+        return PhantomSpec(shape="box", size_x=diameter, size_y=diameter, thickness=H, material=material)
+    if shape == "mesh-box":
+        from ..tissue.cache import cache_dir
+        from ..tissue.shapes import box_surface, write_stl
+
+        path = cache_dir() / f"bench_box_{diameter * 1e3:g}x{diameter * 1e3:g}x{H * 1e3:g}mm.stl"
+        if not path.exists():
+            tmp = path.with_suffix(f".{__import__('os').getpid()}.tmp.stl")
+            write_stl(tmp, *box_surface(diameter, diameter, H), units="mm")
+            tmp.replace(path)
+        return PhantomSpec(shape="mesh", body=BodyMesh(str(path), "mm"), material=material)
+    raise ConfigError("--shape", shape, f"one of {SHAPES}")
 
 
 def add_arguments(parser: argparse.ArgumentParser, command: str = "hertz") -> None:
@@ -37,6 +66,9 @@ def add_arguments(parser: argparse.ArgumentParser, command: str = "hertz") -> No
                         help="rigid sphere (default) or its paraboloid profile z = r^2/2R, the geometry Hertz assumes")
     parser.add_argument("--geometry", choices=["reference", "current"], default="reference",
                         help="contact geometry (ContactOptions.geometry; default reference)")
+    parser.add_argument("--shape", choices=list(SHAPES), default="cylinder",
+                        help="phantom: cylinder (default), box (side = --diameter-mm) or mesh-box (that box as an "
+                             "STL surface mesh, compared with the native box)")
 
 
 def _parse_depths(s: str) -> list[float]:
@@ -50,15 +82,15 @@ def _parse_depths(s: str) -> list[float]:
 
 
 def run_hertz(E_pa, nu, R, H, depths, mesh_size, diameter=0.05, ramp_s=0.08, hold_s=0.04, indenter="sphere",
-              geometry="reference"):
+              geometry="reference", shape="cylinder"):
     """Run the benchmark for one modulus; returns a list of row dicts (SI units)."""
     from ..materials import Material
     from ..minimal_scene import build_minimal_indentation
     from ..sim import Simulation
-    from ..tissue.spec import MeshSpec, PhantomSpec
+    from ..tissue.spec import MeshSpec
 
     mat = Material(f"bench_E{E_pa:.0f}_nu{nu:g}", E_pa, nu, 1040.0, source="bench hertz")
-    ph = PhantomSpec(shape="cylinder", diameter=diameter, thickness=H, material=mat)
+    ph = bench_phantom(shape, mat, H, diameter)
     contact_r = min(1.25 * np.sqrt(R * max(depths)) + 4 * mesh_size, 0.5 * diameter - 1e-3, R)
     mesh = MeshSpec(size_local=mesh_size, contact_radius=contact_r, local_radius=contact_r)
     scene = build_minimal_indentation(ph, probe_radius=R, indenter=indenter)
@@ -93,7 +125,7 @@ def run_hertz(E_pa, nu, R, H, depths, mesh_size, diameter=0.05, ramp_s=0.08, hol
             "hertz_N": hz, "dimitriadis_N": dim, "ratio": force / dim,
             "sneddon_dimitriadis_N": sned, "ratio_sphere": force / sned,
             "probe_force_N": float(sim.last.force_on_probe[2]), "n_active": sim.last.n_active,
-            "indenter": indenter, "geometry": geometry,
+            "indenter": indenter, "geometry": geometry, "shape": shape,
         })
     return rows, sim.phantom.fe
 
@@ -112,17 +144,27 @@ def run(args) -> int:
         check_range(f"--depths-mm[{i}]", d, 0.0, min(args.radius_mm, args.thickness_mm) * 0.9, lo_inclusive=False, unit="mm")
     rows, meta = [], {}
     t0 = time.perf_counter()
+    shape = getattr(args, "shape", "cylinder")
     for E in E_list:
         r, fe = run_hertz(E * 1e3, nu, R, H, [d * 1e-3 for d in depths], h, diam, indenter=args.indenter,
-                          geometry=args.geometry)
+                          geometry=args.geometry, shape=shape)
+        if shape == "mesh-box":
+            native, _ = run_hertz(E * 1e3, nu, R, H, [d * 1e-3 for d in depths], h, diam, indenter=args.indenter,
+                                  geometry=args.geometry, shape="box")
+            for a, b in zip(r, native):
+                a["native_box_force_N"] = b["force_N"]
+                a["mesh_over_native"] = a["force_N"] / b["force_N"]
         rows += r
         meta = {"mesh_size_m": h, "n_dofs": fe.n_dofs, "n_tets": fe.n_tets, "n_contact_nodes": len(fe.cand)}
     out = {"rows": rows, "mesh": meta, "wall_s": time.perf_counter() - t0}
 
     def table(o):
+        extra = shape == "mesh-box"
         print_table(
-            ["E kPa", "depth mm", "F sim N", "Hertz N", "Hertz*Dim N", "ratio", "ratio vs sphere"],
+            ["E kPa", "depth mm", "F sim N", "Hertz N", "Hertz*Dim N", "ratio", "ratio vs sphere"]
+            + (["F native box N", "mesh / native"] if extra else []),
             [[r["E_Pa"] / 1e3, r["depth_m"] * 1e3, r["force_N"], r["hertz_N"], r["dimitriadis_N"], r["ratio"], r["ratio_sphere"]]
+             + ([r["native_box_force_N"], r["mesh_over_native"]] if extra else [])
              for r in o["rows"]],
         )
         m = o["mesh"]

@@ -12,7 +12,7 @@ from ..tissue.spec import PhantomSpec
 from ..assets import model_path
 
 __all__ = ["load_part", "attach_at_site", "add_world", "add_phantom", "add_ati", "set_gravcomp", "quat_from_matrix",
-           "add_surface_mesh", "SURFACE_MESH"]
+           "add_surface_mesh", "SURFACE_MESH", "top_surface_mesh", "phantom_footprint", "add_mesh_body_geoms"]
 
 
 ALUMINIUM_DENSITY = 2700.0  # kg/m^3, handbook value for base plates and stands
@@ -63,7 +63,16 @@ def add_phantom(spec: mujoco.MjSpec, mount_site: str, phantom: PhantomSpec,
     plate = parent.add_body(name="phantom_plate", pos=list(site.pos), quat=list(site.quat))
     h = phantom.thickness
     rho = phantom.matrix_material.density
-    if phantom.shape == "cylinder":
+    if phantom.shape == "mesh":
+        lo, hi = phantom_footprint(phantom)
+        sx, sy = 0.5 * (hi[0] - lo[0]), 0.5 * (hi[1] - lo[1])
+        plate.add_geom(name="phantom_plate", type=mujoco.mjtGeom.mjGEOM_BOX,
+                       size=[sx + plate_margin, sy + plate_margin, 0.5 * plate_thickness],
+                       pos=[0, 0, 0.5 * plate_thickness], density=ALUMINIUM_DENSITY,
+                       rgba=[0.6, 0.6, 0.62, 1], contype=0, conaffinity=1, group=3)
+        body = plate.add_body(name="phantom", pos=[0, 0, plate_thickness + h])
+        add_mesh_body_geoms(spec, body, phantom)
+    elif phantom.shape == "cylinder":
         r = 0.5 * phantom.diameter
         plate.add_geom(name="phantom_plate", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
                        size=[r + plate_margin, 0.5 * plate_thickness, 0], pos=[0, 0, 0.5 * plate_thickness],
@@ -121,11 +130,53 @@ def surface_grid(phantom: PhantomSpec, max_vertices: int = 4000) -> tuple[np.nda
     return np.column_stack([xy, np.zeros(len(xy))]), tri.astype(np.int32)
 
 
+def phantom_footprint(phantom: PhantomSpec) -> tuple[np.ndarray, np.ndarray]:
+    """(lower, upper) corners (3,) of the phantom's bounding box, phantom frame [m]."""
+    if phantom.shape == "mesh":
+        V = phantom.geometry.body.vertices
+        return V.min(axis=0), V.max(axis=0)
+    if phantom.shape == "cylinder":
+        r = 0.5 * phantom.diameter
+        return np.array([-r, -r, -phantom.thickness]), np.array([r, r, 0.0])
+    sx, sy = 0.5 * phantom.size_x, 0.5 * phantom.size_y
+    return np.array([-sx, -sy, -phantom.thickness]), np.array([sx, sy, 0.0])
+
+
+def top_surface_mesh(phantom: PhantomSpec) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (n, 3) [m] and outward triangles (m, 3) of the undeformed top surface for
+    display: a mesh body's own faces minus its bonded base (the real top surface), else
+    :func:`surface_grid`."""
+    if phantom.shape != "mesh":
+        return surface_grid(phantom)
+    g = phantom.geometry
+    F = g.top_faces
+    used, inv = np.unique(F, return_inverse=True)
+    return g.body.vertices[used], inv.reshape(F.shape).astype(np.int32)
+
+
+def add_mesh_body_geoms(spec: mujoco.MjSpec, body: mujoco.MjsBody, phantom: PhantomSpec) -> None:
+    """Visual-only geoms of a mesh body (group 1, no contacts): the closed body (its mass
+    is the tissue's, density x the mesh's volume, so the sensor below reads its weight)
+    and each nodule's surface (massless)."""
+    g = phantom.geometry
+    m = spec.add_mesh(name="phantom_body", uservert=g.body.vertices.ravel().tolist(),
+                      userface=g.body.faces.ravel().tolist())
+    m.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_EXACT
+    body.add_geom(name="phantom_undeformed", type=mujoco.mjtGeom.mjGEOM_MESH, meshname="phantom_body",
+                  density=phantom.matrix_material.density, rgba=[0.95, 0.8, 0.75, 0.6], contype=0, conaffinity=0,
+                  group=1)
+    for k, s in enumerate(g.nodule_surfaces):
+        spec.add_mesh(name=f"nodule{k}", uservert=s.vertices.ravel().tolist(), userface=s.faces.ravel().tolist())
+        body.add_geom(name=f"nodule{k}", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"nodule{k}", mass=0.0,
+                      rgba=[0.8, 0.2, 0.2, 0.8], contype=0, conaffinity=0, group=1)
+
+
 def add_surface_mesh(spec: mujoco.MjSpec, body: mujoco.MjsBody, phantom: PhantomSpec) -> None:
     """A visual-only mesh of the phantom's top surface on ``body`` (its frame at the top
     centre), group 1, no contacts, no mass; :meth:`palpsim.sim.Simulation.sync_surface_mesh`
-    moves its vertices to the deformed surface for display."""
-    verts, tris = surface_grid(phantom)
+    moves its vertices to the deformed surface for display. A mesh body shows its real top
+    surface (:func:`top_surface_mesh`)."""
+    verts, tris = top_surface_mesh(phantom)
     mesh = spec.add_mesh(name=SURFACE_MESH, uservert=verts.ravel().tolist(), userface=tris.ravel().tolist())
     mesh.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL  # a flat sheet has no volume
     body.add_geom(name=SURFACE_MESH, type=mujoco.mjtGeom.mjGEOM_MESH, meshname=SURFACE_MESH, mass=0.0,

@@ -30,7 +30,9 @@ from .spec import MeshSpec, PhantomSpec
 __all__ = ["CondensedFE", "build_condensed_fe", "assemble_stiffness", "base_wrench", "dof_layout"]
 
 FE_VERSION = 1
+FE_SURFACE_VERSION = 1  # condensation of a mesh body (shape = "mesh"), part of its cache key
 _TOL = 1e-9  # [m] coordinate tolerance for plane membership
+_BASE_TOL = 1e-7  # [m] a mesh body's FE node is on its base faces within this distance
 
 
 @dataclass
@@ -101,7 +103,10 @@ def _factor_solve(A, B):
 
 def build_condensed_fe(phantom: PhantomSpec, mesh_spec: MeshSpec, use_cache: bool = True) -> CondensedFE:
     """Mesh, assemble and condense (cached by the hash of everything it depends on)."""
-    key = f"fe_v{FE_VERSION}_m{MESH_VERSION}_{phantom.key()}_{mesh_spec.key()}"
+    if phantom.shape == "mesh":
+        key = f"fe_v{FE_VERSION}s{FE_SURFACE_VERSION}_m{MESH_VERSION}_{phantom.key()}_{mesh_spec.key()}"
+    else:
+        key = f"fe_v{FE_VERSION}_m{MESH_VERSION}_{phantom.key()}_{mesh_spec.key()}"
     if use_cache and (hit := load_npz(key)) is not None:
         return CondensedFE(
             hit["top_nodes"], hit["top_tris"], hit["top_area"], hit["cand"], hit["C"], hit["G"],
@@ -111,12 +116,16 @@ def build_condensed_fe(phantom: PhantomSpec, mesh_spec: MeshSpec, use_cache: boo
     tm = build_mesh(phantom, mesh_spec, use_cache=use_cache)
     K, mesh, basis = assemble_stiffness(tm, phantom)
     nodes = _p2_nodes(mesh)
-    top, bottom, fixed, free, pos_in_free = dof_layout(nodes, phantom.thickness)
+    if phantom.shape == "mesh":
+        top, bottom, fixed, free, pos_in_free, surf_tris, surf_area = surface_dof_layout(mesh, nodes, phantom)
+        cand = surface_candidates(nodes[top], fixed[3 * top], phantom, mesh_spec)
+    else:
+        top, bottom, fixed, free, pos_in_free = dof_layout(nodes, phantom.thickness)
+        # candidate nodes: top nodes within contact_radius of a site
+        sites = np.asarray(mesh_spec.sites, dtype=float)
+        dxy = np.linalg.norm(nodes[top][:, None, :2] - sites[None, :, :], axis=2)
+        cand = np.nonzero((dxy <= mesh_spec.contact_radius).any(axis=1))[0]
     top_nodes = nodes[top]
-    # candidate nodes: top nodes within contact_radius of a site
-    sites = np.asarray(mesh_spec.sites, dtype=float)
-    dxy = np.linalg.norm(top_nodes[:, None, :2] - sites[None, :, :], axis=2)
-    cand = np.nonzero((dxy <= mesh_spec.contact_radius).any(axis=1))[0]
     n_dofs = K.shape[0]
     cand_dofs = (3 * top[cand][:, None] + np.arange(3)).ravel()
     top_dofs = (3 * top[:, None] + np.arange(3)).ravel()
@@ -126,11 +135,15 @@ def build_condensed_fe(phantom: PhantomSpec, mesh_spec: MeshSpec, use_cache: boo
     X = _factor_solve(Kff, B)  # (nfree, 3nc): displacement fields per unit candidate load
     C = X[pos_in_free[cand_dofs]]
     C = 0.5 * (C + C.T)  # symmetric up to round-off
-    G = X[pos_in_free[top_dofs]].astype(np.float32)
+    rows = pos_in_free[top_dofs]
+    G = np.where((rows >= 0)[:, None], X[np.maximum(rows, 0)], 0.0).astype(np.float32)  # fixed rim nodes: 0
     fixed_idx = np.nonzero(fixed)[0]
     R = base_wrench(K[fixed_idx][:, free], X, fixed_idx, bottom, nodes)
     del X
-    tris, area = _top_surface(mesh, nodes, top)
+    if phantom.shape == "mesh":
+        tris, area = surf_tris, surf_area
+    else:
+        tris, area = _top_surface(mesh, nodes, top)
     build_s = time.perf_counter() - t0
     out = CondensedFE(top_nodes, tris, area, cand, C, G, R, n_dofs, len(tm.tets), build_s)
     if use_cache:
@@ -216,3 +229,95 @@ def _top_surface(mesh, nodes, top):
     for k in range(3):
         np.add.at(area, tris[:, k], area_t / 3.0)
     return tris.astype(np.int64), area
+
+
+def surface_dof_layout(mesh, nodes: np.ndarray, phantom: PhantomSpec):
+    """DOF layout of a mesh body (``shape = "mesh"``): (top, bottom, fixed, free, pos_in_free,
+    top_tris, top_area) like :func:`dof_layout`, with the *top surface* every boundary facet
+    not on the bonded base (its P2 nodes, the base's rim included: their rows of G are 0)
+    and the base the P2 nodes on the base faces (below the base plane, or on the faces of
+    the base group). ``top_tris`` are outward wound; ``top_area`` the 3-D tributary area."""
+    g = phantom.geometry
+    bf = mesh.boundary_facets()
+    fac = mesh.facets[:, bf].T  # (nb, 3) vertex indices
+    nv = mesh.p.shape[1]
+    edges = mesh.edges.T
+    ekey = {(int(a), int(b)): i for i, (a, b) in enumerate(np.sort(edges, axis=1))}
+
+    def edge_node(a, b):
+        return np.array([nv + ekey[(min(x, y), max(x, y))] for x, y in zip(a, b)], dtype=np.int64)
+
+    a, b, c = fac[:, 0], fac[:, 1], fac[:, 2]
+    ab, bc, ca = edge_node(a, b), edge_node(b, c), edge_node(c, a)
+    six = np.column_stack([a, b, c, ab, bc, ca])  # P2 nodes of each boundary facet
+    bnodes = np.unique(six)
+    on_base = np.zeros(len(nodes), dtype=bool)
+    if phantom.body.base_group is not None:
+        T = g.body.vertices[g.body.faces[g.base_faces]]
+        on_base[bnodes] = _on_triangles(nodes[bnodes], T, _BASE_TOL)
+    else:
+        on_base[bnodes] = nodes[bnodes, 2] <= -phantom.thickness + phantom.body.base_height + _BASE_TOL
+    base_facet = on_base[six].all(axis=1)
+    bottom = np.nonzero(on_base)[0]
+    top = np.unique(six[~base_facet])
+    n_dofs = 3 * len(nodes)
+    fixed = np.zeros(n_dofs, dtype=bool)
+    fixed[(3 * bottom[:, None] + np.arange(3)).ravel()] = True
+    free = np.nonzero(~fixed)[0]
+    pos_in_free = -np.ones(n_dofs, dtype=np.int64)
+    pos_in_free[free] = np.arange(len(free))
+    # outward winding: away from the centroid of the facet's tet
+    f2t = mesh.f2t[0, bf[~base_facet]]
+    tet_c = mesh.p[:, mesh.t[:, f2t]].mean(axis=1).T
+    s6 = six[~base_facet]
+    tris = np.concatenate([s6[:, [0, 3, 5]], s6[:, [3, 1, 4]], s6[:, [5, 4, 2]], s6[:, [3, 4, 5]]])
+    tc = np.tile(tet_c, (4, 1))
+    n = np.cross(nodes[tris[:, 1]] - nodes[tris[:, 0]], nodes[tris[:, 2]] - nodes[tris[:, 0]])
+    flip = np.einsum("ij,ij->i", n, nodes[tris].mean(axis=1) - tc) < 0
+    tris[flip] = tris[flip][:, [0, 2, 1]]
+    area_t = 0.5 * np.linalg.norm(n, axis=1)
+    g2t = -np.ones(len(nodes), dtype=np.int64)
+    g2t[top] = np.arange(len(top))
+    tris = g2t[tris]
+    area = np.zeros(len(top))
+    for k in range(3):
+        np.add.at(area, tris[:, k], area_t / 3.0)
+    return top, bottom, fixed, free, pos_in_free, tris.astype(np.int64), area
+
+
+def surface_candidates(top_nodes: np.ndarray, top_fixed: np.ndarray, phantom: PhantomSpec,
+                       mesh_spec: MeshSpec) -> np.ndarray:
+    """Indices into ``top_nodes`` of the contact candidates of a mesh body: free top nodes
+    within ``contact_radius`` of a site's surface point, measured in its tangent plane, on
+    the side of the surface the probe comes from (less than contact_radius below it)."""
+    from .mesh import mesh_sites
+
+    pts, nrm = mesh_sites(phantom, mesh_spec)
+    r = mesh_spec.contact_radius
+    keep = np.zeros(len(top_nodes), dtype=bool)
+    for s, n in zip(pts, nrm):
+        d = top_nodes - s
+        dn = d @ n
+        dt = np.linalg.norm(d - dn[:, None] * n, axis=1)
+        keep |= (dt <= r) & (dn >= -r) & ~top_fixed
+    return np.nonzero(keep)[0]
+
+
+def _on_triangles(P: np.ndarray, T: np.ndarray, tol: float) -> np.ndarray:
+    """(n,) True where point P[i] lies within ``tol`` [m] of one of the triangles T (m, 3, 3)."""
+    out = np.zeros(len(P), dtype=bool)
+    a, e1, e2 = T[:, 0], T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]
+    nrm = np.cross(e1, e2)
+    nn = np.linalg.norm(nrm, axis=1)
+    nrm = nrm / np.maximum(nn, 1e-300)[:, None]
+    d11, d12, d22 = (np.einsum("ij,ij->i", x, y) for x, y in ((e1, e1), (e1, e2), (e2, e2)))
+    den = np.maximum(d11 * d22 - d12 * d12, 1e-300)
+    for s in range(0, len(P), 256):
+        q = P[s:s + 256, None] - a[None]
+        dist = np.abs(np.einsum("ptj,tj->pt", q, nrm))
+        q1, q2 = np.einsum("ptj,tj->pt", q, e1), np.einsum("ptj,tj->pt", q, e2)
+        u = (d22 * q1 - d12 * q2) / den
+        v = (d11 * q2 - d12 * q1) / den
+        e = 1e-6
+        out[s:s + 256] = ((dist <= tol) & (u >= -e) & (v >= -e) & (u + v <= 1 + e)).any(axis=1)
+    return out

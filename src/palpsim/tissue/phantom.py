@@ -149,7 +149,9 @@ class Phantom:
         self.spec = spec
         self.probe = probe
         self.mesh_spec = mesh or MeshSpec()
-        for k, (x, y) in enumerate(self.mesh_spec.sites):
+        # operators given (fe) were made, and their sites checked, by their builder (a
+        # SiteCondenser, a SurfacePhantom's site frame); the footprint check is for ours
+        for k, (x, y) in enumerate(self.mesh_spec.sites if fe is None else ()):
             if not spec.contains_xy(x, y, margin=self.mesh_spec.contact_radius):
                 raise ConfigError(
                     f"mesh.sites[{k}]", (x, y),

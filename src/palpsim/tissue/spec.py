@@ -11,9 +11,10 @@ from typing import Literal
 from ..errors import ConfigError, check_positive, check_range
 from ..materials import Material, get_material
 
-__all__ = ["Nodule", "PhantomSpec", "MeshSpec", "otte2016_phantom", "konstantinova2017_phantom"]
+__all__ = ["Nodule", "MeshNodule", "BodyMesh", "PhantomSpec", "MeshSpec", "otte2016_phantom",
+           "konstantinova2017_phantom"]
 
-SHAPES = ("cylinder", "box")
+SHAPES = ("cylinder", "box", "mesh")
 
 
 @dataclass(frozen=True)
@@ -39,37 +40,101 @@ class Nodule:
 
 
 @dataclass(frozen=True)
+class MeshNodule:
+    """An inclusion given as a closed surface mesh (ellipsoid, lobulated, any shape).
+
+    The file's own origin is placed at (x, y) of the phantom frame, at the height that puts
+    the nodule's highest point ``depth`` below the body surface above (x, y).
+
+    Attributes:
+        file: STL, OBJ or PLY path (absolute, relative to the working directory, or
+            relative to the part models folder, e.g. ``"phantom_kidney/lobulated_nodule.stl"``).
+        units: the file's length unit, ``"mm"`` or ``"m"``.
+        depth: depth of the nodule's top below the surface above (x, y) [m] (> 0).
+        x, y: placement in the phantom frame [m].
+        material: material name or :class:`Material`.
+        repair: let :func:`palpsim.tissue.surface.repair_mesh` fix the file (reported).
+    """
+
+    file: str
+    units: str = "mm"
+    depth: float = 0.005
+    x: float = 0.0
+    y: float = 0.0
+    material: str | Material = "rtv615"
+    repair: bool = False
+
+
+@dataclass(frozen=True)
+class BodyMesh:
+    """The tissue body as a closed surface mesh (``PhantomSpec(shape="mesh", body=...)``).
+
+    Phantom frame: the file is scaled to metres and shifted so that its highest point is at
+    z = 0 and its footprint's bounding box is centred on x = y = 0.
+
+    Attributes:
+        file: STL, OBJ or PLY path (see :class:`MeshNodule`).
+        units: the file's length unit, ``"mm"`` or ``"m"``.
+        base_height: the bonded base is the set of faces lying entirely within this height
+            above the body's lowest point [m] (0: the flat bottom).
+        base_group: instead, the faces of this OBJ group (``g``/``o`` name) are the base.
+        repair: let :func:`palpsim.tissue.surface.repair_mesh` fix the file (reported).
+    """
+
+    file: str
+    units: str = "mm"
+    base_height: float = 0.0
+    base_group: str | None = None
+    repair: bool = False
+
+
+@dataclass(frozen=True)
 class PhantomSpec:
     """A soft phantom with its base bonded to a rigid plate.
 
     Phantom frame: origin at the centre of the top surface, z up, tissue in z in [-H, 0].
 
     Attributes:
-        shape: "cylinder" (``diameter``) or "box" (``size_x`` x ``size_y``).
-        thickness: H [m].
+        shape: "cylinder" (``diameter``), "box" (``size_x`` x ``size_y``) or "mesh"
+            (``body``: a closed surface mesh, see :class:`BodyMesh`; docs/mesh_phantoms.md).
+        thickness: H [m] (a mesh body's own height, set from the file).
         material: matrix material.
         diameter: cylinder diameter [m].
         size_x, size_y: box footprint [m].
-        nodules: spherical inclusions.
+        nodules: spherical inclusions (and, in a mesh body, :class:`MeshNodule`).
+        body: the surface mesh of a ``shape="mesh"`` phantom.
     """
 
-    shape: Literal["cylinder", "box"] = "cylinder"
+    shape: Literal["cylinder", "box", "mesh"] = "cylinder"
     thickness: float = 0.020
     material: str | Material = "gelatin_38kPa"
     diameter: float = 0.050
     size_x: float = 0.100
     size_y: float = 0.060
-    nodules: tuple[Nodule, ...] = field(default=())
+    nodules: tuple[Nodule | MeshNodule, ...] = field(default=())
+    body: BodyMesh | None = None
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "nodules", tuple(self.nodules))
         validate_phantom(self)
+
+    @property
+    def geometry(self):
+        """The checked surfaces of a mesh phantom (:class:`palpsim.tissue.meshbody.MeshGeometry`)."""
+        from .meshbody import mesh_geometry
+
+        return mesh_geometry(self)
 
     @property
     def matrix_material(self) -> Material:
         return get_material(self.material)
 
     def contains_xy(self, x: float, y: float, margin: float = 0.0) -> bool:
-        """True if (x, y) lies inside the footprint shrunk by ``margin`` [m]."""
+        """True if (x, y) lies inside the footprint shrunk by ``margin`` [m] (a mesh body: the
+        vertical line through (x, y) meets its top surface ``margin`` or more from the base
+        outline)."""
+        if self.shape == "mesh":
+            return self.geometry.contains_xy(x, y, margin)
         if self.shape == "cylinder":
             return math.hypot(x, y) <= 0.5 * self.diameter - margin
         return abs(x) <= 0.5 * self.size_x - margin and abs(y) <= 0.5 * self.size_y - margin
@@ -78,11 +143,21 @@ class PhantomSpec:
         d = asdict(self)
         d["material"] = _mat_dict(self.material)
         d["nodules"] = [dict(asdict(n), material=_mat_dict(n.material)) for n in self.nodules]
+        if self.body is None:
+            d.pop("body")  # the keys of the native shapes stay what they were
         return d
 
     def key(self) -> str:
-        """Stable hash of everything the mesh and FE operators depend on."""
-        return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
+        """Stable hash of everything the mesh and FE operators depend on (a mesh file by its
+        content hash, not its path)."""
+        d = self.to_dict()
+        if self.shape == "mesh":
+            g = self.geometry
+            d["body"] = dict(d["body"], file=g.body.sha256, repairs=g.body.repairs)
+            for k, n in enumerate(self.nodules):
+                if isinstance(n, MeshNodule):
+                    d["nodules"][k]["file"] = g.nodule_surfaces[k].sha256
+        return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def _mat_dict(m: str | Material):
@@ -93,8 +168,23 @@ def _mat_dict(m: str | Material):
 def validate_phantom(s: PhantomSpec) -> None:
     if s.shape not in SHAPES:
         raise ConfigError("phantom.shape", s.shape, f"one of {SHAPES}")
-    check_positive("phantom.thickness", s.thickness, "m")
     get_material(s.material)
+    if s.shape == "mesh":
+        if not isinstance(s.body, BodyMesh):
+            raise ConfigError("phantom.body", s.body, "a BodyMesh (file, units, ...) for shape = 'mesh'")
+        for k, n in enumerate(s.nodules):
+            get_material(n.material)
+            if isinstance(n, Nodule):
+                check_positive(f"phantom.nodules[{k}].diameter", n.diameter, "m")
+            check_positive(f"phantom.nodules[{k}].depth", n.depth, "m")
+        from .meshbody import mesh_geometry
+
+        g = mesh_geometry(s)  # loads and checks every file: errors before any meshing
+        object.__setattr__(s, "thickness", g.thickness)
+        return
+    if s.body is not None:
+        raise ConfigError("phantom.body", s.body, f"None for shape = {s.shape!r} (a body mesh needs shape = 'mesh')")
+    check_positive("phantom.thickness", s.thickness, "m")
     if s.shape == "cylinder":
         check_positive("phantom.diameter", s.diameter, "m")
     else:
@@ -102,6 +192,8 @@ def validate_phantom(s: PhantomSpec) -> None:
         check_positive("phantom.size_y", s.size_y, "m")
     for k, n in enumerate(s.nodules):
         p = f"phantom.nodules[{k}]"
+        if not isinstance(n, Nodule):
+            raise ConfigError(p, n, f"a spherical Nodule (mesh nodules need shape = 'mesh'; shape is {s.shape!r})")
         check_positive(f"{p}.diameter", n.diameter, "m")
         get_material(n.material)
         # the top must be strictly below the surface (a nodule touching the surface
