@@ -109,3 +109,11 @@ def build_minimal_indentation(phantom: PhantomSpec | None = None, probe_radius: 
         sites_of_interest=[(0.0, 0.0)],
         extras={"actuators": ["probe_x", "probe_y", "probe_z"], "top_z": top_z},
     )
+
+
+@register_scene("kidney_indentation")
+def build_kidney_indentation(nodule: str = "lobulated", probe_radius: float = 0.004) -> Scene:
+    """The minimal indentation scene on the shipped kidney-like mesh phantom."""
+    from .tissue.spec import kidney_phantom
+
+    return build_minimal_indentation(kidney_phantom(nodule), probe_radius=probe_radius)

@@ -262,6 +262,7 @@ def run_controller(
     rotation: np.ndarray | None = None,
     force_source: Callable[[float], float | None] | None = None,
     on_step: Callable[[object], None] | None = None,
+    surface: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> RunLog:
     """Approach the site, run ``controller`` for ``duration_s`` [s] after touch, return the log.
 
@@ -285,6 +286,13 @@ def run_controller(
             the runner behaves exactly as without it.
         on_step: optional observer called with ``sim`` after every physics step (logging,
             visualisation); it must not change the simulation.
+        surface: ``(point (3,), outward unit normal (3,))`` of the site on a curved phantom
+            surface, phantom frame [m] (``SurfacePhantom.site_points / site_normals``). The
+            runner then works in the *site frame* (origin at the point, z along the normal,
+            :func:`palpsim.tissue.surface_phantom.surface_frame`): the probe approaches and
+            indents along the normal, the controller's positions (``Observation``,
+            ``Command``) and the log's poses are site-frame coordinates, and ``site_xy`` is
+            not used. Default None: the arm base frame, probe pointing down, as before.
     """
     from ..scenes.robotic_palpation import PROBE_DOWN
 
@@ -300,9 +308,19 @@ def run_controller(
     check_range("controller.rate_hz", rate, 0.0, 1.0 / sim.dt, lo_inclusive=False, unit="Hz")
     R = PROBE_DOWN if rotation is None else np.asarray(rotation, float)
     servo = rig.home()
-    site = rig.site_point(site_xy)
+    if surface is None:  # arm base frame
+        origin, Rf = np.zeros(3), np.eye(3)
+        site = rig.site_point(site_xy)
+    else:  # site frame on the curved surface (the scene's arm base frame is the world frame)
+        from ..tissue.surface_phantom import surface_frame
+
+        o_ph, R_ph = sim.phantom_pose()
+        origin = o_ph + R_ph @ np.asarray(surface[0], float)
+        Rf = R_ph @ surface_frame(surface[1])
+        site = np.zeros(3)
     r = float(sim.scene.probe.radius)
     setpoint = site + np.array([0.0, 0.0, r + cfg.approach_height])
+    servo = _FramedServo(servo, origin, Rf)
     servo.set_pose(setpoint, R)
     sim.phantom.reset()
     dt = sim.dt
@@ -328,6 +346,7 @@ def run_controller(
                 lg["force"].append(smp.force)
                 lg["torque"].append(smp.torque)
         p, rot = rig.tcp()
+        p, rot = Rf.T @ (p - origin), Rf.T @ rot
         tcp_rot = rot
         pose_t.append(sim.time)
         pose_tcp.append(p)
@@ -469,6 +488,20 @@ def run_controller(
         contact_height=float(contact_z), site_position=site, reason=reason, t_touch=float(t_touch),
         t_end=float(t_end), max_kinematic_indentation=float(max_kin),
     )
+
+
+class _FramedServo:
+    """An :class:`ArmServo` commanded in a frame (origin [m], rotation frame -> arm base):
+    the identity frame passes every pose through unchanged."""
+
+    def __init__(self, servo: ArmServo, origin: np.ndarray, rotation: np.ndarray) -> None:
+        self._s, self._o, self._R = servo, origin, rotation
+
+    def set_pose(self, position: np.ndarray, rotation: np.ndarray) -> None:
+        self._s.set_pose(self._o + self._R @ position, self._R @ rotation)
+
+    def command(self, position: np.ndarray, rotation: np.ndarray) -> tuple[bool, str]:
+        return self._s.command(self._o + self._R @ position, self._R @ rotation)
 
 
 # public name for the step-level environment (palpsim.env), which runs the same chain

@@ -55,12 +55,15 @@ def sphere_probe_from_model(model: mujoco.MjModel, sphere: str, stem: str, site:
 
 
 @register_scene("robotic_palpation")
-def build_robotic_palpation(phantom: PhantomSpec | None = None, mini40: bool = True) -> Scene:
+def build_robotic_palpation(phantom: PhantomSpec | None = None, mini40: bool = True,
+                            sites: list[tuple[float, float]] | None = None) -> Scene:
     """Build the seed 001 scene.
 
     Args:
-        phantom: silicone phantom (default :func:`konstantinova2017_phantom`).
+        phantom: silicone phantom (default :func:`konstantinova2017_phantom`); a mesh body
+            (``shape="mesh"``) shows its own surface.
         mini40: put an ATI Mini40 under the phantom's base plate (as in the human study).
+        sites: sites of interest (x, y) [m] (default: above each nodule, else the centre).
     """
     phantom = phantom or konstantinova2017_phantom()
     spec = mujoco.MjSpec()
@@ -101,7 +104,7 @@ def build_robotic_palpation(phantom: PhantomSpec | None = None, mini40: bool = T
         name="robotic_palpation", spec=spec, model=model, phantom=phantom,
         phantom_body="phantom", probe_body="probe/probe", probe_site="probe/tip_centre",
         probe=sphere_probe_from_model(model, "probe/sphere", "probe/stem", "probe/tip_centre"), ft_sensors=ft,
-        sites_of_interest=[(n.x, n.y) for n in phantom.nodules] or [(0.0, 0.0)],
+        sites_of_interest=list(sites) if sites else ([(n.x, n.y) for n in phantom.nodules] or [(0.0, 0.0)]),
         extras={
             "rig": "arm",
             "actuators": [f"arm/{j}" for j in ARM_JOINTS],
@@ -114,3 +117,15 @@ def build_robotic_palpation(phantom: PhantomSpec | None = None, mini40: bool = T
             "phantom_top": (PHANTOM_XY[0], PHANTOM_XY[1], top),
         },
     )
+
+
+KIDNEY_SITES = ((-0.015, 0.0), (0.0, 0.0), (0.015, 0.0))
+"""Sites (x, y) [m] of the kidney scene: away from the nodule, the middle, over it."""
+
+
+@register_scene("kidney_palpation")
+def build_kidney_palpation(nodule: str = "lobulated") -> Scene:
+    """The seed 001 rig over the shipped kidney-like mesh phantom (models/phantom_kidney)."""
+    from ..tissue.spec import kidney_phantom
+
+    return build_robotic_palpation(kidney_phantom(nodule), mini40=False, sites=list(KIDNEY_SITES))

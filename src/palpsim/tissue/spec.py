@@ -12,7 +12,7 @@ from ..errors import ConfigError, check_positive, check_range
 from ..materials import Material, get_material
 
 __all__ = ["Nodule", "MeshNodule", "BodyMesh", "PhantomSpec", "MeshSpec", "otte2016_phantom",
-           "konstantinova2017_phantom"]
+           "konstantinova2017_phantom", "kidney_phantom", "KIDNEY_NODULES"]
 
 SHAPES = ("cylinder", "box", "mesh")
 
@@ -266,3 +266,22 @@ def konstantinova2017_phantom(d1: float = 0.009, d2: float = 0.003) -> PhantomSp
         shape="box", size_x=0.100, size_y=0.060, thickness=0.030, material="rtv6166",
         nodules=(Nodule(d1, 0.005, -0.025, 0.0), Nodule(d2, 0.005, 0.025, 0.0)),
     )
+
+
+KIDNEY_NODULES = ("lobulated", "sphere", "none")
+
+
+def kidney_phantom(nodule: str = "lobulated", material: str | Material = "rtv6166") -> PhantomSpec:
+    """The shipped mesh phantom (models/phantom_kidney): a kidney-like silicone body,
+    72 x 42 x 20 mm on a flat bonded base, with an RTV615 nodule whose top lies 4 mm below
+    the surface above x = +15 mm, y = 0: the lobulated mesh (~ 8 mm across), an 8 mm sphere
+    or none. Matrix RTV6166 and nodule RTV615 as the seed 001 phantoms (assumed)."""
+    if nodule not in KIDNEY_NODULES:
+        raise ConfigError("nodule", nodule, f"one of {KIDNEY_NODULES}")
+    nods: tuple = ()
+    if nodule == "lobulated":
+        nods = (MeshNodule("phantom_kidney/lobulated_nodule.stl", "mm", depth=0.004, x=0.015, y=0.0),)
+    elif nodule == "sphere":
+        nods = (Nodule(0.008, 0.004, 0.015, 0.0),)
+    return PhantomSpec(shape="mesh", body=BodyMesh("phantom_kidney/kidney_body.stl", "mm"), material=material,
+                       nodules=nods)
