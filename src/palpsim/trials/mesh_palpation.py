@@ -52,8 +52,8 @@ class MeshPalpationParams(TrialParams):
     @model_validator(mode="before")
     @classmethod
     def _case(cls, data):
-        """``case = {site_x_mm = ..., site_y_mm = ..., strategy = ...}``: sweep a site list."""
-        return merge_case(data, {"site_x_mm", "site_y_mm", "strategy", "nodule"})
+        """``case = {site_x_mm = ..., strategy = ..., duration_s = ...}``: sweep chosen combinations."""
+        return merge_case(data, {"site_x_mm", "site_y_mm", "strategy", "nodule", "duration_s"})
 
 
 def build_mesh_site(p: MeshPalpationParams):
