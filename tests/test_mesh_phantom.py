@@ -146,12 +146,14 @@ def test_base_selection_by_plane_and_by_obj_group(tmp_path):
 
 # ---------------------------------------------------------------- physics on mesh bodies
 def test_box_as_mesh_gives_the_native_box_hertz_forces(tmp_path):
-    """`bench hertz --shape mesh-box`'s comparison: same forces within 1 % (coarse mesh here)."""
+    """`bench hertz --shape mesh-box`'s comparison: same forces within 1 %. On a 1 mm mesh
+    (the contact radius at 0.5 mm, 1.4 mm, spans more than one element; on a 1.5 mm mesh the
+    two meshes differ by 2.3 % at 0.5 mm, where neither resolves the contact)."""
     from palpsim.bench.hertz import run_hertz
 
     depths = [0.5e-3, 1.0e-3, 2.0e-3]
-    mesh_rows, fe_m = run_hertz(38e3, 0.49, 4e-3, 0.02, depths, 1.5e-3, 0.05, shape="mesh-box")
-    box_rows, fe_b = run_hertz(38e3, 0.49, 4e-3, 0.02, depths, 1.5e-3, 0.05, shape="box")
+    mesh_rows, fe_m = run_hertz(38e3, 0.49, 4e-3, 0.02, depths, 1.0e-3, 0.05, shape="mesh-box")
+    box_rows, fe_b = run_hertz(38e3, 0.49, 4e-3, 0.02, depths, 1.0e-3, 0.05, shape="box")
     for a, b in zip(mesh_rows, box_rows):
         assert a["force_N"] > 0
         assert a["force_N"] == pytest.approx(b["force_N"], rel=0.01), (a["depth_m"], a["force_N"], b["force_N"])
@@ -264,15 +266,16 @@ def test_example_campaign_reduced_size_palpates_across_the_kidney(root, tmp_path
     for r in rows:
         td = read_trial(tmp_path / "out" / r["file"])
         key = (td.params["site_x_mm"], td.params["strategy"])
-        n = np.array(td.attrs["site_normal"])
+        n = np.array([td.summary[f"site_normal_{ax}"][0] for ax in "xyz"])
         assert 10 < np.degrees(np.arccos(n[2])) < 30
         if key[1] == "static":
-            assert td.attrs["stop_reason"] == "complete"
+            assert td.attrs["result.stop_reason"] == "complete"
             E[key[0]] = td.summary["E_static"][0]
-            f = td.arrays["ground_truth/force"][-1]
-            frc[key[0]] = np.degrees(np.arccos(-f @ n / np.linalg.norm(f)))
+            gf = td.arrays["ground_truth/force"]  # on the probe: the tissue pushes it out, along +n
+            f = gf[np.argmax(np.linalg.norm(gf, axis=1))]
+            frc[key[0]] = np.degrees(np.arccos(f @ n / np.linalg.norm(f)))
         else:
-            assert td.attrs["stop_reason"] == "duration"
+            assert td.attrs["result.stop_reason"] == "duration"
             assert len(td.arrays["controller/iterations/E"]) >= 3
     assert E[15.0] > 1.2 * E[-15.0], E  # the lobulated nodule under x = +15 mm stiffens the site
     assert max(frc.values()) < 15.0, frc  # the probe pressed along the surface normal (friction 0.5)

@@ -96,8 +96,9 @@ def run_mesh_palpation(p: MeshPalpationParams, rng: np.random.Generator, ctx: Tr
     res.attrs.update(stop_reason=log.reason, strategy=p.strategy, nodule=p.nodule, site_x_mm=p.site_x_mm,
                      site_y_mm=p.site_y_mm, contact_model=contact_model_name(sim),
                      frame="site frame: origin at the surface point, z along the outward normal")
-    res.attrs["site_point_m"] = [float(v) for v in point]  # the site's surface point, phantom frame
-    res.attrs["site_normal"] = [float(v) for v in normal]  # outward unit normal there, phantom frame
+    for ax, pv, nv in zip("xyz", point, normal):  # the site's surface point and outward normal, phantom frame
+        res.add_scalar(f"site_point_{ax}", float(pv), "m")
+        res.add_scalar(f"site_normal_{ax}", float(nv), "1")
     res.add_scalar("normal_tilt_deg", float(np.degrees(np.arccos(np.clip(normal[2], -1, 1)))), "deg")
     add_palpation_outputs(res, p, log, ctrl, sim=sim, ft=ft["nano17"])
     return res
