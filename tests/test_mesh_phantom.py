@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import shutil
 
-import mujoco
 import numpy as np
 import pytest
 
