@@ -94,6 +94,26 @@ def test_inconsistent_winding_is_named_and_repaired(tmp_path):
     assert any("re-oriented 2 face" in r for r in ph.geometry.body.repairs)
 
 
+def test_non_manifold_edge_is_named(tmp_path):
+    # two tetrahedra sharing one edge: closed, but that edge belongs to four faces
+    V = np.array([[0, 0, 0], [0, 0, 1], [1, 0, 0.5], [0, 1, 0.5], [-1, 0, 0.5], [0, -1, 0.5]], float) * 0.01
+    F = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3], [0, 4, 1], [0, 1, 5], [0, 5, 4], [1, 4, 5]])
+    F[4:] = F[4:, ::-1]
+    path = str(write_stl(tmp_path / "bowtie.stl", V, F, units="m"))
+    with pytest.raises(ConfigError, match=r"bowtie\.stl.*manifold surface: 1 edge"):
+        _body(path, units="m")
+
+
+def test_ply_and_obj_files_load(tmp_path):
+    import trimesh
+
+    V, F = box_surface(*BOX)
+    for ext in ("ply", "obj"):
+        p = tmp_path / f"box.{ext}"
+        trimesh.Trimesh(V * 1e3, F, process=False).export(str(p))
+        assert _body(str(p)).geometry.body.volume == pytest.approx(np.prod(BOX), rel=1e-6)
+
+
 def test_self_intersecting_is_named_never_repaired(tmp_path):
     Va, Fa = box_surface(*BOX)
     Vb = Va + np.array([0.01, 0.01, -0.005])  # a second box through the first
