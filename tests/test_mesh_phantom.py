@@ -249,6 +249,11 @@ def test_kidney_indentation_along_the_normal_balances_and_shows_the_real_surface
     assert np.isfinite(m.mesh_vert[a:a + m.mesh_vertnum[mid]]).all()
     ref = sp.displacement(v[near])
     assert (ref @ n).min() < -1e-3  # pushed in along -n by more than 1 mm
+    # what Rerun logs: the FE top surface, curved (not a flat grid), outward normals
+    srf = sim.surface(world=False)
+    assert np.ptp(srf.reference[:, 2]) > 0.019 and len(srf.triangles) > 1000
+    up = srf.reference[:, 2] > -0.005
+    assert (srf.normals[up, 2] > 0).mean() > 0.95
 
 
 @pytest.mark.parametrize("name", ["kidney_palpation", "kidney_indentation"])
