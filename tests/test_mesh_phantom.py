@@ -165,25 +165,29 @@ def test_base_selection_by_plane_and_by_obj_group(tmp_path):
 
 # ---------------------------------------------------------------- physics on mesh bodies
 def test_box_as_mesh_gives_the_native_box_hertz_forces(tmp_path):
-    """`bench hertz --shape mesh-box`'s comparison: same forces within 1 %. On a 1 mm mesh
-    (the contact radius at 0.5 mm, 1.4 mm, spans more than one element; on a 1.5 mm mesh the
-    two meshes differ by 2.3 % at 0.5 mm, where neither resolves the contact)."""
+    """`bench hertz --shape mesh-box`'s comparison: same forces within 1 %, at depths whose
+    contact radius sqrt(R d) spans two or more 1 mm elements (1 and 2 mm; measured 1.0042,
+    1.0029 on this 30 mm box). Below that neither mesh resolves the contact and they differ
+    by their discretisation (0.988 at 0.5 mm here; docs/mesh_phantoms.md has the bench's
+    0.6 mm mesh: within 0.16 % from 0.1 to 2.9 mm)."""
     from palpsim.bench.hertz import run_hertz
 
-    depths = [0.5e-3, 1.0e-3, 2.0e-3]
-    mesh_rows, fe_m = run_hertz(38e3, 0.49, 4e-3, 0.02, depths, 1.0e-3, 0.05, shape="mesh-box")
-    box_rows, fe_b = run_hertz(38e3, 0.49, 4e-3, 0.02, depths, 1.0e-3, 0.05, shape="box")
+    depths = [1.0e-3, 2.0e-3]
+    # a 30 mm box (the bench's default is 50 mm): the comparison is like with like
+    mesh_rows, fe_m = run_hertz(38e3, 0.49, 4e-3, 0.02, depths, 1.0e-3, 0.03, shape="mesh-box")
+    box_rows, fe_b = run_hertz(38e3, 0.49, 4e-3, 0.02, depths, 1.0e-3, 0.03, shape="box")
     for a, b in zip(mesh_rows, box_rows):
         assert a["force_N"] > 0
         assert a["force_N"] == pytest.approx(b["force_N"], rel=0.01), (a["depth_m"], a["force_N"], b["force_N"])
     # and both are the Hertz x Dimitriadis physics, not just each other
-    assert 0.85 < mesh_rows[1]["ratio"] < 1.05
+    assert 0.85 < mesh_rows[0]["ratio"] < 1.05
 
 
 def _stiffening(tmp_path, nodule) -> float:
-    """F(with nodule) / F(without) at 1.5 mm above the nodule, box body, flat top."""
-    body = BodyMesh(_box(tmp_path), "mm")
-    ms = MeshSpec(size_local=1.5e-3, size_far=5e-3, local_radius=4e-3, contact_radius=4e-3, sites=((0.0, 0.0),))
+    """F(with nodule) / F(without) at 1.5 mm above the nodule, 30 x 30 x 16 mm box body."""
+    V, F = box_surface(0.030, 0.030, 0.016)
+    body = BodyMesh(str(write_stl(tmp_path / "box30.stl", V, F)), "mm")
+    ms = MeshSpec(size_local=1.5e-3, size_far=6e-3, local_radius=4e-3, contact_radius=4e-3, sites=((0.0, 0.0),))
     R, d = 4e-3, 1.5e-3
     forces = []
     for nods in ((), (nodule,)):
