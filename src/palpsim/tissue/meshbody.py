@@ -114,9 +114,10 @@ def _vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
 def _cache_key(spec) -> str:
     def stat(f):
         try:
-            st = os.stat(f)
-            return [str(f), st.st_size, st.st_mtime_ns]
-        except OSError:
+            p = resolve_file("file", f)
+            st = os.stat(p)
+            return [str(p), st.st_size, st.st_mtime_ns]
+        except (OSError, ConfigError):
             return [str(f)]
 
     d = {"body": asdict(spec.body), "nodules": [], "files": [stat(spec.body.file)]}
