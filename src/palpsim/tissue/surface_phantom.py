@@ -68,6 +68,10 @@ class SurfacePhantom:
         sites: the per-site :class:`Phantom` models (site frame).
     """
 
+    contact_model = "signorini_site_normal_gap_small_strain"
+    """Recorded with trial results: the small-deformation Signorini contact of :class:`Phantom`
+    with its gap along each site's surface normal (site frame)."""
+
     def __init__(self, spec: PhantomSpec, probe: ProbeShape, mesh: MeshSpec | None = None,
                  contact: ContactOptions | None = None, use_cache: bool = True) -> None:
         if spec.shape != "mesh":

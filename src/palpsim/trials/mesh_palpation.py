@@ -101,6 +101,8 @@ def run_mesh_palpation(p: MeshPalpationParams, rng: np.random.Generator, ctx: Tr
         res.add_scalar(f"site_normal_{ax}", float(nv), "1")
     res.add_scalar("normal_tilt_deg", float(np.degrees(np.arccos(np.clip(normal[2], -1, 1)))), "deg")
     add_palpation_outputs(res, p, log, ctrl, sim=sim, ft=ft["nano17"])
+    for name in ("poses/tcp/position", "poses/tcp/setpoint", "controller/target"):
+        res.arrays[name].attrs["frame"] = "site frame (origin at the site's surface point, z along the outward normal)"
     return res
 
 
