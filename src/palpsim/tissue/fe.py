@@ -136,7 +136,8 @@ def build_condensed_fe(phantom: PhantomSpec, mesh_spec: MeshSpec, use_cache: boo
     C = X[pos_in_free[cand_dofs]]
     C = 0.5 * (C + C.T)  # symmetric up to round-off
     rows = pos_in_free[top_dofs]
-    G = np.where((rows >= 0)[:, None], X[np.maximum(rows, 0)], 0.0).astype(np.float32)  # fixed rim nodes: 0
+    G = X[np.maximum(rows, 0)].astype(np.float32)
+    G[rows < 0] = 0.0  # a mesh body's fixed rim nodes (none on the native shapes' top)
     fixed_idx = np.nonzero(fixed)[0]
     R = base_wrench(K[fixed_idx][:, free], X, fixed_idx, bottom, nodes)
     del X
