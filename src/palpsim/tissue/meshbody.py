@@ -135,8 +135,6 @@ def mesh_geometry(spec) -> MeshGeometry:
     hit = _CACHE.get(key)
     if hit is not None:
         return hit
-    from .spec import MeshNodule
-
     b = spec.body
     if b.units not in UNITS:
         raise ConfigError("phantom.body.units", b.units, f"one of {sorted(UNITS)}")
@@ -171,7 +169,7 @@ def mesh_geometry(spec) -> MeshGeometry:
         above = geom.surface_point(n.x, n.y)
         if above is None:
             raise ConfigError(f"{f}.(x, y)", (n.x, n.y), f"a point under the top surface of {body.path}")
-        if isinstance(n, MeshNodule):
+        if hasattr(n, "file"):  # a spec.MeshNodule (spec imports this module: no import back)
             s = load_surface(f, resolve_file(f, n.file), n.units, repair=n.repair)
         else:
             from .shapes import ellipsoid_surface
