@@ -321,3 +321,22 @@ def test_compiled_lowest_point_matches_numpy():
         p = np.array([1e-3, 2e-3, -3e-3])
         assert abs(_kernel.lowest_z(parts, p, R) - probe_lowest_z(probe, p, R)) < 1e-15
     assert _kernel.lowest_z(parts, p, R) < p[2] - 4e-3 - 1e-3  # tilted down: the shaft is lowest
+
+
+def test_large_nodule_centred_near_the_matrix_centre_of_mass_is_not_the_matrix():
+    """Regression (global palpation layout 7): an 11.9 mm nodule 9.45 mm deep in a 20 mm
+    layer has its centre within d/4 of the matrix's own centre of mass; only the sphere's
+    volume may be labelled nodule."""
+    from palpsim.tissue.mesh import build_mesh
+
+    d = 11.9e-3
+    spec = PhantomSpec(shape="box", size_x=40e-3, size_y=40e-3, thickness=20e-3,
+                       nodules=(Nodule(d, 9.45e-3 - 0.5 * d),))  # centre 9.45 mm deep
+    m = build_mesh(spec, MeshSpec(size_local=2e-3, size_far=5e-3, local_radius=3e-3, contact_radius=4e-3),
+                   use_cache=False)
+    p = m.points[m.tets]
+    vol = np.abs(np.einsum("ij,ij->i", np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), p[:, 3] - p[:, 0])) / 6
+    v_nod = vol[m.region == 1].sum()
+    v_sphere = np.pi / 6 * d ** 3
+    assert abs(v_nod - v_sphere) < 0.2 * v_sphere  # the tet mesh of the sphere is ~10 % smaller at 2 mm
+    assert vol[m.region == 0].sum() > 0.9 * (40e-3 * 40e-3 * 20e-3 - v_sphere)

@@ -19,7 +19,7 @@ from .spec import MeshSpec, PhantomSpec
 
 __all__ = ["TetMesh", "build_mesh", "gmsh_model", "mesh_sites"]
 
-MESH_VERSION = 1  # bump when the meshing recipe changes (invalidates caches)
+MESH_VERSION = 2  # bump when the meshing recipe changes (invalidates caches); 2: nodule volumes identified by volume too
 SURFACE_MESH_VERSION = 1  # the same for mesh bodies (shape = "mesh"), part of their cache key
 CLASSIFY_ANGLE_DEG = 30.0  # surface-mesh faces meeting at a sharper angle bound separate patches
 
@@ -82,14 +82,19 @@ def _mesh_with_gmsh(ph: PhantomSpec, ms: MeshSpec) -> TetMesh:
         if spheres:
             occ.fragment([(3, block)], [(3, s) for s in spheres])
         occ.synchronize()
-        # identify volumes: a volume whose centre of mass lies in nodule k is nodule k
+        # identify volumes: nodule k is the volume with the sphere's volume (within 2 %) whose
+        # centre of mass lies within d/4 of its centre; everything else is matrix. (The centre
+        # test alone took the matrix itself for a large nodule centred near the matrix's own
+        # centre of mass: measured, an 11.9 mm nodule 9.45 mm deep in a 20 mm layer.)
         vols = [t for _, t in gmsh.model.getEntities(3)]
         region_of_vol = {}
         for v in vols:
             c = np.array(occ.getCenterOfMass(3, v))
+            mass = occ.getMass(3, v)
             reg = 0
             for k, n in enumerate(ph.nodules):
-                if np.linalg.norm(c - np.array(n.centre)) < 0.25 * n.diameter:
+                v_sphere = np.pi / 6.0 * n.diameter ** 3
+                if np.linalg.norm(c - np.array(n.centre)) < 0.25 * n.diameter and abs(mass - v_sphere) < 0.02 * v_sphere:
                     reg = k + 1
             region_of_vol[v] = reg
 
