@@ -26,9 +26,10 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+
+from ._gym_base import CoreEnv, force_reward
 
 from .core import PalpationCore, PalpationEnvConfig, StepResult
 
@@ -39,73 +40,26 @@ _POS_RANGE = 0.05  # [m] observation bound on the probe position (workspace <= 2
 
 def default_reward(res: StepResult, target_force: float) -> float:
     """Example reward: regulate the normal force at ``target_force`` [N]."""
-    r = -abs(res.normal_force - target_force) / max(target_force, 1e-3)
-    return float(r - (1.0 if res.terminated else 0.0))
+    return force_reward(res, target_force, 1e-3)
 
 
-class PalpationEnv(gym.Env):
+class PalpationEnv(CoreEnv):
     """See the module docstring. ``**config`` are :class:`PalpationEnvConfig` fields."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
 
     def __init__(self, render_mode: str | None = None, reward_fn: Callable[[StepResult], float] | None = None,
                  width: int = 480, height: int = 360, **config) -> None:
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            from ..errors import ConfigError
-
-            raise ConfigError("render_mode", render_mode, f"None or one of {self.metadata['render_modes']}")
+        self._check_render_mode(render_mode)
         self.cfg = PalpationEnvConfig(**config)
         self.core = PalpationCore(self.cfg)
-        self.render_mode = render_mode
-        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.cfg.control_period_s))}
+        self._init_render(render_mode, width, height, self.cfg.control_period_s)
         self._reward = reward_fn or (lambda res: default_reward(res, self.cfg.target_force))
         # force/torque bounds: the sensor model's full scale (palpsim.sensors.ft calibration)
         hi = np.concatenate([self.core.ft_range, np.full(3, _POS_RANGE)]).astype(np.float32)
         self.observation_space = spaces.Box(-hi, hi, dtype=np.float32)
         a = np.float32(self.cfg.max_increment)
         self.action_space = spaces.Box(-a, a, shape=(3,), dtype=np.float32)
-        self._size = (int(height), int(width))
-        self._renderer = None
 
-    def _obs(self, res: StepResult) -> np.ndarray:
-        return np.clip(res.observation(), self.observation_space.low, self.observation_space.high)
-
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
-        # one integer from the env's seeded generator seeds the core (its components spawn from it)
-        core_seed = int(self.np_random.integers(0, 2**63 - 1))
-        res = self.core.reset(core_seed, options)
-        return self._obs(res), res.info
-
-    def step(self, action):
-        res = self.core.step(np.asarray(action, dtype=float))
-        return self._obs(res), float(self._reward(res)), res.terminated, res.truncated, res.info
-
-    def render(self):
-        if self.render_mode != "rgb_array":
-            return None
-        import mujoco
-
-        sim = self.core.sim
-        if self._renderer is None:
-            try:
-                self._renderer = mujoco.Renderer(sim.model, *self._size)
-            except Exception as exc:  # no OpenGL context on a headless machine
-                raise RuntimeError(f"render_mode='rgb_array' needs an offscreen OpenGL context; set MUJOCO_GL=egl "
-                                   f"(or osmesa) before importing mujoco ({exc})") from exc
-        mid = sim.sync_surface_mesh()
-        ctx = getattr(self._renderer, "_mjr_context", None)  # mujoco.Renderer has no public mesh upload
-        if mid is not None and ctx is not None:
-            mujoco.mjr_uploadMesh(sim.model, ctx, mid)
-        cam = mujoco.MjvCamera()
-        cam.type = mujoco.mjtCamera.mjCAMERA_FREE
-        cam.lookat[:] = self.core.surface_point
-        cam.distance, cam.azimuth, cam.elevation = 0.12, 135.0, -25.0
-        self._renderer.update_scene(sim.data, camera=cam)
-        return self._renderer.render().copy()
-
-    def close(self):
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-        self.core.close()
+    def _camera(self):
+        return self.core.surface_point, 0.12, 135.0, -25.0
