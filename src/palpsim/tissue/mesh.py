@@ -121,47 +121,7 @@ def _mesh_with_gmsh(ph: PhantomSpec, ms: MeshSpec) -> TetMesh:
             gmsh.model.mesh.field.setNumber(fb, "YCenter", n.centre[1])
             gmsh.model.mesh.field.setNumber(fb, "ZCenter", n.centre[2])
             fields.append(fb)
-        f_min = gmsh.model.mesh.field.add("Min")
-        gmsh.model.mesh.field.setNumbers(f_min, "FieldsList", fields)
-        gmsh.model.mesh.field.setAsBackgroundMesh(f_min)
-        gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 0)
-        gmsh.option.setNumber("Mesh.MeshSizeFromPoints", 0)
-        gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
-        gmsh.option.setNumber("Mesh.Algorithm", 6)
-        gmsh.option.setNumber("Mesh.Algorithm3D", 1)  # Delaunay: respects the size field, deterministic
-        gmsh.option.setNumber("Mesh.RandomSeed", 1)
-        gmsh.model.mesh.generate(3)
-        gmsh.model.mesh.optimize("Netgen")
-
-        node_tags, coords, _ = gmsh.model.mesh.getNodes()
-        index = {int(t): i for i, t in enumerate(node_tags)}
-        points = coords.reshape(-1, 3)
-        tets, region = [], []
-        for v in vols:
-            types, _, enodes = gmsh.model.mesh.getElements(3, v)
-            for ty, en in zip(types, enodes):
-                if ty != 4:  # 4-node tetrahedron
-                    continue
-                t = np.array([index[int(n)] for n in en], dtype=np.int64).reshape(-1, 4)
-                tets.append(t)
-                region.append(np.full(len(t), region_of_vol[v], dtype=np.int32))
-        tets = np.concatenate(tets)
-        region = np.concatenate(region)
-        # drop unused nodes (geometry helper points) and renumber
-        used = np.unique(tets)
-        remap = -np.ones(len(points), dtype=np.int64)
-        remap[used] = np.arange(len(used))
-        points = points[used]
-        tets = remap[tets]
-        # snap the top and bottom planes exactly (gmsh coordinates carry ~1e-17 noise)
-        points[np.abs(points[:, 2]) < 1e-9, 2] = 0.0
-        points[np.abs(points[:, 2] + H) < 1e-9, 2] = -H
-        # positive orientation
-        a, b, c, d = (points[tets[:, i]] for i in range(4))
-        vol = np.einsum("ij,ij->i", np.cross(b - a, c - a), d - a)
-        flip = vol < 0
-        tets[flip] = tets[flip][:, [0, 2, 1, 3]]
-        return TetMesh(points, tets, region)
+        return _generate_tets(gmsh, fields, vols, region_of_vol, H)
 
 
 def mesh_sites(phantom: PhantomSpec, mesh: MeshSpec) -> tuple[np.ndarray, np.ndarray]:
@@ -247,29 +207,37 @@ def _mesh_surfaces_with_gmsh(ph: PhantomSpec, ms: MeshSpec) -> TetMesh:
             for ax, v in zip("XYZ", c):
                 gmsh.model.mesh.field.setNumber(fb, f"{ax}Center", float(v))
             fields.append(fb)
-        f_min = gmsh.model.mesh.field.add("Min")
-        gmsh.model.mesh.field.setNumbers(f_min, "FieldsList", fields)
-        gmsh.model.mesh.field.setAsBackgroundMesh(f_min)
-        gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 0)
-        gmsh.option.setNumber("Mesh.MeshSizeFromPoints", 0)
-        gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
-        gmsh.option.setNumber("Mesh.Algorithm", 6)
-        gmsh.option.setNumber("Mesh.Algorithm3D", 1)
-        gmsh.option.setNumber("Mesh.RandomSeed", 1)
-        gmsh.model.mesh.generate(3)
-        gmsh.model.mesh.optimize("Netgen")
-        node_tags, coords, _ = gmsh.model.mesh.getNodes()
-        index = {int(t): i for i, t in enumerate(node_tags)}
-        points = coords.reshape(-1, 3)
-        tets, region = [], []
-        for v in vols:
-            types, _, enodes = gmsh.model.mesh.getElements(3, v)
-            for ty, en in zip(types, enodes):
-                if ty != 4:
-                    continue
-                t = np.array([index[int(n)] for n in en], dtype=np.int64).reshape(-1, 4)
-                tets.append(t)
-                region.append(np.full(len(t), region_of_vol[v], dtype=np.int32))
+        return _generate_tets(gmsh, fields, vols, region_of_vol, ph.thickness)
+
+
+def _generate_tets(gmsh, fields: list, vols: list, region_of_vol: dict, H: float) -> TetMesh:
+    """Mesh the model with the minimum of the size ``fields`` (Delaunay, fixed seed, Netgen
+    optimisation), then collect the 4-node tets of ``vols`` with their regions, drop unused
+    nodes, snap the planes z = 0 and z = -H exactly (gmsh carries ~1e-17 noise) and orient
+    every tet positively. One recipe for the native shapes and the mesh bodies."""
+    f_min = gmsh.model.mesh.field.add("Min")
+    gmsh.model.mesh.field.setNumbers(f_min, "FieldsList", fields)
+    gmsh.model.mesh.field.setAsBackgroundMesh(f_min)
+    gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 0)
+    gmsh.option.setNumber("Mesh.MeshSizeFromPoints", 0)
+    gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
+    gmsh.option.setNumber("Mesh.Algorithm", 6)
+    gmsh.option.setNumber("Mesh.Algorithm3D", 1)  # Delaunay: respects the size field, deterministic
+    gmsh.option.setNumber("Mesh.RandomSeed", 1)
+    gmsh.model.mesh.generate(3)
+    gmsh.model.mesh.optimize("Netgen")
+    node_tags, coords, _ = gmsh.model.mesh.getNodes()
+    index = {int(t): i for i, t in enumerate(node_tags)}
+    points = coords.reshape(-1, 3)
+    tets, region = [], []
+    for v in vols:
+        types, _, enodes = gmsh.model.mesh.getElements(3, v)
+        for ty, en in zip(types, enodes):
+            if ty != 4:  # 4-node tetrahedron
+                continue
+            t = np.array([index[int(n)] for n in en], dtype=np.int64).reshape(-1, 4)
+            tets.append(t)
+            region.append(np.full(len(t), region_of_vol[v], dtype=np.int32))
     tets = np.concatenate(tets)
     region = np.concatenate(region)
     used = np.unique(tets)
@@ -277,10 +245,8 @@ def _mesh_surfaces_with_gmsh(ph: PhantomSpec, ms: MeshSpec) -> TetMesh:
     remap[used] = np.arange(len(used))
     points = points[used].copy()
     tets = remap[tets]
-    # the base plane and the top plane of a flat-topped body exactly (gmsh carries ~1e-17 noise)
-    H = ph.thickness
-    points[np.abs(points[:, 2] + H) < 1e-9, 2] = -H
     points[np.abs(points[:, 2]) < 1e-9, 2] = 0.0
+    points[np.abs(points[:, 2] + H) < 1e-9, 2] = -H
     a, b, c, d = (points[tets[:, i]] for i in range(4))
     vol = np.einsum("ij,ij->i", np.cross(b - a, c - a), d - a)
     flip = vol < 0
