@@ -24,13 +24,9 @@ def test_builtin_experiments_are_the_folders_and_complete():
 
     kinds = trial_kinds()
     for e in ex.values():
-        assert e.trial_modules, e
-        if e.name == "mesh_palpation":  # no report module yet (its trials are read with Dataset.from_campaign)
-            assert not e.report
-        else:
-            assert e.report and e.report_kinds, e
-            assert all(k in kinds for k in e.report_kinds)  # each reported kind is registered (with its params model)
-            assert hasattr(e.report_module(), "write_report")
+        assert e.report and e.report_kinds and e.trial_modules, e
+        assert all(k in kinds for k in e.report_kinds)  # each reported kind is registered (with its params model)
+        assert hasattr(e.report_module(), "write_report")
         for f in e.campaigns:
             assert (campaign_root() / f).is_file(), f
     assert X.report_for_kind("otte2016_pose_set").name == "otte2016"

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import shutil
 
+import json
+
 import numpy as np
 import pytest
 
@@ -306,4 +308,12 @@ def test_example_campaign_reduced_size_palpates_across_the_kidney(root, tmp_path
             assert td.attrs["result.stop_reason"] == "duration"
             assert len(td.arrays["controller/iterations/E"]) >= 3
     assert E[15.0] > 1.2 * E[-15.0], E  # the lobulated nodule under x = +15 mm stiffens the site
+    from palpsim.report.mesh_palpation import write_report
+
+    rep = write_report(tmp_path / "out")  # the experiment's report: one row per trial, strict JSON
+    assert len(rep["trials"]) == 3 and rep["failed"] == 0
+    static = {r["site_mm"][0]: r["summary"]["E_static"] for r in rep["trials"] if r["strategy"] == "static"}
+    assert static == E
+    assert json.loads((tmp_path / "out" / "report" / "summary.json").read_text())["kind"] == "mesh_palpation"
+    assert "| static |" in (tmp_path / "out" / "report" / "report.md").read_text()
     assert max(frc.values()) < 15.0, frc  # the probe pressed along the surface normal (friction 0.5)
