@@ -152,3 +152,40 @@ def test_repeatability_seeded_and_bounded():
     assert np.abs(s.mean(axis=0)).max() < 0.1 * 0.08e-3
     with pytest.raises(ConfigError):
         RepeatabilityError(np.random.default_rng(0), bound=-1.0)
+
+
+def test_compiled_ik_equals_the_pinocchio_loop(probe_kin):
+    """The compiled DLS loop (the servo's path every 1 ms) gives the Pinocchio loop's joint
+    angles and iteration counts: on a 22.3 Hz servo path and on 300 far targets; where the
+    reference fails, the compiled path fails with the same error (it falls back to it)."""
+    ref = arm_kinematics()
+    ref.ik_engine = "pinocchio"
+    assert probe_kin.ik_engine == "numba"
+    p0, _ = ref.fk(np.array([0.0, 0.3, -0.3, 0.0, -1.2, 0.0]))
+    q = ref.ik(p0, PROBE_DOWN).q
+    moved = 0.0
+    for k in range(300):
+        p = p0 + np.array([1e-3 * np.sin(2 * np.pi * 22.3 * k * 1e-3), 0.0, -1e-6 * k])
+        a, b = ref.ik(p, PROBE_DOWN, q, max_iter=50), probe_kin.ik(p, PROBE_DOWN, q, max_iter=50)
+        np.testing.assert_allclose(b.q, a.q, rtol=0, atol=1e-12)
+        assert a.iterations == b.iterations
+        moved = max(moved, float(np.abs(a.q - q).max()))
+        q = a.q
+    assert moved > 1e-4  # the path moved the joints: the comparison has teeth
+    rng = np.random.default_rng(3)
+    solved = failed = 0
+    for _ in range(300):
+        qa = rng.uniform(ref.lower * 0.7, ref.upper * 0.7)
+        pt, rt = ref.fk(qa + rng.normal(0.0, 0.3, 6))
+        try:
+            a = ref.ik(pt, rt, qa)
+        except IKError as exc:
+            with pytest.raises(IKError) as exc2:
+                probe_kin.ik(pt, rt, qa)
+            assert (exc2.value.field, exc2.value.allowed) == (exc.field, exc.allowed)
+            failed += 1
+            continue
+        b = probe_kin.ik(pt, rt, qa)
+        np.testing.assert_allclose(b.q, a.q, rtol=0, atol=1e-10)
+        solved += 1
+    assert solved > 200 and failed > 0

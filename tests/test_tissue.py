@@ -340,3 +340,38 @@ def test_large_nodule_centred_near_the_matrix_centre_of_mass_is_not_the_matrix()
     v_sphere = np.pi / 6 * d ** 3
     assert abs(v_nod - v_sphere) < 0.2 * v_sphere  # the tet mesh of the sphere is ~10 % smaller at 2 mm
     assert vol[m.region == 0].sum() > 0.9 * (40e-3 * 40e-3 * 20e-3 - v_sphere)
+
+
+@pytest.mark.parametrize("viscoelastic", [False, True])
+def test_compiled_whole_step_equals_the_python_path(viscoelastic):
+    """The default path's compiled whole step (working-set test, memory, write-back, Prony
+    update, wrench in one call) gives the Python path's results step by step, on a
+    friction + sliding indentation that rebuilds the working set, and it really ran."""
+    mat = Material("visco_test3", 20e3, 0.49, 1000.0, ((0.3, 0.02), (0.2, 0.3)))
+    spec = PhantomSpec(material=mat)
+    opts = ContactOptions(viscoelastic=viscoelastic, friction=0.3)
+    fast, slow = Phantom(spec, SphereProbe(R), COARSE, opts), Phantom(spec, SphereProbe(R), COARSE, opts)
+    slow._fast_path = False
+    calls = {"n": 0}
+    kern = fast._step_fast
+
+    def counted(*a):
+        r = kern(*a)
+        calls["n"] += r is not None
+        return r
+
+    fast._step_fast = counted
+    peak = 0.0
+    for k in range(1, 201):
+        z = R - 1.5e-3 * min(1.0, k / 20)
+        x = -3e-3 + (1.5e-3 * (1.0 - np.cos(2 * np.pi * (k - 20) / 140)) if k > 20 else 0.0)
+        a, b = fast.step([x, 0.0, z]), slow.step([x, 0.0, z])
+        for fa, fb in ((a.force_on_probe, b.force_on_probe), (a.torque_on_probe, b.torque_on_probe),
+                       (a.base_force, b.base_force), (a.base_torque, b.base_torque)):
+            np.testing.assert_allclose(fa, fb, rtol=1e-9, atol=1e-12)
+        assert (a.n_active, a.iterations, a.max_indentation) == (b.n_active, b.iterations, b.max_indentation)
+        peak = max(peak, abs(a.force_on_probe[0]))
+    np.testing.assert_allclose(fast.f_el, slow.f_el, rtol=1e-9, atol=1e-14)
+    np.testing.assert_allclose(fast.h, slow.h, rtol=1e-9, atol=1e-14)
+    assert fast.rim_contact_steps == slow.rim_contact_steps
+    assert calls["n"] > 150 and peak > 1e-3  # mostly compiled steps, with real lateral force

@@ -20,6 +20,8 @@ __all__ = ["Breakdown", "PALPATION_TARGETS"]
 PALPATION_TARGETS = (
     "palpsim.sim:Simulation.step",
     "palpsim.tissue.phantom:Phantom.step",
+    "palpsim.tissue.phantom:Phantom._step_fast",
+    "palpsim.tissue._kernel:step_reference",
     "palpsim.tissue.phantom:Phantom._solve",
     "palpsim.tissue._kernel:contact_step",
     "palpsim.tissue.phantom:Phantom._working_set",

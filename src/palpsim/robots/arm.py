@@ -132,6 +132,37 @@ class ArmKinematics:
         l_fore = np.linalg.norm(self.data.oMi[5].translation - self.data.oMi[3].translation)
         self.reach_max = float(l_upper + l_fore)
         self.reach_min = float(abs(l_upper - l_fore))
+        self._chain = self._compiled_chain()
+        self._ik_dls = None
+        # "numba": the compiled DLS loop (robots/_ik_kernel.py), with this class's Pinocchio
+        # loop as the fallback that says why a target fails; "pinocchio": that loop only
+        # (the reference the compiled one is tested against)
+        self.ik_engine = "numba" if self._chain is not None else "pinocchio"
+
+    def _compiled_chain(self):
+        """The chain as arrays for ``_ik_kernel.ik_dls`` (joint placements, axes, TCP in
+        the last joint's frame), or None if the model is not a serial chain of revolute
+        joints with tool0 on its last joint (then only the Pinocchio loop runs)."""
+        m = self.model
+        n = m.njoints - 1
+        axes = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0), "JointModelRZ": (0.0, 0.0, 1.0)}
+        if list(m.parents) != [0] + list(range(n)) or m.frames[self.tool0].parentJoint != n:
+            return None
+        place_R, place_p, axis = np.empty((n, 3, 3)), np.empty((n, 3)), np.empty((n, 3))
+        for i in range(1, n + 1):
+            j = m.joints[i]
+            name = j.shortname()
+            if name in axes:
+                axis[i - 1] = axes[name]
+            elif name == "JointModelRevoluteUnaligned":
+                axis[i - 1] = np.asarray(j.extract().axis, float)
+            else:
+                return None
+            place_R[i - 1] = m.jointPlacements[i].rotation
+            place_p[i - 1] = m.jointPlacements[i].translation
+        tip = m.frames[self.tool0].placement * self.tcp
+        return (place_R, place_p, axis, np.ascontiguousarray(tip.rotation), np.ascontiguousarray(tip.translation),
+                np.ascontiguousarray(self.lower), np.ascontiguousarray(self.upper))
 
     @property
     def nq(self) -> int:
@@ -213,6 +244,20 @@ class ArmKinematics:
             raise ConfigError("ik.target.rotation", rotation, "a proper rotation matrix (det = 1)")
         # the reach test (a clear "out of reach" message) runs only when the iteration fails:
         # a servo calls this every physics step with reachable targets
+        if self.ik_engine == "numba":
+            ik_dls = self._ik_dls
+            if ik_dls is None:
+                from ._ik_kernel import ik_dls  # numba: compiled on first use, then cached on disk
+
+                self._ik_dls = ik_dls
+            q0a = pin.neutral(self.model) if q0 is None else np.asarray(q0, float)
+            q_out = np.empty(self.model.nq)
+            status, it, perr, rerr = ik_dls(*self._chain, np.ascontiguousarray(rotation), np.ascontiguousarray(position),
+                                            np.ascontiguousarray(q0a), float(pos_tol), float(rot_tol), int(max_iter), q_out)
+            if status == 0:
+                return IKResult(q_out, perr, rerr, it)
+            # not converged, or a rotation error near pi: the reference loop below, which
+            # either converges (near pi) or raises with the reason
         target = pin.SE3(rotation, position)
         # np.minimum(np.maximum()) is np.clip for finite values, at a third of its call cost
         q = pin.neutral(self.model) if q0 is None else np.minimum(np.maximum(np.asarray(q0, float), self.lower), self.upper)

@@ -914,3 +914,99 @@ def lowest_z(parts, p, Rm):
         if z < zmin:
             zmin = z
     return zmin
+
+
+# ---------------------------------------------------------------------------------------
+# One whole phantom step of the default path (geometry="reference"), compiled: the glue
+# of ``Phantom.step`` around :func:`contact_step` (working-set test, viscoelastic memory,
+# state write-back, Prony update, memory images, wrench) in one call. ``Phantom.step``
+# uses it while the working set and its cached blocks hold (most steps) and runs its
+# Python path otherwise; both do the same arithmetic in the same order (a test compares
+# them step by step).
+
+
+@njit(cache=True)
+def step_reference(kind, radius, half, parts, p, Rm, Xxy, work_margin, work_mask, widx, Xw, Cw, Rbw, rim,
+                   active, xi, f, touched, h, f_el, ge, ggam, e, gam, alpha, memY, memZ,
+                   mu, tol, max_pen, max_it, friction_passes, force_tol):
+    """One phantom step on the kept working set ``widx`` (all state arrays in place).
+
+    Returns (status, passes, residual, rounds, rim_hit, n_active, F, T, base, u, u0w):
+    status 0 ok, 1 not converged, 2 residual (state untouched after the solve's own
+    arrays), 3 the working set no longer covers the probe's shadow (nothing modified:
+    the caller rebuilds it on its Python path).
+    """
+    nc = Xxy.shape[0]
+    nw = widx.shape[0]
+    K = h.shape[0]
+    # working-set coverage: a candidate outside the set under the widened shadow
+    sh = np.empty(nc)
+    shadow_distance(parts, p, Rm, Xxy, work_margin, sh)
+    for i in range(nc):
+        if not work_mask[i] and (active[i] or sh[i] < work_margin):
+            return 3, 0, 0.0, 0, False, 0, np.zeros(3), np.zeros(3), np.zeros(6), np.zeros((nw, 3)), np.zeros(3 * nw)
+    # displacement of the viscoelastic memory on the working set: -C[w, :] b / alpha
+    m3 = 3 * nw
+    memCb = np.zeros(m3)
+    u0w = np.zeros(m3)
+    if K > 0:
+        for r in range(m3):
+            acc = 0.0
+            for k in range(K):
+                acc += ge[k] * memY[k, r]
+            memCb[r] = acc - ggam * memZ[r]
+            u0w[r] = memCb[r] * (-1.0 / alpha)
+    act_w = np.empty(nw, dtype=np.bool_)
+    xi_w = np.empty((nw, 3))
+    f_w = np.empty((nw, 3))
+    for a in range(nw):
+        i = widx[a]
+        act_w[a] = active[i]
+        for c in range(3):
+            xi_w[a, c] = xi[i, c]
+            f_w[a, c] = f[i, c]
+    status, it, res, rounds, u, phi = contact_step(kind, radius, half, p, Rm, Xw, Cw, u0w, act_w, xi_w, f_w, mu,
+                                                   tol, max_pen, max_it, friction_passes, force_tol)
+    if status != 0:
+        return status, it, res, rounds, False, 0, np.zeros(3), np.zeros(3), np.zeros(6), u, u0w
+    for a in range(nw):
+        if not np.isfinite(f_w[a, 0] + f_w[a, 1] + f_w[a, 2]):
+            return 2, it, res, rounds, False, 0, np.zeros(3), np.zeros(3), np.zeros(6), u, u0w
+    # write back (outside the set: inactive, zero force, xi kept)
+    n_active = 0
+    rim_hit = False
+    for a in range(nw):
+        i = widx[a]
+        active[i] = act_w[a]
+        for c in range(3):
+            xi[i, c] = xi_w[a, c]
+            f[i, c] = f_w[a, c]
+        if act_w[a]:
+            n_active += 1
+            touched[i] = True
+            if rim[i]:
+                rim_hit = True
+    # Prony state: b = sum_k g_k e_k h_k - ggam f_el; f_el' = (f - b) / alpha;
+    # h_k' = e_k h_k + gam_k (f_el' - f_el)
+    for j in range(3 * nc):
+        fj = f[j // 3, j % 3]
+        if K > 0:
+            acc = 0.0
+            for k in range(K):
+                acc += ge[k] * h[k, j]
+            b = acc - ggam * f_el[j]
+            fn = (fj - b) / alpha
+            for k in range(K):
+                h[k, j] = h[k, j] * e[k] + gam[k] * (fn - f_el[j])
+        else:
+            fn = fj / alpha
+        f_el[j] = fn
+    # memory images: Z' = C[w, :] f_el' = (alpha (u_w - u0_w) - C[w, :] b) / alpha
+    if K > 0:
+        for r in range(m3):
+            zn = (alpha * (u[r // 3, r % 3] - u0w[r]) - memCb[r]) / alpha
+            for k in range(K):
+                memY[k, r] = memY[k, r] * e[k] + gam[k] * (zn - memZ[r])
+            memZ[r] = zn
+    F, T, base = wrench(Xw, u, f_w, p, Rbw)
+    return 0, it, res, rounds, rim_hit, n_active, F, T, base, u, u0w

@@ -59,6 +59,9 @@ from .types import CapsuleProbe, ContactResult, ParaboloidProbe, ProbeShape, Sph
 
 __all__ = ["Phantom", "ContactOptions"]
 
+_EMPTY = np.zeros(0)
+_EMPTY2 = np.zeros((0, 0))
+
 
 @dataclass(frozen=True)
 class ContactOptions:
@@ -200,6 +203,19 @@ class Phantom:
         self.rim_contact_steps = 0  # geometry="reference": steps whose patch touched the rim
         self.last: ContactResult | None = None
         self._pose = None
+        self._X_key = self._R_key = None
+        # the compiled whole step: default geometry, compiled engine, a union-of-capsules probe
+        self._fast_path = (self.options.geometry == "reference" and self.options.engine == "numba"
+                           and not isinstance(self.probe, ParaboloidProbe))
+        if self._fast_path:
+            if self._kernel is None:
+                from . import _kernel
+
+                self._kernel = _kernel
+            self._capsule_parts()
+            self._Xxy = np.ascontiguousarray(self.X[:, :2])
+            self._kind = 0 if isinstance(self.probe, SphereProbe) else 1
+            self._half = float(getattr(self.probe, "half_length", 0.0))
 
     # ------------------------------------------------------------------ step
     def step(self, position, rotation=None, dt: float = 1e-3) -> ContactResult:
@@ -210,6 +226,10 @@ class Phantom:
             raise SimulationDiverged(f"non-finite probe pose at t = {self.time:.6f} s: {p}")
         if self._upright_only and Rm[2, 2] < 1.0 - 1e-6:
             raise ConfigError("probe.rotation", Rm.round(6).tolist(), "upright (probe z axis vertical) for a ParaboloidProbe")
+        if self._fast_path and self._fast_ready(dt):
+            res = self._step_fast(p, Rm, dt)
+            if res is not None:
+                return res
         alpha, b = self._visco_terms(dt)
         widx = self._working_set(p, Rm)
         if self._cw_key is not widx or self._cw_alpha != alpha:
@@ -233,6 +253,49 @@ class Phantom:
         self._version += 1
         self._pose = (p, Rm)
         self.last = self._result(p, Rm, it, res)
+        return self.last
+
+    def _fast_ready(self, dt: float) -> bool:
+        """Whether the compiled whole step (:func:`_kernel.step_reference`) can run: the
+        working set's blocks (C, R, X, memory images) are those of the kept set."""
+        w = self._work_idx
+        return (self._work is not None and self._cw_key is w and self._X_key is w and self._R_key is w
+                and (not self.prony or (self._mem_key is w and self._vc_dt == dt)) and self._cw_alpha == self._alpha_of(dt))
+
+    def _alpha_of(self, dt: float) -> float:
+        return self._visco_constants(dt)[0] if self.prony else 1.0
+
+    def _step_fast(self, p, Rm, dt) -> ContactResult | None:
+        """The default path's step in one compiled call (the same arithmetic as the Python
+        path below it, which runs when the working set must be rebuilt: returns None)."""
+        opt = self.options
+        w = self._work_idx
+        if self.prony:
+            alpha, e, gam, _ = self._visco_constants(dt)
+            ge, ggam, Y, Z = self._vc_ge, self._vc_ggam, self._mem_Y, self._mem_Z
+        else:
+            alpha, e, gam, ge, ggam, Y, Z = 1.0, _EMPTY, _EMPTY, _EMPTY, 0.0, _EMPTY2, _EMPTY
+        status, it, res, rounds, rim_hit, n_active, F, T, base, u, u0w = self._kernel.step_reference(
+            self._kind, float(self.probe.radius), self._half, self._parts, p, np.ascontiguousarray(Rm), self._Xxy, float(opt.work_margin),
+            self._work, w, self._Xw, self._cw, self._R_w, self._rim, self.active, self.xi, self.f, self._touched,
+            self.h, self.f_el, ge, ggam, e, gam, alpha, Y, Z, float(opt.friction), float(opt.gap_tol),
+            float(opt.max_penetration), int(opt.max_iterations), int(opt.friction_passes), float(opt.force_tol),
+        )
+        if status == 3:
+            return None
+        if status == 1:
+            raise SimulationDiverged(
+                f"contact did not converge in {opt.max_iterations} passes at t = {self.time:.6f} s"
+            )
+        if status == 2:
+            raise SimulationDiverged(f"contact residual {res:.3g} m at t = {self.time:.6f} s")
+        self.rim_contact_steps += int(rim_hit)
+        self._uw, self._u0w, self._widx, self._tangential_rounds = u, u0w, w, rounds
+        self.time += dt
+        self._version += 1
+        self._pose = (p, Rm)
+        depth = max(0.0, -self._lowest_z(p, Rm))
+        self.last = ContactResult(F, T, base[:3], base[3:], depth, n_active, it, res)
         return self.last
 
     def _check_coverage(self, p, Rm) -> None:
