@@ -375,3 +375,24 @@ def test_compiled_whole_step_equals_the_python_path(viscoelastic):
     np.testing.assert_allclose(fast.h, slow.h, rtol=1e-9, atol=1e-14)
     assert fast.rim_contact_steps == slow.rim_contact_steps
     assert calls["n"] > 150 and peak > 1e-3  # mostly compiled steps, with real lateral force
+
+
+def test_deep_sphere_sliding_releases_nodes_that_leave_its_footprint():
+    """At depth > R the contact patch reaches the sphere's equator; sliding sideways moves
+    some active nodes' reference (x, y) out of its vertical shadow while they are still
+    pressed (here an 8 mm layer on its bonded base keeps the patch edge in compression),
+    where the vertical-gap model cannot touch them. They are released and counted (seed
+    001's combined trials over the 12 and 15 mm nodules at the 5.75 mm cap diverged there
+    with an infinite residual), and both engines agree on it."""
+    mesh = MeshSpec(size_local=1.2e-3, size_far=6e-3, local_radius=6e-3, contact_radius=8e-3)
+    spec = PhantomSpec(thickness=0.008)
+    fast = Phantom(spec, SphereProbe(R), mesh, ContactOptions(friction=0.5))
+    ref = Phantom(spec, SphereProbe(R), mesh, ContactOptions(friction=0.5, engine="numpy"))
+    for ph in (fast, ref):
+        indent(ph, 5.5e-3, n=12)
+    for k in range(1, 21):
+        pos = [1.0e-3 * np.sin(2 * np.pi * k / 40), 0.0, R - 5.5e-3]
+        a, b = fast.step(pos), ref.step(pos)
+        np.testing.assert_allclose(a.force_on_probe, b.force_on_probe, rtol=1e-6, atol=1e-9)
+        assert a.n_active == b.n_active and a.max_indentation == b.max_indentation
+    assert fast.footprint_releases == ref.footprint_releases > 0

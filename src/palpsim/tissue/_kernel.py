@@ -219,8 +219,9 @@ def contact_step(kind, radius, half, p, Rm, X, Ce, u0, active, xi, f, mu, tol, m
                  max_it, friction_passes, force_tol):
     """One quasi-static contact solve on the working set (arrays modified in place).
 
-    Returns (status, passes, residual, rounds, u, phi): status 0 ok, 1 not converged, 2 residual;
-    rounds counts the tangential radial-return solves.
+    Returns (status, passes, residual, rounds, u, phi, released): status 0 ok, 1 not
+    converged, 2 residual; rounds counts the tangential radial-return solves; released the
+    active nodes dropped because their vertical ray no longer meets the probe.
     u (n, 3) displacement, phi (n,) gaps are returned through the trailing outputs.
     """
     n = X.shape[0]
@@ -242,6 +243,23 @@ def contact_step(kind, radius, half, p, Rm, X, Ce, u0, active, xi, f, mu, tol, m
     for i in range(n):
         x[i, 2] = X[i, 2] + u[i, 2]
     _gap(kind, radius, half, p, Rm, X, x, phi, cpz)
+    # an active node whose vertical ray now misses the probe (the probe moved sideways
+    # until the node's reference (x, y) left its footprint, e.g. past a sphere's equator
+    # at depth > R) can no longer touch it in this model: it is released (counted)
+    nmiss = 0
+    for i in range(n):
+        if active[i] and phi[i] == INF:
+            active[i] = False
+            f[i, 0] = 0.0
+            f[i, 1] = 0.0
+            f[i, 2] = 0.0
+            nmiss += 1
+    if nmiss > 0:
+        _disp_z(Ce, u0, f, u)
+        fd[:, :] = f
+        for i in range(n):
+            x[i, 2] = X[i, 2] + u[i, 2]
+        _gap(kind, radius, half, p, Rm, X, x, phi, cpz)
     passes = 0
     rounds = 0
     final = False
@@ -350,7 +368,7 @@ def contact_step(kind, radius, half, p, Rm, X, Ce, u0, active, xi, f, mu, tol, m
                 normal_ok = True
                 break
         if not normal_ok:
-            return 1, passes, 0.0, rounds, u, phi
+            return 1, passes, 0.0, rounds, u, phi, nmiss
         if mu <= 0.0 or final_done:
             converged = True
             break
@@ -392,7 +410,7 @@ def contact_step(kind, radius, half, p, Rm, X, Ce, u0, active, xi, f, mu, tol, m
         if dz <= force_tol * fmax or outer + 1 >= friction_passes:
             final = True
     if not converged:
-        return 1, passes, 0.0, rounds, u, phi
+        return 1, passes, 0.0, rounds, u, phi, nmiss
     _disp(Ce, u0, f, u)  # the full field, once (the passes above needed only u_z)
     for i in range(n):
         for c in range(3):
@@ -415,7 +433,7 @@ def contact_step(kind, radius, half, p, Rm, X, Ce, u0, active, xi, f, mu, tol, m
                     for k in range(3):
                         xi[i, k] = c0 * Rm[0, k] + c1 * Rm[1, k] + c2 * Rm[2, k]
     status = 2 if res > max_pen else 0
-    return status, passes, res, rounds, u, phi
+    return status, passes, res, rounds, u, phi, nmiss
 
 
 @njit(cache=True)
@@ -931,7 +949,7 @@ def step_reference(kind, radius, half, parts, p, Rm, Xxy, work_margin, work_mask
                    mu, tol, max_pen, max_it, friction_passes, force_tol):
     """One phantom step on the kept working set ``widx`` (all state arrays in place).
 
-    Returns (status, passes, residual, rounds, rim_hit, n_active, F, T, base, u, u0w):
+    Returns (status, passes, residual, rounds, rim_hit, n_active, F, T, base, u, u0w, released):
     status 0 ok, 1 not converged, 2 residual (state untouched after the solve's own
     arrays), 3 the working set no longer covers the probe's shadow (nothing modified:
     the caller rebuilds it on its Python path).
@@ -944,7 +962,7 @@ def step_reference(kind, radius, half, parts, p, Rm, Xxy, work_margin, work_mask
     shadow_distance(parts, p, Rm, Xxy, work_margin, sh)
     for i in range(nc):
         if not work_mask[i] and (active[i] or sh[i] < work_margin):
-            return 3, 0, 0.0, 0, False, 0, np.zeros(3), np.zeros(3), np.zeros(6), np.zeros((nw, 3)), np.zeros(3 * nw)
+            return 3, 0, 0.0, 0, False, 0, np.zeros(3), np.zeros(3), np.zeros(6), np.zeros((nw, 3)), np.zeros(3 * nw), 0
     # displacement of the viscoelastic memory on the working set: -C[w, :] b / alpha
     m3 = 3 * nw
     memCb = np.zeros(m3)
@@ -965,13 +983,13 @@ def step_reference(kind, radius, half, parts, p, Rm, Xxy, work_margin, work_mask
         for c in range(3):
             xi_w[a, c] = xi[i, c]
             f_w[a, c] = f[i, c]
-    status, it, res, rounds, u, phi = contact_step(kind, radius, half, p, Rm, Xw, Cw, u0w, act_w, xi_w, f_w, mu,
-                                                   tol, max_pen, max_it, friction_passes, force_tol)
+    status, it, res, rounds, u, phi, nmiss = contact_step(kind, radius, half, p, Rm, Xw, Cw, u0w, act_w, xi_w, f_w,
+                                                          mu, tol, max_pen, max_it, friction_passes, force_tol)
     if status != 0:
-        return status, it, res, rounds, False, 0, np.zeros(3), np.zeros(3), np.zeros(6), u, u0w
+        return status, it, res, rounds, False, 0, np.zeros(3), np.zeros(3), np.zeros(6), u, u0w, nmiss
     for a in range(nw):
         if not np.isfinite(f_w[a, 0] + f_w[a, 1] + f_w[a, 2]):
-            return 2, it, res, rounds, False, 0, np.zeros(3), np.zeros(3), np.zeros(6), u, u0w
+            return 2, it, res, rounds, False, 0, np.zeros(3), np.zeros(3), np.zeros(6), u, u0w, nmiss
     # write back (outside the set: inactive, zero force, xi kept)
     n_active = 0
     rim_hit = False
@@ -1009,4 +1027,4 @@ def step_reference(kind, radius, half, parts, p, Rm, Xxy, work_margin, work_mask
                 memY[k, r] = memY[k, r] * e[k] + gam[k] * (zn - memZ[r])
             memZ[r] = zn
     F, T, base = wrench(Xw, u, f_w, p, Rbw)
-    return 0, it, res, rounds, rim_hit, n_active, F, T, base, u, u0w
+    return 0, it, res, rounds, rim_hit, n_active, F, T, base, u, u0w, nmiss

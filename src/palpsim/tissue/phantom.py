@@ -201,6 +201,9 @@ class Phantom:
         self._work_idx = np.zeros(0, dtype=np.int64)
         self.time = 0.0
         self.rim_contact_steps = 0  # geometry="reference": steps whose patch touched the rim
+        # geometry="reference": active nodes released because the probe moved sideways until
+        # their vertical ray missed it (a deep sphere sliding: the model's limit, issue 13)
+        self.footprint_releases = 0
         self.last: ContactResult | None = None
         self._pose = None
         self._X_key = self._R_key = None
@@ -275,7 +278,7 @@ class Phantom:
             ge, ggam, Y, Z = self._vc_ge, self._vc_ggam, self._mem_Y, self._mem_Z
         else:
             alpha, e, gam, ge, ggam, Y, Z = 1.0, _EMPTY, _EMPTY, _EMPTY, 0.0, _EMPTY2, _EMPTY
-        status, it, res, rounds, rim_hit, n_active, F, T, base, u, u0w = self._kernel.step_reference(
+        status, it, res, rounds, rim_hit, n_active, F, T, base, u, u0w, nmiss = self._kernel.step_reference(
             self._kind, float(self.probe.radius), self._half, self._parts, p, np.ascontiguousarray(Rm), self._Xxy, float(opt.work_margin),
             self._work, w, self._Xw, self._cw, self._R_w, self._rim, self.active, self.xi, self.f, self._touched,
             self.h, self.f_el, ge, ggam, e, gam, alpha, Y, Z, float(opt.friction), float(opt.gap_tol),
@@ -283,6 +286,7 @@ class Phantom:
         )
         if status == 3:
             return None
+        self.footprint_releases += nmiss
         if status == 1:
             raise SimulationDiverged(
                 f"contact did not converge in {opt.max_iterations} passes at t = {self.time:.6f} s"
@@ -495,12 +499,13 @@ class Phantom:
         f = np.ascontiguousarray(self.f[widx])
         kind = 0 if isinstance(self.probe, SphereProbe) else (2 if isinstance(self.probe, ParaboloidProbe) else 1)
         half = getattr(self.probe, "half_length", 0.0)
-        status, it, res, rounds, u, phi = contact_step(
+        status, it, res, rounds, u, phi, nmiss = contact_step(
             kind, float(self.probe.radius), float(half), p, np.ascontiguousarray(Rm), X,
             np.ascontiguousarray(Ce), np.ascontiguousarray(u0w), active, xi, f, float(opt.friction),
             float(opt.gap_tol), float(opt.max_penetration), int(opt.max_iterations),
             int(opt.friction_passes), float(opt.force_tol),
         )
+        self.footprint_releases += nmiss
         if status == 1:
             raise SimulationDiverged(
                 f"contact did not converge in {opt.max_iterations} passes at t = {self.time:.6f} s"
@@ -711,6 +716,14 @@ class Phantom:
         released = np.zeros(nw, dtype=bool)
         u = self._displacement_w(Ce, np.arange(nw), f)
         phi, _, cp = self._gap_vertical(p, Rm, X, X + u)
+        # active nodes whose vertical ray now misses the probe are released (see the kernel)
+        miss = active & np.isinf(phi)
+        if miss.any():
+            self.footprint_releases += int(miss.sum())
+            active &= ~miss
+            f[miss] = 0.0
+            u = self._displacement_w(Ce, np.arange(nw), f)
+            phi, _, cp = self._gap_vertical(p, Rm, X, X + u)
         it = 0
         rounds = 0
         final = final_done = False

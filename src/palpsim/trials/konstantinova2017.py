@@ -134,6 +134,9 @@ def run_konstantinova2017(p: KonstantinovaParams, rng: np.random.Generator, ctx:
     res.attrs.update(stop_reason=log.reason, location=p.location, strategy=p.strategy,
                      nodule_mm=LOCATIONS[p.location][2], ar_mean=p.ar_mean, init=p.init)
     res.attrs["contact_model"] = contact_model_name(sim)
+    # nodes the vertical-gap model released because the sliding probe's footprint left them
+    # (depth > R: the model's limit, issue 13); 0 where the trial stayed inside it
+    res.add_scalar("contact_footprint_releases", int(getattr(sim.phantom, "footprint_releases", 0)), "1")
     add_palpation_outputs(res, p, log, ctrl, sim=sim, ft=ft["nano17"])
     return res
 
