@@ -396,3 +396,50 @@ def test_deep_sphere_sliding_releases_nodes_that_leave_its_footprint():
         np.testing.assert_allclose(a.force_on_probe, b.force_on_probe, rtol=1e-6, atol=1e-9)
         assert a.n_active == b.n_active and a.max_indentation == b.max_indentation
     assert fast.footprint_releases == ref.footprint_releases > 0
+
+
+def test_compiled_coupling_equals_the_numpy_reference():
+    """Simulation.step's compiled probe pose and wrench transfer (palpsim._coupling) equal
+    Simulation.probe_pose / _apply, on a tilted, offset phantom (a rotation that is not the
+    identity, COMs off the frames' origins) under a real contact load."""
+    import mujoco
+
+    from palpsim import _coupling
+    from palpsim.minimal_scene import build_minimal_indentation
+    from palpsim.sim import Simulation
+
+    scene = build_minimal_indentation(otte2016_phantom(38.0), probe_radius=R)
+    sim = Simulation(scene, mesh=COARSE)
+    zi = scene.model.actuator("probe_z").id
+    for k in range(1, 41):
+        sim.data.ctrl[zi] = -1.0e-3 * k / 40
+        r = sim.step()
+    d = sim.data
+    # a pose with a tilted phantom frame: the reference and the compiled code must agree on it
+    d.xmat[sim.phantom_body_id] = np.array(_rotation([0.1, -0.2, 0.3])).ravel()
+    d.xpos[sim.phantom_body_id] += [0.01, -0.02, 0.005]
+    p_ref, R_ref = sim.probe_pose()
+    p, Rm = np.empty(3), np.empty((3, 3))
+    _coupling.probe_pose(d.xmat, d.xpos, d.site_xmat, d.site_xpos, sim.phantom_body_id, sim.probe_site_id, p, Rm)
+    np.testing.assert_allclose(p, p_ref, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(Rm, R_ref, rtol=0, atol=1e-15)
+    assert r.force_on_probe[2] > 0.02
+    sim._apply(r)
+    ref = d.xfrc_applied.copy()
+    d.xfrc_applied[:] = 0.0
+    _coupling.apply_wrench(d.xmat, d.xpos, d.xipos, d.site_xpos, d.xfrc_applied, sim.phantom_body_id,
+                           sim.probe_body_id, sim.probe_site_id, r.force_on_probe, r.torque_on_probe,
+                           r.base_force, r.base_torque)
+    np.testing.assert_allclose(d.xfrc_applied, ref, rtol=1e-14, atol=1e-18)
+    assert np.abs(ref).max() > 0.02
+    mujoco.mj_forward(scene.model, d)
+
+
+def _rotation(v):
+    import mujoco
+
+    q, r = np.zeros(4), np.zeros(9)
+    ang = float(np.linalg.norm(v))
+    mujoco.mju_axisAngle2Quat(q, np.asarray(v, float) / ang, ang)
+    mujoco.mju_quat2Mat(r, q)
+    return r.reshape(3, 3)

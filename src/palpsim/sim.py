@@ -79,6 +79,7 @@ class Simulation:
         mujoco.mj_forward(m, self.data)
         self._blas = _limit_openblas(blas_threads)
         self._surf = None  # (mesh id, reference vertices, R, pos) of the display mesh, on first sync
+        self._views = None  # MjData views of the coupled step, bound on its first call
 
     def close(self) -> None:
         """Restore the BLAS thread limits this simulation set (idempotent)."""
@@ -157,19 +158,42 @@ class Simulation:
     def step(self, n: int = 1) -> ContactResult | None:
         """Advance ``n`` physics steps; returns the last contact result."""
         m, d = self.model, self.data
+        if self.phantom is not None and self._views is None:
+            self._bind()
         for _ in range(n):
             if self.phantom is not None:
-                p, R = self.probe_pose()
-                res = self.phantom.step(p, R, self.dt)
-                self._apply(res)
+                # probe_pose() and _apply() compiled, on views of MjData bound once
+                (xmat, xpos, xipos, sxmat, sxpos, xfrc, qpos, qvel, warn), cp = self._views, self._cp
+                cp.probe_pose(xmat, xpos, sxmat, sxpos, self._ph_body, self._pr_site, self._p, self._R)
+                res = self.phantom.step(self._p.copy(), self._R.copy(), self.dt)
+                cp.apply_wrench(xmat, xpos, xipos, sxpos, xfrc, self._ph_body, self._pr_body, self._pr_site,
+                                res.force_on_probe, res.torque_on_probe, res.base_force, res.base_torque)
                 self.last = res
+                mujoco.mj_step(m, d)
+                # mj_step leaves the poses (xpos, site_xpos, ...) at the state *before* its
+                # integration; recompute them for the new state, so that the next contact
+                # solve and any reader between steps see the current pose (no one-step lag)
+                mujoco.mj_kinematics(m, d)
+                if not cp.finite_state(qpos, qvel):
+                    raise SimulationDiverged(f"non-finite MuJoCo state at t = {d.time:.6f} s")
+                if warn.any():
+                    self._check()
+                continue
             mujoco.mj_step(m, d)
-            # mj_step leaves the poses (xpos, site_xpos, ...) at the state *before* its
-            # integration; recompute them for the new state, so that the next contact solve
-            # and any reader between steps see the current pose (no one-step lag)
             mujoco.mj_kinematics(m, d)
             self._check()
         return self.last
+
+    def _bind(self) -> None:
+        """Views of the MjData arrays the coupled step reads and writes (MjData keeps its
+        buffers for its lifetime) and the compiled coupling (:mod:`palpsim._coupling`)."""
+        from . import _coupling
+
+        d = self.data
+        self._views = (d.xmat, d.xpos, d.xipos, d.site_xmat, d.site_xpos, d.xfrc_applied, d.qpos, d.qvel,
+                       d.warning.number)
+        self._cp = _coupling
+        self._p, self._R = np.empty(3), np.empty((3, 3))
 
     def _apply(self, res: ContactResult) -> None:
         d = self.data
