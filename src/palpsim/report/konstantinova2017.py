@@ -109,6 +109,7 @@ def collect(campaign_dir: str | Path) -> tuple[list[dict], list[dict]]:
             "floor_hits": td.summary.get("floor_hits", (math.nan, ""))[0],
             "cap_hits": td.summary.get("cap_hits", (math.nan, ""))[0],
             "resolved_depth": td.summary.get("resolved_depth", (math.nan, ""))[0],
+            "footprint_releases": td.summary.get("contact_footprint_releases", (math.nan, ""))[0],
         })
     return rows, failed
 
@@ -149,6 +150,8 @@ def trial_stats(r: dict, baseline_E: float) -> dict:
     out["reached_fraction"] = (float(np.mean(v)) if v is not None and len(v) and r["strategy"] != "lateral_only"
                                else math.nan)
     out["floor_hits"], out["cap_hits"] = r["floor_hits"], r["cap_hits"]
+    # nodes the vertical-gap contact model released at its limit (depth > R with sliding)
+    out["footprint_releases"] = r.get("footprint_releases", math.nan)
     return out
 
 
@@ -319,7 +322,7 @@ def _clean(v):
 LOC_KEYS = ("variance_kPa2", "std_kPa", "variance_late_kPa2", "std_late_kPa", "difference_kPa", "difference_threshold_kPa",
             "floor_fraction", "cap_fraction", "reached_fraction", "depth_median_mm", "depth_p5_mm", "depth_p95_mm",
             "variance_resolved_kPa2", "variance_unresolved_kPa2", "n_unresolved", "unresolved_fraction",
-            "E_mean_kPa", "threshold_kPa", "E_negative_fraction", "floor_hits", "cap_hits")
+            "E_mean_kPa", "threshold_kPa", "E_negative_fraction", "floor_hits", "cap_hits", "footprint_releases")
 
 
 def _reading_summary(pts: list[dict], failed: list[dict]) -> dict:
@@ -494,7 +497,10 @@ def write_report(campaign_dir: str | Path, out_dir: str | Path) -> dict:
 def _markdown(s: dict, figs: list[str]) -> str:
     md = ["# Seed 001 robotic palpation: paper vs simulation", "",
           f"{s['n_trials_ok']} ok trials, {s['n_trials_failed']} failed; stop reasons: "
-          f"{', '.join(s['stop_reasons']) or '-'}. Contact model: {s['contact_model']}.", "",
+          f"{', '.join(s['stop_reasons']) or '-'}. Contact model: {s['contact_model']}: the small-strain "
+          "vertical gap, exact for small vertical indentation (bench hertz); these trials work at 3-5.75 mm "
+          "with a 4 mm sphere sliding 2 mm, beyond that regime (issue 13). 'model-limit releases' counts the "
+          "contact nodes it dropped because the sliding sphere's footprint left them (depth > R).", "",
           "Paper (Konstantinova et al. 2017): " + "; ".join(f"{k}: {v}" for k, v in s["paper"].items()) + ".", "",
           "## Claims per reading", "", "| claim | paper | " + " | ".join(s["claims"]) + " |",
           "|---|---|" + "---|" * len(s["claims"])]
@@ -515,7 +521,8 @@ def _markdown(s: dict, figs: list[str]) -> str:
             ("variance_kPa2", "var all [kPa²]"), ("std_kPa", "std [kPa]"), ("variance_late_kPa2", "var t>15 s"),
             ("std_late_kPa", "std t>15 s"), ("variance_resolved_kPa2", "var resolved"), ("unresolved_fraction", "unresolved"),
             ("E_mean_kPa", "E mean [kPa]"), ("threshold_kPa", "threshold"), ("difference_threshold_kPa", "diff vs threshold"),
-            ("difference_kPa", "diff vs static"), ("n_trials", "n"), ("n_failed", "failed")]
+            ("difference_kPa", "diff vs static"), ("footprint_releases", "model-limit releases"),
+            ("n_trials", "n"), ("n_failed", "failed")]
     md += ["", "Static baseline E [kPa] (separate static trials, mean): "
            + ", ".join(f"{k} {v:.3g}" for k, v in s["baseline_kPa"].items()) + ".", ""]
     for n in s["readings"]:

@@ -252,10 +252,20 @@ def add_palpation_outputs(res: TrialResult, p: KonstantinovaParams, log, ctrl, f
 
 
 
+# wall seconds per simulated second, measured on the 2-core dev machine with 2 workers busy
+# (session 5, commit f4fe970, other jobs niced beside them), 1.5 mm mesh, init "paper":
+# combined literal 81 s / 60 s, combined operating-force 94-103 s, normal-only literal 32 s,
+# normal-only operating-force 108 s, lateral-only (fixed 5 mm) 124 s; static trials 4.4 s
+_WALL_PER_SIM_S = {("combined", "zero"): 1.35, ("combined", "initial"): 1.65, ("combined", "running"): 1.65,
+                   ("normal_only", "zero"): 0.55, ("normal_only", "initial"): 1.8, ("normal_only", "running"): 1.8,
+                   ("lateral_only", "zero"): 2.1, ("lateral_only", "initial"): 2.1, ("lateral_only", "running"): 2.1}
+
+
 def _estimate_s(p: KonstantinovaParams) -> float:
-    # measured: ~3.4 ms of wall time per 1 ms physics step at mesh 1.5 mm (the lead's solver work targets 1 ms)
-    sim_s = 3.0 if p.strategy == "static" else p.duration_s + 2.0
-    return 3.4 * sim_s * (1.5 / p.mesh_size_mm) ** 2
+    scale = (1.5 / p.mesh_size_mm) ** 2
+    if p.strategy == "static":
+        return 4.5 * scale
+    return _WALL_PER_SIM_S.get((p.strategy, p.ar_mean), 1.65) * (p.duration_s + 5.0) * scale
 
 
 register_trial_kind(
