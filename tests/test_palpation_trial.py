@@ -126,3 +126,25 @@ def test_bench_palpation_bad_reading_names_the_field():
         out = subprocess.run([sys.executable, "-m", "palpsim.cli", "bench", "palpation", *args],
                              capture_output=True, text=True, timeout=120)
         assert out.returncode == 2 and field in out.stderr
+
+
+def test_bench_palpation_repeats_report_median_best_spread_and_load(capsys):
+    """`bench palpation --repeats 2`: the headline fields are the median run's, the best is
+    no slower, both runs simulate the same trial (same seed: same steps and iterations)."""
+    import argparse
+    import json
+
+    from palpsim.bench import palpation
+
+    args = argparse.Namespace(json=True, duration_s=0.05, location="d9", strategy="combined", mesh_size_mm=1.5,
+                              seed=0, ar_mean="zero", init="project", filter_span=21, breakdown=False,
+                              repeats=2, warmup=0)
+    assert palpation.run(args) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["runs"] == 2 and d["warmup"] == 0
+    assert 0 < d["trial_wall_s_best"] <= d["trial_wall_s"] and d["realtime_factor_best"] >= d["realtime_factor"]
+    assert d["step_ms_best"] <= d["step_ms"] and d["spread"] >= 0.0
+    assert len(d["load_before"]) == 3 and len(d["load_after"]) == 3
+    assert d["simulated_s"] > 0.05 and d["stop_reason"] == "duration"
+    with pytest.raises(Exception, match="--repeats"):
+        palpation.run(argparse.Namespace(**{**vars(args), "repeats": 0}))

@@ -5,6 +5,11 @@ excludes the FE phantom build (cached on disk after the first), and times
 :func:`palpsim.control.base.run_controller`: the approach, the first indentation, the
 AR initialisation and ``--duration-s`` of palpation at 1 kHz, with the Nano17 model.
 ``realtime_factor`` = simulated seconds / wall seconds (>= 1: faster than real time).
+
+Timings that hold still (issue 19): one untimed warm-up trial (0.2 s of palpation: loads
+the compiled kernels and first allocations), then ``--repeats`` timed trials on fresh
+simulations with the same seed (the same physics each time); the headline fields are the
+median of the repeats, with the best, the spread and the load average before and after.
 """
 
 from __future__ import annotations
@@ -28,6 +33,8 @@ def add_arguments(parser: argparse.ArgumentParser, command: str = "palpation") -
     parser.add_argument("--ar-mean", default="zero", help="AR mean: zero (literal), initial, running")
     parser.add_argument("--init", default="project", help="first indentation: project (4 mm) or paper (static 5 mm)")
     parser.add_argument("--filter-span", type=int, default=21, help="Nano17 moving-average span [samples]")
+    parser.add_argument("--repeats", type=int, default=1, help="timed trials (median reported; default 1)")
+    parser.add_argument("--warmup", type=int, default=1, help="untimed 0.2 s warm-up trials first (default 1)")
     parser.add_argument("--breakdown", action="store_true",
                         help="also time the 1 kHz path's parts (inclusive ms per step; adds ~1 us per timed call)")
 
@@ -55,28 +62,44 @@ def run(args) -> int:
     p = KonstantinovaParams(location=args.location, strategy=args.strategy, duration_s=float(args.duration_s),
                             mesh_size_mm=float(args.mesh_size_mm), ar_mean=args.ar_mean, init=args.init,
                             filter_span=args.filter_span)
-    t0 = time.perf_counter()
-    sim, site = build_location(p)
-    build_s = time.perf_counter() - t0
-    rng = np.random.default_rng(args.seed)
-    ft = {"nano17": FTSensor("nano17", 1000.0, p.noise_scale, rng=rng, filter_span=p.filter_span)}
-    ctrl = make_controller(p)
-    cfg = RunnerConfig(max_indentation=p.max_indentation_mm * 1e-3, force_limit=p.force_limit_N)
+    check_range("--repeats", getattr(args, "repeats", 1), 1, 100)
+    check_range("--warmup", getattr(args, "warmup", 1), 0, 10)
     import contextlib
 
     from ._breakdown import Breakdown
+    from ._timing import loadavg
 
-    timers = Breakdown() if getattr(args, "breakdown", False) else None
-    with timers if timers is not None else contextlib.nullcontext():
+    def trial(q, timers=None):
         t0 = time.perf_counter()
-        log = run_controller(sim, ctrl, p.duration_s, ft, arm_kinematics(), site_xy=site, rng=rng, config=cfg)
-        wall = time.perf_counter() - t0
+        sim, site = build_location(q)
+        build_s = time.perf_counter() - t0
+        rng = np.random.default_rng(args.seed)
+        ft = {"nano17": FTSensor("nano17", 1000.0, q.noise_scale, rng=rng, filter_span=q.filter_span)}
+        ctrl = make_controller(q)
+        cfg = RunnerConfig(max_indentation=q.max_indentation_mm * 1e-3, force_limit=q.force_limit_N)
+        with timers if timers is not None else contextlib.nullcontext():
+            t0, c0 = time.perf_counter(), time.process_time()
+            log = run_controller(sim, ctrl, q.duration_s, ft, arm_kinematics(), site_xy=site, rng=rng, config=cfg)
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        return sim, ctrl, log, wall, cpu, build_s
+
+    for _ in range(getattr(args, "warmup", 1)):
+        trial(p.model_copy(update={"duration_s": 0.2}))
+    timers = Breakdown() if getattr(args, "breakdown", False) else None
+    before = loadavg()
+    runs = [trial(p, timers) for _ in range(getattr(args, "repeats", 1))]
+    after = loadavg()
+    walls = np.array([r[3] for r in runs])
+    k = int(np.argsort(walls)[len(walls) // 2])  # the median run (the upper one of an even count)
+    sim, ctrl, log, wall, cpu, build_s = runs[k]
     sim_s = float(log.poses["time"][-1]) if len(log.poses["time"]) else 0.0
+    steps = max(1, len(log.poses["time"]))
+    best = float(walls.min())
     data = {
         "trial_wall_s": wall,
         "realtime_factor": sim_s / wall if wall > 0 else float("nan"),
         "simulated_s": sim_s,
-        "step_ms": 1e3 * wall / max(1, len(log.poses["time"])),
+        "step_ms": 1e3 * wall / steps,
         "build_s": build_s,
         "stop_reason": log.reason,
         "iterations": len(getattr(ctrl, "iterations", [])),
@@ -87,9 +110,18 @@ def run(args) -> int:
         "init": p.init,
         "filter_span": p.filter_span,
         "depth_median_mm": _median_mm(ctrl),
+        "runs": len(runs),
+        "warmup": getattr(args, "warmup", 1),
+        "trial_wall_s_best": best,
+        "realtime_factor_best": sim_s / best if best > 0 else float("nan"),
+        "step_ms_best": 1e3 * best / steps,
+        "spread": float((walls.max() - walls.min()) / np.median(walls)) if len(walls) > 1 else 0.0,
+        "trial_cpu_s": cpu,
+        "load_before": before,
+        "load_after": after,
     }
     if timers is not None:
-        data["breakdown_ms_per_step"] = timers.per_step_ms(len(log.poses["time"]))
+        data["breakdown_ms_per_step"] = timers.per_step_ms(steps * len(runs))
 
     def table(d):
         d = dict(d)
