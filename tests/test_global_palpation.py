@@ -54,12 +54,40 @@ def test_site_operators_equal_the_phantom_built_for_that_site():
                                           [r.max_indentation, r.n_active]]))
         assert forces[0][2] > 0.05 and forces[0][-1] > 10  # a real contact patch
         np.testing.assert_allclose(forces[1], forces[0], rtol=1e-9, atol=1e-12 * abs(forces[0][2]))
+        # forward substitutions only (C = Y^T Y; R from equilibrium; G formed on first use): the same operators
+        fw = sc.operators(site, 4e-3, display_radius=1.0, solve="forward")
+        assert type(fw).__name__ == "SiteFE" and fw._G is None  # G not formed yet
+        np.testing.assert_allclose(fw.C, op.C, rtol=0, atol=1e-12 * np.abs(ref.C).max())
+        np.testing.assert_allclose(fw.R, op.R, rtol=0, atol=1e-12 * np.abs(ref.R).max())  # FE reactions = statics
+        np.testing.assert_allclose(fw.G, op.G, rtol=0, atol=1e-6 * np.abs(ref.G).max())
+        zz = sc.operators(site, 4e-3, display_radius=1.0, loads="zz")  # vertical loads, vertical rows only
+        np.testing.assert_allclose(zz.C[np.ix_(zc, zc)], op.C[np.ix_(zc, zc)], rtol=0, atol=1e-12 * np.abs(ref.C).max())
+        assert not np.delete(zz.C, zc, axis=0).any() and zz.loads == "zz"
+        np.testing.assert_allclose(zz.R[:, zc], op.R[:, zc], rtol=0, atol=1e-12 * np.abs(ref.R).max())
+        with pytest.raises(ConfigError, match="solve"):
+            sc.operators(site, 4e-3, loads="zz", solve="full")
+        with pytest.raises(ConfigError, match="fe.loads"):
+            Phantom(ph, SphereProbe(R8), ms1, ContactOptions(friction=0.3, viscoelastic=False), fe=zz)
+        pz = Phantom(ph, SphereProbe(R8), ms1, ContactOptions(friction=0.0, viscoelastic=False), fe=zz)
+        for k in range(1, 11):  # off the site by 0.3 mm: an asymmetric patch
+            r = pz.step([site[0] + 3e-4, site[1], R8 - 1.5e-3 * k / 10])
+        pf = Phantom(ph, SphereProbe(R8), ms1, ContactOptions(friction=0.0, viscoelastic=False), fe=op)
+        for k in range(1, 11):
+            rf = pf.step([site[0] + 3e-4, site[1], R8 - 1.5e-3 * k / 10])
+        # the vertical force, base wrench, active set and indentation of the full operator (the probe torque
+        # reads the lateral displacements that "zz" does not form: not compared)
+        for a, b in ((r.force_on_probe, rf.force_on_probe), (r.base_force, rf.base_force), (r.base_torque, rf.base_torque)):
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-11 * abs(rf.force_on_probe[2]))
+        assert (r.n_active, r.max_indentation) == (rf.n_active, rf.max_indentation) and rf.n_active > 10
+        late = sc.operators((-0.005, 0.002), 4e-3, loads="zz")
         local = sc.operators((-0.005, 0.002), 4e-3)  # another site, the local surface only
         assert len(local.top_nodes) < len(ref.top_nodes) and local.G.shape == (3 * len(local.top_nodes), 3 * len(local.cand))
         with pytest.raises(ConfigError, match="site"):
             sc.operators((0.024, 0.0), 4e-3)  # closer to the edge than the contact radius
     finally:
         sc.close()
+    with pytest.raises(ConfigError, match="SiteCondenser"):
+        late.G  # a lazy G after the condenser's factorisation was freed: an error naming it
 
 
 def test_raster_finds_one_large_shallow_nodule(tmp_path):
@@ -81,3 +109,25 @@ def test_raster_finds_one_large_shallow_nodule(tmp_path):
     assert E[near] > 1.2 * np.median(E)
     with pytest.raises(ValueError, match="budget"):
         kind.params_model.model_validate({"budget": 2})
+
+
+def test_ar_palpation_as_the_local_measurement(tmp_path):
+    """measurement = "ar": seed 001's AR palpation by the arm at each site (friction, relaxation); the
+    site over the nodule reads stiffest, and a nodule-free site reads near the layer's reference."""
+    from palpsim.trials.global_palpation import reference_stiffness
+
+    kind = get_trial_kind("global_palpation")
+    p = kind.params_model.model_validate(
+        {"nodules": [{"x_mm": 5.0, "y_mm": -4.0, "depth_mm": 3.0, "diameter_mm": 12.0}], "strategy": "raster",
+         "budget": 4, "size_mm": 40.0, "thickness_mm": 20.0, "mesh_size_mm": 2.0, "measurement": "ar",
+         "ar_duration_s": 2.0})
+    res = kind.run_fn(p, np.random.default_rng(0), TrialContext("t0", 0, 1, 0, None, None, tmp_path))
+    E = res.arrays["estimator/probes/E"].data
+    x, y = res.arrays["estimator/probes/x"].data, res.arrays["estimator/probes/y"].data
+    assert len(E) == 4 and np.all(np.isfinite(E)) and "AR palpation" in res.attrs["measurement"]
+    near = int(np.argmin(np.hypot(x - 0.005, y + 0.004)))
+    far = int(np.argmax(np.hypot(x - 0.005, y + 0.004)))
+    assert E[near] == E.max() and E[near] > 1.2 * E[far]
+    assert 0.6 < E[far] / reference_stiffness(p) < 1.6, (E, reference_stiffness(p))
+    with pytest.raises(ValueError, match="measurement"):
+        kind.params_model.model_validate({"measurement": "tap"})

@@ -9,8 +9,8 @@ import pytest
 
 from palpsim.errors import ConfigError
 from palpsim.search import (GPPlanner, LayoutRanges, Probe, RasterPlanner, Region, detect, evaluate,
-                            layout_phantom, make_planner, nodules_from_dicts, sample_layout, stiffness_map,
-                            truth_mask)
+                            layout_phantom, make_planner, nodules_from_dicts, reference_mask, sample_layout,
+                            stiffness_map, truth_mask)
 from palpsim.tissue.spec import Nodule, PhantomSpec
 
 BOX = PhantomSpec(shape="box", size_x=0.060, size_y=0.060, thickness=0.030, material="rtv6166")
@@ -80,6 +80,37 @@ def test_hand_made_map_metrics():
     assert (m["n_found"], m["n_nodules"], m["n_false"]) == (1, 2, 1)
     assert m["localisation_error_mm"] < 0.1
     assert evaluate([], [], np.zeros((2, 2), bool), np.zeros((2, 2), bool))["sensitivity"] is None
+
+
+def test_reference_rule_on_a_hand_made_map():
+    """The 'reference' detection rule cell by cell: (mean - E_ref) / sqrt(std^2 + (u E_ref)^2) > z."""
+    xs = ys = (np.arange(40) + 0.5) * 1e-3 - 0.02
+    gx, gy = np.meshgrid(xs, ys)
+    ref, u, z = 16e3, 0.05, 1.96  # threshold at std -> 0: 16 kPa x 1.098 = 17.57 kPa
+    mean = np.full(gx.shape, 16.4e3)  # nodule-free cells read 2.5 % above the reference: never detected
+    std = np.full(gx.shape, 200.0)
+    a = (gx - 0.005) ** 2 + gy**2 <= 0.004**2  # a nodule read 30 % high with a certain map: detected
+    mean[a], std[a] = 20.8e3, 300.0
+    b = (gx + 0.012) ** 2 + (gy + 0.012) ** 2 <= 0.003**2  # as high, but unprobed (std 3 kPa): not detected
+    mean[b], std[b] = 20.8e3, 3000.0
+    c = (gx + 0.012) ** 2 + (gy - 0.012) ** 2 <= 0.003**2  # 8 % high with a certain map: below u z, not detected
+    mean[c], std[c] = 17.3e3, 50.0
+    mask = reference_mask(mean, std, ref, u, z)
+    # by hand: a: (20.8 - 16) / sqrt(0.3^2 + 0.8^2) = 5.6 > 1.96; b: 4.8 / sqrt(3^2 + 0.8^2) = 1.55;
+    # c: 1.3 / sqrt(0.05^2 + 0.8^2) = 1.62; elsewhere 0.4 / sqrt(0.2^2 + 0.8^2) = 0.49
+    np.testing.assert_array_equal(mask, a)
+    m0 = reference_mask(mean, std, ref, 0.0, z)  # u = 0: the certain 8 % is a nodule, the unprobed one still not
+    assert m0[c].all() and not m0[b].any()
+    nod = [Nodule(0.008, 0.004, 0.005, 0.0), Nodule(0.006, 0.004, -0.012, -0.012)]
+    dets = detect(mean, xs, ys, ref, mask=mask)
+    assert len(dets) == 1 and abs(dets[0].x - 0.005) < 1e-4 and abs(dets[0].y) < 1e-4
+    m = evaluate(dets, nod, mask, truth_mask(nod, xs, ys))
+    assert (m["n_found"], m["n_false"]) == (1, 0) and m["specificity"] == 1.0
+    assert m["sensitivity"] == pytest.approx(a.sum() / truth_mask(nod, xs, ys).sum())
+    with pytest.raises(ConfigError, match="rel_uncertainty"):
+        reference_mask(mean, std, ref, -0.1)
+    with pytest.raises(ConfigError, match="reference"):
+        reference_mask(mean, std, 0.0, 0.05)
 
 
 def test_raster_covers_budget_and_finds_a_large_nodule_at_a_fine_budget():

@@ -35,6 +35,7 @@ __all__ = [
     "dimitriadis_factor_nu",
     "sneddon_sphere_force",
     "hertz_stiffness_konstantinova",
+    "homogeneous_eq2_stiffness",
 ]
 
 _BONDED = (1.133, 1.283, 0.769, 0.0975)
@@ -108,3 +109,13 @@ def sneddon_sphere_force(E: float, nu: float, R: float, d: ArrayLike) -> np.ndar
         L = np.log((R + a) / (R - a))
         out[i] = 0.5 * Es * ((a * a + R * R) * L - 2.0 * a * R)
     return out
+
+
+def homogeneous_eq2_stiffness(E: float, nu: float, R: float, d: float, h: float) -> float:
+    """The eq. 2 stiffness [Pa] (nu = 0.5 in eq. 2) that a rigid sphere (radius R [m]) pressed
+    d [m] into a homogeneous layer (E [Pa], nu [-], thickness h [m], bonded to a rigid base)
+    reads: the force of the exact sphere (Sneddon 1965) times the bonded-layer correction
+    for nu (Dimitriadis et al. 2002, eq. 12), inverted by eq. 2. The nodule-free reference of
+    global palpation's detection rule (``palpsim.search.reference_mask``)."""
+    f = float(np.ravel(sneddon_sphere_force(E, nu, R, d))[0]) * float(np.ravel(dimitriadis_factor_nu(R, d, h, nu))[0])
+    return float(np.ravel(hertz_stiffness_konstantinova(f, d, R))[0])

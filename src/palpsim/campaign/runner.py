@@ -319,7 +319,7 @@ def run_campaign(
                     elif workers == 0:
                         t_first = _run_inline(tasks, on_done, intr)
                     else:
-                        t_first = _run_pool(tasks, workers, on_done, intr, sink.enabled)
+                        t_first = _run_pool(tasks, workers, on_done, intr, sink.enabled, _affinity_keys(campaign, todo))
                     if tasks:
                         report.trials_wall_s = time.perf_counter() - t_first
                 except KeyboardInterrupt:
@@ -408,10 +408,41 @@ def _kill_workers(ex: cf.ProcessPoolExecutor) -> None:
             pass
 
 
-def _run_pool(tasks: list[TrialTask], workers: int, on_done, intr, rerun: bool) -> float:
+def _affinity_keys(campaign, todo) -> dict[str, str] | None:
+    """{trial_id: key} of the kind's ``affinity`` (None when it has none)."""
+    fn = getattr(campaign.kind, "affinity", None)
+    if fn is None:
+        return None
+    return {t.trial_id: str(fn(campaign.validated_params(t))) for t in todo}
+
+
+def _next_task(queue: list[TrialTask], keys: dict[str, str] | None, busy: set, prefer: list) -> TrialTask:
+    """Pop the next task (``queue`` holds the front at its end). With affinity ``keys``: the
+    first queued task with a key in ``prefer`` (the keys of the trials that just finished,
+    whose workers are the idle ones), else the first whose key no running trial has, else
+    the front."""
+    if keys is None:
+        return queue.pop()
+    while prefer:
+        want = prefer.pop(0)
+        for i in range(len(queue) - 1, -1, -1):
+            if keys[queue[i].trial_id] == want:
+                return queue.pop(i)
+    for i in range(len(queue) - 1, -1, -1):
+        if keys[queue[i].trial_id] not in busy:
+            return queue.pop(i)
+    return queue.pop()
+
+
+def _run_pool(tasks: list[TrialTask], workers: int, on_done, intr, rerun: bool,
+              affinity: dict[str, str] | None = None) -> float:
     _set_thread_env()
     imports = tasks[0].imports
     queue = list(reversed(tasks))
+    # With affinity, no more trials in flight than workers: the trial submitted when one finishes goes
+    # to the worker that ran it (the only idle one, unless two finish together), so it can reuse its state.
+    in_flight = workers if affinity else _QUEUE_PER_WORKER * workers
+    prefer: list[str] = []
     attempts: dict[str, int] = {}
     t_first = time.perf_counter()
     while queue and not intr.stop:
@@ -423,8 +454,9 @@ def _run_pool(tasks: list[TrialTask], workers: int, on_done, intr, rerun: bool) 
             if not attempts:
                 t_first = time.perf_counter()
             while (queue or running) and not broken:
-                while queue and not intr.stop and len(running) < _QUEUE_PER_WORKER * workers:
-                    task = queue.pop()
+                while queue and not intr.stop and len(running) < in_flight:
+                    busy = {affinity[t.trial_id] for t in running.values()} if affinity else set()
+                    task = _next_task(queue, affinity, busy, prefer)
                     attempts[task.trial_id] = attempts.get(task.trial_id, 0) + 1
                     running[ex.submit(execute_trial, task)] = task
                 if not running:
@@ -436,6 +468,8 @@ def _run_pool(tasks: list[TrialTask], workers: int, on_done, intr, rerun: bool) 
                             queue.append(running.pop(fut))
                 for fut in done:
                     task = running.pop(fut)
+                    if affinity:
+                        prefer.append(affinity[task.trial_id])
                     try:
                         on_done(task, fut.result())
                     except cf.process.BrokenProcessPool:

@@ -205,6 +205,7 @@ class TrialKind:
     estimate_s: Callable[[Any], float]
     estimate_bytes: Callable[[Any, Any], float]
     description: str = ""
+    affinity: Callable[[Any], str] | None = None
 
 
 _KINDS: dict[str, TrialKind] = {}
@@ -230,6 +231,7 @@ def register_trial_kind(
     estimate_bytes: float | Callable[[Any, Any], float] = 1.0e5,
     description: str = "",
     replace: bool = False,
+    affinity: Callable[[Any], str] | None = None,
 ) -> TrialKind:
     """Register a trial kind.
 
@@ -242,12 +244,20 @@ def register_trial_kind(
         estimate_bytes: trial file size [bytes], or ``f(params, record) -> bytes``.
         description: one line shown by ``campaign plan``.
         replace: allow replacing an existing kind of the same name.
+        affinity: optional ``f(params) -> str``: trials with the same key share expensive
+            per-process state (e.g. a factorisation); the local process pool then gives a
+            worker that finished a trial the next queued trial with the same key, so each key
+            tends to run in one worker, one trial after the other (order only: every trial's
+            seed and result are the same).
     """
     if not name or not name.replace("_", "").isalnum():
         raise ValueError(f"trial kind name {name!r}: use letters, digits and '_'")
     if name in _KINDS and not replace and _KINDS[name].run_fn is not run_fn:
         raise ValueError(f"trial kind {name!r} is already registered (pass replace=True to override)")
-    kind = TrialKind(name, params_model, run_fn, _as_fn(estimate_s, "estimate_s"), _as_fn(estimate_bytes, "estimate_bytes"), description)
+    if affinity is not None and not callable(affinity):
+        raise TypeError("affinity must be None or a callable f(params) -> str")
+    kind = TrialKind(name, params_model, run_fn, _as_fn(estimate_s, "estimate_s"), _as_fn(estimate_bytes, "estimate_bytes"),
+                     description, affinity)
     _KINDS[name] = kind
     return kind
 

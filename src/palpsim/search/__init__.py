@@ -7,10 +7,10 @@ detection and localisation error.
 """
 
 from .layout import LayoutRanges, layout_phantom, nodules_from_dicts, sample_layout
-from .metrics import Detection, detect, evaluate, stiffness_map, truth_mask
+from .metrics import Detection, detect, evaluate, reference_mask, stiffness_map, truth_mask
 from .planners import (PLANNERS, GPPlanner, Planner, Probe, RasterPlanner, Region, make_planner, raster_sites,
                        register_planner)
 
 __all__ = ["LayoutRanges", "sample_layout", "layout_phantom", "nodules_from_dicts", "Detection", "detect",
-           "evaluate", "stiffness_map", "truth_mask", "PLANNERS", "GPPlanner", "Planner", "Probe", "RasterPlanner",
+           "evaluate", "reference_mask", "stiffness_map", "truth_mask", "PLANNERS", "GPPlanner", "Planner", "Probe", "RasterPlanner",
            "Region", "make_planner", "raster_sites", "register_planner"]

@@ -145,12 +145,21 @@ class GPPlanner:
 
     def reset(self, region: Region, budget: int, rng: np.random.Generator) -> None:
         self.region, self.budget, self.rng = region, int(budget), rng
+        self._level = None
         self._init = raster_sites(region, min(self.n_init, self.budget))
         xs, ys = region.grid(self.spacing)
         gx, gy = np.meshgrid(xs, ys)
         self._cand = np.column_stack([gx.ravel(), gy.ravel()])
 
+    def set_level(self, level: float | None) -> None:
+        """Sample the boundary of ``level`` [same unit as the values] instead of ``factor`` x
+        the median (the ``global_palpation`` trial passes its detection rule's threshold).
+        Call after :meth:`reset`; None restores the median rule."""
+        self._level = None if level is None else check_range("gp.level", level, 0.0, None, lo_inclusive=False)
+
     def level(self, history: list[Probe]) -> float:
+        if getattr(self, "_level", None) is not None:
+            return self._level
         return self.factor * float(np.median([p.value for p in history]))
 
     def propose(self, history: list[Probe]) -> tuple[float, float] | None:

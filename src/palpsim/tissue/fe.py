@@ -49,6 +49,8 @@ class CondensedFE:
         loads: "xyz" (every candidate DOF loaded, the default) or "z": only the vertical
             load columns were formed (``SiteCondenser.operators(loads="z")``, for
             frictionless contact on the reference geometry); the rest of C, G, R is zero.
+            "zz": as "z" with only the vertical rows of those columns (``C[z, z]``; for the
+            vertical force of a static frictionless indentation, see ``SiteCondenser``).
     """
 
     top_nodes: np.ndarray

@@ -5,7 +5,8 @@ of the sites known when the phantom is built. Global palpation probes sites chos
 it runs, so :class:`SiteCondenser` keeps the sparse Cholesky factorisation (PARDISO,
 ``mtype=2``) of the free-DOF stiffness of a mesh refined over the whole search region, and
 condenses for a new site by solves with one right-hand side per loaded candidate DOF
-(3 per candidate node, or 1 with ``loads="z"`` for frictionless contact), in blocks:
+(3 per candidate node, or 1 with ``loads="z"`` for frictionless contact), in blocks, or
+by forward substitutions alone (``solve="forward"``: C = Y^T Y, Y = L^-1 P B; half the work):
 
 - ``C`` (3nc x 3nc) compliance of the site's candidate DOFs [m/N];
 - ``G`` (3nl x 3nc) displacement of the top nodes within ``display_radius`` of the site
@@ -32,7 +33,30 @@ from .fe import FE_VERSION, CondensedFE, _p2_nodes, _top_surface, assemble_stiff
 from .mesh import MESH_VERSION, build_mesh
 from .spec import MeshSpec, PhantomSpec
 
-__all__ = ["SiteCondenser", "region_mesh"]
+__all__ = ["SiteCondenser", "SiteFE", "region_mesh"]
+
+
+class SiteFE(CondensedFE):
+    """A site's :class:`CondensedFE` whose ``G`` (the local surface's displacement per unit
+    load: drawing only) is formed on first access, by full solves on the condenser's
+    factorisation (``SiteCondenser.operators(solve="forward")``). The contact solve reads
+    only ``C`` and ``R``; ``Phantom.surface()`` reads ``G``. After the condenser is closed
+    the first access is an error naming it."""
+
+    def __init__(self, *args, G_fn, **kw) -> None:
+        self._G_fn = G_fn
+        super().__init__(*args, **kw)
+
+    @property
+    def G(self) -> np.ndarray:  # type: ignore[override]
+        if self._G is None:
+            self._G = self._G_fn()
+            self._G_fn = None
+        return self._G
+
+    @G.setter
+    def G(self, value) -> None:
+        self._G = value
 
 
 def region_mesh(region: tuple[float, float, float, float], size_local: float, size_far: float = 6e-3,
@@ -141,6 +165,7 @@ class SiteCondenser:
         except Exception:  # pragma: no cover - iparm layout differs between MKL versions
             self.factor_bytes = None
         self.block = int(block)  # right-hand sides per PARDISO solve call
+        self._factorized = True
         self.last_site_s = 0.0
         self.last_solve_s = 0.0
         self.last_solve_cpu_s = 0.0
@@ -154,8 +179,21 @@ class SiteCondenser:
         """(nt, 3) reference positions of every top-surface node [m]."""
         return self._lay.nodes[self._lay.top]
 
+    def _pardiso(self, B: np.ndarray, phase: int) -> np.ndarray:
+        """PARDISO on the stored factorisation: phase 33 (full solve) or 331 (forward
+        substitution only). Calls pypardiso's ``_call_pardiso`` directly: its ``solve``
+        re-hashes the 100 k-row matrix on every call to decide whether to refactorise."""
+        s = self._solver
+        if not self._factorized:
+            raise ConfigError("SiteCondenser", "closed", "an open condenser (its factorisation was freed)")
+        s.set_phase(phase)
+        try:
+            return s._call_pardiso(self._Kup, np.asfortranarray(B))
+        finally:
+            s.set_phase(33)
+
     def operators(self, site: tuple[float, float], contact_radius: float,
-                  display_radius: float | None = None, loads: str = "xyz") -> CondensedFE:
+                  display_radius: float | None = None, loads: str = "xyz", solve: str | None = None) -> CondensedFE:
         """Condensed operators for a probe at ``site`` (x, y) [m]: candidates within
         ``contact_radius``, the local surface within ``display_radius`` (default 2 x).
 
@@ -168,13 +206,37 @@ class SiteCondenser:
         columns ``G[:, xy]``, ``R[:, xy]`` are not formed (zero), and the returned operator
         says so (``CondensedFE.loads == "z"``): :class:`~palpsim.tissue.phantom.Phantom`
         refuses it with friction or ``geometry="current"``.
+
+        ``solve="forward"``: with the Cholesky factor P K P^T = L L^T, the compliance of
+        the loaded DOFs is C = B^T K^-1 B = Y^T Y with Y = L^-1 P B, so only PARDISO's
+        forward substitution is run (phase 331, half the work of a solve; measured 0.80 s
+        instead of 1.69 s CPU per site on the 60 mm box at 1.5 mm, median of 10 sites,
+        load 7). ``R`` then comes from the global equilibrium of the bonded body (the base
+        carries every load: force e, torque p x e about the origin, p the candidate's
+        reference position; the FE reactions satisfy it to 5e-14 of max |R|, tested), and
+        ``G`` (the local surface: only drawing the deformed surface reads it) is formed by
+        full solves on its first use, while the condenser is open (:class:`SiteFE`).
+        ``solve="full"``: full solves for C, G and R at once (session 4's path).
+        Default: "forward" for ``loads="zz"`` and "full" otherwise.
+
+        ``loads="zz"`` (forward only): vertical loads and vertical displacements, ``C[z, z]``
+        alone. The rows ``C[xy, z]`` (horizontal displacement of the candidates under
+        vertical loads) would take 2 nc more forward solves; the frictionless reference
+        contact's gap is vertical, so its normal force, base wrench, active set and
+        indentation are those of the full operator to round-off (tested), but the probe
+        torque, which uses the deformed lateral positions, is not (it reads zero lateral
+        displacement): for the vertical force of a static indentation only.
         """
         check_positive("contact_radius", contact_radius, "m")
         dr = 2.0 * contact_radius if display_radius is None else check_positive("display_radius", display_radius, "m")
         if dr < contact_radius:
             raise ConfigError("display_radius", dr, f">= contact_radius = {contact_radius} m")
-        if loads not in ("xyz", "z"):
-            raise ConfigError("loads", loads, "'xyz' or 'z'")
+        if loads not in ("xyz", "z", "zz"):
+            raise ConfigError("loads", loads, "'xyz', 'z' or 'zz'")
+        solve = solve or ("forward" if loads == "zz" else "full")
+        allowed = {"xyz": ("full", "forward"), "z": ("full",), "zz": ("forward",)}[loads]
+        if solve not in allowed:
+            raise ConfigError("solve", solve, f"one of {allowed} with loads={loads!r}")
         if not self.phantom.contains_xy(site[0], site[1], margin=contact_radius):
             raise ConfigError("site", tuple(site), f"a point at least contact_radius = {contact_radius:g} m "
                                                    "inside the footprint")
@@ -192,22 +254,36 @@ class SiteCondenser:
         local_dofs = (3 * L.top[local][:, None] + np.arange(3)).ravel()
         cols = np.arange(3 * nc) if loads == "xyz" else 3 * np.arange(nc) + 2  # loaded DOFs (into cand_dofs)
         Xc = np.empty((3 * nc, len(cols)))  # candidate displacements per unit load
-        G = np.zeros((len(local_dofs), 3 * nc), dtype=np.float32)
-        R = np.zeros((6, 3 * nc))
         self.last_solve_s = self.last_solve_cpu_s = 0.0
-        for b0 in range(0, len(cols), self.block):  # blocks of right-hand sides bound the memory
-            blk = cols[b0:b0 + self.block]
-            B = np.zeros((len(L.free), len(blk)), order="F")
-            B[L.pos_in_free[cand_dofs[blk]], np.arange(len(blk))] = 1.0
-            ts, cs = time.perf_counter(), time.process_time()
-            X = self._solver.solve(self._Kup, B)
-            self.last_solve_s += time.perf_counter() - ts
-            self.last_solve_cpu_s += time.process_time() - cs  # CPU time of this process (all its threads)
-            del B
-            Xc[:, b0:b0 + len(blk)] = X[L.pos_in_free[cand_dofs]]
-            G[:, blk] = X[L.pos_in_free[local_dofs]]
-            R[:, blk] = base_wrench(self._Kdf, X, L.fixed_idx, L.bottom, L.nodes)
-            del X
+        if solve == "full":
+            G, R = self._full_solves(cols, cand_dofs, local_dofs, Xc)
+        else:
+            loaded = L.pos_in_free[cand_dofs[cols]]
+            Y = np.empty((len(L.free), len(cols)), order="F")
+            for b0 in range(0, len(cols), self.block):  # blocks of right-hand sides bound the memory
+                blk = np.arange(b0, min(b0 + self.block, len(cols)))
+                B = np.zeros((len(L.free), len(blk)), order="F")
+                B[loaded[blk], np.arange(len(blk))] = 1.0
+                ts, cs = time.perf_counter(), time.process_time()
+                Y[:, blk] = self._pardiso(B, 331)
+                self.last_solve_s += time.perf_counter() - ts
+                self.last_solve_cpu_s += time.process_time() - cs
+                del B
+            # C[i, j] = e_i^T K^-1 e_j = y_i^T y_j over the loaded DOFs (loads="zz": the rows of
+            # the horizontal DOFs are not formed, see the docstring)
+            Xc[:] = 0.0
+            Xc[cols] = Y.T @ Y
+            del Y
+            p = tn[cand_top]
+            R = np.zeros((6, 3 * nc))
+            for c in range(3):  # equilibrium: the base carries the unit load e_c at p: force e_c, torque p x e_c
+                e = np.zeros(3)
+                e[c] = 1.0
+                R[:3, c::3] = e[:, None]
+                R[3:, c::3] = np.cross(p, e).T
+            if loads != "xyz":
+                R[:, np.setdiff1d(np.arange(3 * nc), cols)] = 0.0
+            G = None
         if loads == "xyz":
             C = 0.5 * (Xc + Xc.T)
         else:
@@ -221,8 +297,33 @@ class SiteCondenser:
         keep = np.all(g2l[L.tris] >= 0, axis=1)
         tris = g2l[L.tris[keep]]
         self.last_site_s = time.perf_counter() - t0
-        return CondensedFE(tn[local], tris, L.area[local], cand_in_local, C, G, R, self.n_dofs, self.n_tets,
-                           self.last_site_s, loads=loads)
+        args = (tn[local], tris, L.area[local], cand_in_local, C, G, R, self.n_dofs, self.n_tets, self.last_site_s)
+        if G is not None:
+            return CondensedFE(*args, loads=loads)
+        return SiteFE(*args, loads=loads,
+                      G_fn=lambda: self._full_solves(cols, cand_dofs, local_dofs, np.empty((3 * nc, len(cols))))[0])
+
+    def _full_solves(self, cols, cand_dofs, local_dofs, Xc):
+        """Full solves (phase 33) of the loaded columns: fills ``Xc`` and returns (G, R)."""
+        L = self._lay
+        G = np.zeros((len(local_dofs), len(cand_dofs)), dtype=np.float32)
+        R = np.zeros((6, len(cand_dofs)))
+        for b0 in range(0, len(cols), self.block):  # blocks of right-hand sides bound the memory
+            blk = cols[b0:b0 + self.block]
+            B = np.zeros((len(L.free), len(blk)), order="F")
+            B[L.pos_in_free[cand_dofs[blk]], np.arange(len(blk))] = 1.0
+            ts, cs = time.perf_counter(), time.process_time()
+            X = self._pardiso(B, 33)
+            self.last_solve_s += time.perf_counter() - ts
+            self.last_solve_cpu_s += time.process_time() - cs  # CPU time of this process (all its threads)
+            del B
+            Xc[:, b0:b0 + len(blk)] = X[L.pos_in_free[cand_dofs]]
+            G[:, blk] = X[L.pos_in_free[local_dofs]]
+            R[:, blk] = base_wrench(self._Kdf, X, L.fixed_idx, L.bottom, L.nodes)
+            del X
+        return G, R
 
     def close(self) -> None:
-        self._solver.free_memory(everything=True)
+        if self._factorized:
+            self._solver.free_memory(everything=True)
+        self._factorized = False
