@@ -168,3 +168,28 @@ def test_dask_local_cluster(cfile, reference, tmp_path):
         r = run_campaign(load_campaign(cfile), tmp_path / "dask", scheduler=cluster.scheduler_address, progress=False)
     assert r.n_ok == 8
     assert_same_data(reference, tmp_path / "dask")
+
+
+def test_affinity_gives_a_finished_workers_key_its_next_trial():
+    """With a kind's affinity keys the pool hands the idle worker (the one whose trial just finished) the next
+    queued trial of the same key, starts new keys on the other workers, and falls back to the queue's order."""
+    from types import SimpleNamespace
+
+    from palpsim.campaign.runner import _next_task
+
+    tasks = [SimpleNamespace(trial_id=f"{k}{i}") for i in range(3) for k in "ABC"]  # A0 B0 C0 A1 B1 C1 A2 ...
+    keys = {t.trial_id: t.trial_id[0] for t in tasks}
+    queue = list(reversed(tasks))
+    got = [_next_task(queue, keys, set(), [])]  # first worker: the front
+    got.append(_next_task(queue, keys, {"A"}, []))  # second worker: the first trial of another key
+    got.append(_next_task(queue, keys, {"B"}, ["A"]))  # A's worker finished: A's next trial
+    got.append(_next_task(queue, keys, {"A"}, ["B"]))
+    got.append(_next_task(queue, keys, {"B"}, ["A"]))
+    got.append(_next_task(queue, keys, {"B"}, ["A"]))  # no A left: the first key nobody runs
+    assert [t.trial_id for t in got] == ["A0", "B0", "A1", "B1", "A2", "C0"]
+    assert [t.trial_id for t in reversed(queue)] == ["C1", "B2", "C2"]
+    assert _next_task(queue, None, set(), []).trial_id == "C1"  # no affinity: the queue's order
+    with pytest.raises(TypeError, match="affinity"):
+        from palpsim.campaign.trials import TrialParams, register_trial_kind
+
+        register_trial_kind("bad_affinity", TrialParams, lambda p, r, c: None, affinity="layout")
