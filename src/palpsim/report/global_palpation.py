@@ -37,6 +37,8 @@ def collect(campaign_dir: str | Path) -> list[dict]:
         rows.append({"trial_id": td.trial_id, "strategy": td.params.get("strategy", "raster"),
                      "budget": int(td.params.get("budget", s.get("probes", 0))),
                      "layout": td.params.get("layout_seed", 0) if td.params.get("nodules") is None else "explicit",
+                     "detection": td.params.get("detection", "reference"),
+                     "measurement": td.params.get("measurement", "static"),
                      "summary": s, "a": td.arrays})
     return rows
 
@@ -116,12 +118,20 @@ def write_report(campaign_dir: str | Path, out_dir: str | Path | None = None) ->
         first = next(r for r in rows if r["strategy"] == strat and r["budget"] == budget)
         figs.append(_figure(first, out))
     layouts = sorted({str(r["layout"]) for r in rows})
-    summary = {"strategies": table, "n_trials_ok": len(rows), "layouts": layouts,
+    rules = sorted({r["detection"] for r in rows})
+    meas = sorted({r["measurement"] for r in rows})
+    refs = sorted({round(float(r["summary"]["reference_Pa"]), 1) for r in rows if "reference_Pa" in r["summary"]})
+    summary = {"strategies": table, "n_trials_ok": len(rows), "layouts": layouts, "detection": rules,
+               "measurement": meas, "reference_Pa": refs,
                "published": [{"source": a, "method": b, "reported": c} for a, b, c in PUBLISHED]}
     jsonio.write_json(out / "summary.json", summary)
     md = ["# Global palpation: strategies at equal probe budgets", "",
           f"{len(rows)} ok trials over {len(layouts)} layouts. Cell rates on a 1 mm grid of the search region; "
           "a nodule is found when a detection lies within its radius + 2 mm.", "",
+          f"Detection rule: {', '.join(rules)} ('reference': cells where (mean - E_ref) / sqrt(std^2 + (u E_ref)^2) "
+          f"> z, E_ref the nodule-free layer's contact-theory stiffness"
+          + (f", {', '.join(f'{v / 1e3:.2f}' for v in refs)} kPa" if refs else "")
+          + f"; 'median': 1.3 x the median probe value). Local measurement: {', '.join(meas)}.", "",
           "| strategy | budget | trials | sensitivity | specificity | nodules found | false detections "
           "| localisation error [mm] | wall [s] |", "|---|---|---|---|---|---|---|---|---|"]
     for t in table:
