@@ -373,8 +373,10 @@ def _estimate_s(p: GlobalPalpationParams) -> float:
     - DOFs ~ 16.7 k + 0.102 k x (search side / mesh)^2 (31 k at 40 mm / 2 mm, 104.5 k at 60 mm / 1.5 mm);
     - static site: forward substitutions, 9.9 ms CPU per candidate node at 104.5 k DOFs
       (0.80 s for 81 nodes, median of 10 sites), scaling as DOFs^1.3; probe 0.01 s;
-    - ``ar`` site: every load column (3 x the nodes, within ``ar_contact_radius_mm``) and the
-      arm's 1 kHz loop, ~2.5 ms CPU per simulated step over approach + ``ar_duration_s``;
+    - ``ar`` site (not measured in a campaign; assumed): every load column (3 x the nodes
+      within ``ar_contact_radius_mm``, forward substitutions; the dense Y of a 60 mm site is
+      ~0.6 GB) and the arm's 1 kHz loop at 2.5 ms CPU per simulated step (2 x `bench
+      palpation`'s 1.27 ms) over ``ar_duration_s`` + 2 s of approach and settling;
     - per layout, shared by its trials (the runner's affinity keeps a layout in one worker; a
       campaign runs ~4 trials per layout): gmsh mesh and P2 assembly ~0.55 s CPU per k DOF,
       once (then the disk cache), and the Cholesky factorisation 6.1 s CPU at 104.5 k DOFs
