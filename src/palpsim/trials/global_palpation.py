@@ -371,16 +371,18 @@ def _estimate_s(p: GlobalPalpationParams) -> float:
     from CPU times measured single-threaded (docs/global_palpation.md "Measured", session 5):
 
     - DOFs ~ 16.7 k + 0.102 k x (search side / mesh)^2 (31 k at 40 mm / 2 mm, 104.5 k at 60 mm / 1.5 mm);
-    - static site: forward substitutions, 9.9 ms CPU per candidate node at 104.5 k DOFs
-      (0.80 s for 81 nodes, median of 10 sites), scaling as DOFs^1.3; probe 0.01 s;
+    - static site, all in (forward substitutions, probe, bookkeeping): 15.8 ms CPU per
+      candidate node at 104.5 k DOFs (1.28 s per probe for 81 nodes: a 50-probe raster trial of
+      layout 1 took 64.1 s CPU at load 10-20; the forward solve alone 0.80 s at load 7, 1.07-1.32 s
+      at load 9-20), scaling as DOFs^1.3;
     - ``ar`` site (not measured in a campaign; assumed): every load column (3 x the nodes
       within ``ar_contact_radius_mm``, forward substitutions; the dense Y of a 60 mm site is
       ~0.6 GB) and the arm's 1 kHz loop at 2.5 ms CPU per simulated step (2 x `bench
       palpation`'s 1.27 ms) over ``ar_duration_s`` + 2 s of approach and settling;
     - per layout, shared by its trials (the runner's affinity keeps a layout in one worker; a
-      campaign runs ~4 trials per layout): gmsh mesh and P2 assembly ~0.55 s CPU per k DOF,
-      once (then the disk cache), and the Cholesky factorisation 6.1 s CPU at 104.5 k DOFs
-      (x DOFs^1.5);
+      campaign runs ~4 trials per layout): process start, gmsh mesh, P2 assembly (once, then
+      the disk cache) and the Cholesky factorisation, 1.03 s CPU per k DOF (a layout's first
+      `gp` 20-probe trial took 132.6 s CPU at load 9-20, of it ~21 s sites and ~3 s planning);
     - GP planning 1.5 s + 0.08 s CPU per proposal (budget - 6 of them; measured 2.9 s for 20
       probes, 4.9 s for 50); map 0.2 s."""
     h = p.mesh_size_mm
@@ -393,8 +395,8 @@ def _estimate_s(p: GlobalPalpationParams) -> float:
     if p.measurement == "ar":
         site = 0.0099 * scale * 3.0 * nodes(p.ar_contact_radius_mm) + 2.5e-3 * 1e3 * (p.ar_duration_s + 2.0)
     else:
-        site = 0.0099 * scale * nodes(p.contact_radius_mm) + 0.01
-    per_layout = 0.55 * n_k + 6.1 * (n_k / 104.5) ** 1.5
+        site = 0.0158 * scale * nodes(p.contact_radius_mm)
+    per_layout = 1.03 * n_k
     plan = 1.5 + 0.08 * max(p.budget - 6, 0) if p.strategy != "raster" else 0.0
     return LOAD_FACTOR * (per_layout / 4.0 + p.budget * site + plan + 0.2)
 
