@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from palpsim.campaign.trials import TrialContext, get_trial_kind
-from palpsim.errors import ConfigError, SimulationDiverged
+from palpsim.errors import ConfigError
 from palpsim.tissue.fe import build_condensed_fe
 from palpsim.tissue import SphereProbe
 from palpsim.tissue.phantom import ContactOptions, Phantom
@@ -113,10 +113,6 @@ def test_raster_finds_one_large_shallow_nodule(tmp_path):
         kind.params_model.model_validate({"budget": 2})
 
 
-@pytest.mark.xfail(strict=True, raises=SimulationDiverged,
-                   reason="open (session 5): the AR palpation over this 3 mm deep nodule stops with 'contact residual "
-                          "inf m at t = 2.285 s'; suspected: seed 001's 4-5.75 mm AR indentations exceed the nodule's "
-                          "depth (the matrix over it is crushed), not yet told apart from the forward xyz operators")
 def test_ar_palpation_as_the_local_measurement(tmp_path):
     """measurement = "ar": seed 001's AR palpation by the arm at each site (friction, relaxation); the
     site over the nodule reads stiffest, and a nodule-free site reads near the layer's reference."""
