@@ -592,6 +592,77 @@ def _dot3(a, i, b, j):
     return a[i, 0] * b[j, 0] + a[i, 1] * b[j, 1] + a[i, 2] * b[j, 2]
 
 
+ANDERSON_DEPTH = 2  # residual differences the normal loop's Anderson step keeps (as phantom.py)
+
+
+@njit(cache=True)
+def _anderson(hr, hg, nh, r, go, L, xn):
+    """Anderson step (type II, depth <= 2) for the fixed point x = G(x) of the active nodes'
+    positions, the arithmetic of ``Phantom._solve_numpy``'s ``anderson``: appends the
+    residual r = G(x) - x and go = G(x) (first L entries) to the history hr, hg (3, L) with
+    nh entries, restarting it when the residual grew; with m >= 1 differences dR, dG,
+    gamma minimises |r - dR gamma| (2 x 2 normal equations; a near-singular pair drops the
+    oldest difference) and xn = go - dG gamma. Returns (nh, accelerated)."""
+    rr = 0.0
+    for q in range(L):
+        rr += r[q] * r[q]
+    if nh > 0:
+        pr = 0.0
+        for q in range(L):
+            pr += hr[nh - 1, q] * hr[nh - 1, q]
+        if rr > pr:
+            nh = 0
+    if nh == ANDERSON_DEPTH + 1:
+        for j in range(nh - 1):
+            for q in range(L):
+                hr[j, q] = hr[j + 1, q]
+                hg[j, q] = hg[j + 1, q]
+        nh -= 1
+    for q in range(L):
+        hr[nh, q] = r[q]
+        hg[nh, q] = go[q]
+    nh += 1
+    if nh == 3:
+        h00 = h01 = h11 = b0 = b1 = 0.0
+        for q in range(L):
+            d0 = hr[1, q] - hr[0, q]
+            d1 = hr[2, q] - hr[1, q]
+            h00 += d0 * d0
+            h01 += d0 * d1
+            h11 += d1 * d1
+            b0 += d0 * r[q]
+            b1 += d1 * r[q]
+        det = h00 * h11 - h01 * h01
+        if det > 1e-10 * h00 * h11:
+            g0 = (h11 * b0 - h01 * b1) / det
+            g1 = (h00 * b1 - h01 * b0) / det
+            for q in range(L):
+                xn[q] = go[q] - g0 * (hg[1, q] - hg[0, q]) - g1 * (hg[2, q] - hg[1, q])
+            return nh, True
+        for q in range(L):  # nearly collinear differences: keep the newest one
+            hr[0, q] = hr[1, q]
+            hg[0, q] = hg[1, q]
+            hr[1, q] = hr[2, q]
+            hg[1, q] = hg[2, q]
+        nh = 2
+    if nh == 2:
+        h00 = b0 = 0.0
+        for q in range(L):
+            d0 = hr[1, q] - hr[0, q]
+            h00 += d0 * d0
+            b0 += d0 * r[q]
+        if h00 > 0.0:
+            g0 = b0 / h00
+            for q in range(L):
+                xn[q] = go[q] - g0 * (hg[1, q] - hg[0, q])
+            return nh, True
+        for q in range(L):
+            hr[0, q] = hr[1, q]
+            hg[0, q] = hg[1, q]
+        nh = 1
+    return nh, False
+
+
 @njit(cache=True)
 def contact_step_current(kind, parts, radius, p, Rm, X, Ce, u0, active, xi, f, mu, tol, max_pen,
                          max_it, friction_passes, force_tol, normal_tol):
@@ -610,6 +681,12 @@ def contact_step_current(kind, parts, radius, p, Rm, X, Ce, u0, active, xi, f, m
     sdir = np.zeros((n, 3))
     neff = np.zeros((n, 3))
     T = np.empty((3, 2))
+    xin = np.empty((n, 3))
+    hr = np.empty((ANDERSON_DEPTH + 1, 3 * n))
+    hg = np.empty((ANDERSON_DEPTH + 1, 3 * n))
+    ar = np.empty(3 * n)
+    ago = np.empty(3 * n)
+    axn = np.empty(3 * n)
     for i in range(n):
         if not active[i]:
             f[i, 0] = 0.0
@@ -642,11 +719,17 @@ def contact_step_current(kind, parts, radius, p, Rm, X, Ce, u0, active, xi, f, m
                     for c in range(3):
                         sdir[i, c] = t[i, c] / tn
         normal_ok = False
+        # where this pass's normals / closest points were evaluated, and the Anderson history
+        for i in range(n):
+            for c in range(3):
+                xin[i, c] = x[i, c]
+        nh = 0
         for _ in range(max_it):
             passes += 1
             for i in range(n):
                 thr = -0.5 * max_pen if released[i] else -tol
                 if (not active[i]) and g[i] < thr:
+                    nh = 0
                     active[i] = True
                     slide[i] = False
                     for c in range(3):
@@ -688,6 +771,14 @@ def contact_step_current(kind, parts, radius, p, Rm, X, Ce, u0, active, xi, f, m
                     neff[i, c] = nrm[i, c] + (mu * sdir[i, c] if slide[i] else 0.0)
             M = np.empty((na, na))
             rhs = np.empty(na)
+            sym = True  # no sliding node: M = N^T C N is symmetric positive definite
+            held = False
+            for a in range(na):
+                i = A[a]
+                if slide[i]:
+                    sym = False
+                elif mu > 0.0:
+                    held = True
             for a in range(na):
                 i = A[a]
                 acc = 0.0
@@ -701,11 +792,14 @@ def contact_step_current(kind, parts, radius, p, Rm, X, Ce, u0, active, xi, f, m
                         nk = nrm[i, kk]
                         cn = Ce[row, 3 * j] * neff[j, 0] + Ce[row, 3 * j + 1] * neff[j, 1] + Ce[row, 3 * j + 2] * neff[j, 2]
                         mab += nk * cn
-                        if not slide[j]:
+                        if held and not slide[j]:
                             acc -= nk * (Ce[row, 3 * j] * t[j, 0] + Ce[row, 3 * j + 1] * t[j, 1] + Ce[row, 3 * j + 2] * t[j, 2])
                     M[a, b] = mab
                 rhs[a] = acc
-            lamA = np.linalg.solve(M, rhs)
+            if sym:
+                lamA = _spd_solve(M, rhs)
+            else:
+                lamA = np.linalg.solve(M, rhs)
             for i in range(n):
                 f[i, 0] = 0.0
                 f[i, 1] = 0.0
@@ -738,6 +832,10 @@ def contact_step_current(kind, parts, radius, p, Rm, X, Ce, u0, active, xi, f, m
                         f[i, c] = 0.0
                         t[i, c] = 0.0
             if any_rel:
+                nh = 0
+                for i in range(n):
+                    for c in range(3):
+                        xin[i, c] = x[i, c]
                 continue
             pend = False
             gmax = 0.0
@@ -755,6 +853,33 @@ def contact_step_current(kind, parts, radius, p, Rm, X, Ce, u0, active, xi, f, m
             if not pend and gmax <= tol and turn <= normal_tol:
                 normal_ok = True
                 break
+            # not converged: next linearisation point of the active nodes (Anderson step)
+            L = 3 * na
+            for a in range(na):
+                i = A[a]
+                for c in range(3):
+                    ar[3 * a + c] = x[i, c] - xin[i, c]
+                    ago[3 * a + c] = x[i, c]
+            nh, acc_ok = _anderson(hr, hg, nh, ar, ago, L, axn)
+            for i in range(n):
+                for c in range(3):
+                    xin[i, c] = x[i, c]
+            if acc_ok:
+                xa = np.empty((na, 3))
+                for a in range(na):
+                    for c in range(3):
+                        xa[a, c] = axn[3 * a + c]
+                        xin[A[a], c] = axn[3 * a + c]
+                ga = np.empty(na)
+                nra = np.empty((na, 3))
+                cpa = np.empty((na, 3))
+                _sdist(kind, parts, radius, p, Rm, xa, ga, nra, cpa)
+                for a in range(na):
+                    i = A[a]
+                    g[i] = ga[a]
+                    for c in range(3):
+                        nrm[i, c] = nra[a, c]
+                        cp[i, c] = cpa[a, c]
         if not normal_ok:
             return 1, passes, 0.0, rounds, u, g
         if mu <= 0.0 or final_done:
@@ -803,16 +928,29 @@ def contact_step_current(kind, parts, radius, p, Rm, X, Ce, u0, active, xi, f, m
             for q in range(2):
                 bvec[2 * a + q] = TT[a, 0, q] * r3[0] + TT[a, 1, q] * r3[1] + TT[a, 2, q] * r3[2]
                 tau[a, q] = TT[a, 0, q] * f[i, 0] + TT[a, 1, q] * f[i, 1] + TT[a, 2, q] * f[i, 2]
-            for b in range(na):
+            # W_ab = T_a^T C_ab T_b for b <= a, by the rows of C T (W is symmetric: mirrored)
+            for b in range(a + 1):
                 j = A[b]
-                for q in range(2):
-                    for s in range(2):
-                        acc = 0.0
-                        for kk in range(3):
-                            row = 3 * i + kk
-                            cb = Ce[row, 3 * j] * TT[b, 0, s] + Ce[row, 3 * j + 1] * TT[b, 1, s] + Ce[row, 3 * j + 2] * TT[b, 2, s]
-                            acc += TT[a, kk, q] * cb
-                        W[2 * a + q, 2 * b + s] = acc
+                w00 = w01 = w10 = w11 = 0.0
+                for kk in range(3):
+                    row = 3 * i + kk
+                    c0 = Ce[row, 3 * j]
+                    c1 = Ce[row, 3 * j + 1]
+                    c2 = Ce[row, 3 * j + 2]
+                    q0 = c0 * TT[b, 0, 0] + c1 * TT[b, 1, 0] + c2 * TT[b, 2, 0]
+                    q1 = c0 * TT[b, 0, 1] + c1 * TT[b, 1, 1] + c2 * TT[b, 2, 1]
+                    w00 += TT[a, kk, 0] * q0
+                    w01 += TT[a, kk, 0] * q1
+                    w10 += TT[a, kk, 1] * q0
+                    w11 += TT[a, kk, 1] * q1
+                W[2 * a, 2 * b] = w00
+                W[2 * a, 2 * b + 1] = w01
+                W[2 * a + 1, 2 * b] = w10
+                W[2 * a + 1, 2 * b + 1] = w11
+                W[2 * b, 2 * a] = w00
+                W[2 * b + 1, 2 * a] = w01
+                W[2 * b, 2 * a + 1] = w10
+                W[2 * b + 1, 2 * a + 1] = w11
         rounds += _tresca_w(W, bvec, lim, tau)
         dz = 0.0
         fmax = 1e-12

@@ -493,6 +493,40 @@ class Phantom:
         mu = self.options.friction
         tol = self.options.gap_tol
         opt = self.options
+
+        def anderson(hist: list, r: np.ndarray, go: np.ndarray):
+            """Next linearisation point of the active nodes for the fixed point x_A = G(x_A)
+            (positions -> normals and closest points -> normal solve -> positions), whose
+            plain iteration contracts by only ~0.6 per pass at 3 mm: Anderson acceleration,
+            type II, depth 2. r = G(x) - x and go = G(x) join the history (restarted when the
+            active set changes, by the caller, and when the residual grew); with the m <= 2
+            differences dR, dG of consecutive entries, gamma minimises |r - dR gamma| (2 x 2
+            normal equations, written out; nearly collinear differences drop the older one)
+            and the next point is go - dG gamma; None: take the plain step x = go. The
+            convergence test is unchanged (true gaps and normal turn at x_out), only the way
+            to it is shorter. ``_kernel._anderson`` is the same arithmetic."""
+            if hist and r @ r > hist[-1][0] @ hist[-1][0]:
+                hist.clear()
+            if len(hist) == 3:
+                hist.pop(0)
+            hist.append((r, go))
+            if len(hist) == 3:
+                d0, d1 = hist[1][0] - hist[0][0], hist[2][0] - hist[1][0]
+                h00, h01, h11 = d0 @ d0, d0 @ d1, d1 @ d1
+                det = h00 * h11 - h01 * h01
+                if det > 1e-10 * h00 * h11:
+                    g0 = (h11 * (d0 @ r) - h01 * (d1 @ r)) / det
+                    g1 = (h00 * (d1 @ r) - h01 * (d0 @ r)) / det
+                    return go - g0 * (hist[1][1] - hist[0][1]) - g1 * (hist[2][1] - hist[1][1])
+                hist.pop(0)
+            if len(hist) == 2:
+                d0 = hist[1][0] - hist[0][0]
+                h00 = d0 @ d0
+                if h00 > 0.0:
+                    return go - (d0 @ r) / h00 * (hist[1][1] - hist[0][1])
+                hist.pop(0)
+            return None
+
         X = self.X[widx]
         nw = len(widx)
         self._u0w = u0w
@@ -518,11 +552,14 @@ class Phantom:
             slide = active & (mu > 0) & (tn > 0) & (tn >= mu * np.maximum(lam, 0.0) * (1 - 1e-6))
             sdir = np.where(slide[:, None], t / np.maximum(tn, 1e-300)[:, None], 0.0)
             normal_ok = False
+            x_in = X + u  # where the normals and closest points of this pass were evaluated
+            hist: list = []  # Anderson history (x_in, x_out) of the current active set
             for _ in range(opt.max_iterations):
                 it += 1
                 thr = np.where(released, -0.5 * opt.max_penetration, -tol)
                 new = (~active) & (g < thr)
                 if new.any():
+                    hist = []
                     active |= new
                     xi[new] = (cp[new] - p) @ Rm  # attachment point on the probe (probe frame)
                     t[new] = 0.0
@@ -548,7 +585,8 @@ class Phantom:
                 f[:] = 0.0
                 f[A] = lamA[:, None] * neff + t_hold[A]
                 u = self._displacement_w(Ce, np.arange(nw), f)
-                g, nrm, cp = self._gap(p, Rm, X + u)
+                x_out = X + u
+                g, nrm, cp = self._gap(p, Rm, x_out)
                 rel = lamA < -1e-12 * max(1.0, np.abs(lamA).max())
                 if rel.any():
                     gone = A[rel]
@@ -557,6 +595,7 @@ class Phantom:
                     f[gone] = 0.0
                     t[gone] = 0.0
                     slide[gone] = False
+                    x_in, hist = x_out, []
                     continue
                 thr = np.where(released, -0.5 * opt.max_penetration, -tol)
                 pending = (~active) & (g < thr)
@@ -564,6 +603,15 @@ class Phantom:
                 if not pending.any() and np.abs(g[A]).max() <= tol and turn <= opt.normal_tol:
                     normal_ok = True
                     break
+                # not converged: the next linearisation point of the active nodes, by Anderson
+                # acceleration of the fixed point x_A -> x_A(forces along n(x_A)) (the plain
+                # re-linearisation contracts by only ~0.6 per pass at 3 mm)
+                x_next = anderson(hist, (x_out[A] - x_in[A]).ravel(), x_out[A].ravel())
+                x_in = x_out
+                if x_next is not None:
+                    x_in = x_out.copy()
+                    x_in[A] = x_next.reshape(-1, 3)
+                    g[A], nrm[A], cp[A] = self._gap(p, Rm, x_in[A])
             if not normal_ok:
                 raise SimulationDiverged(
                     f"contact normal problem did not converge in {opt.max_iterations} passes at t = "
