@@ -457,12 +457,15 @@ class Phantom:
         active = self.active[widx].copy()
         xi = np.ascontiguousarray(self.xi[widx])
         f = np.ascontiguousarray(self.f[widx])
-        status, it, res, rounds, u, g = self._kernel.contact_step_current(
-            kind, self._parts, float(self.probe.radius), p, np.ascontiguousarray(Rm), self._Xw,
-            np.ascontiguousarray(Ce), np.ascontiguousarray(u0w), active, xi, f, float(opt.friction),
-            float(opt.gap_tol), float(opt.max_penetration), int(opt.max_iterations),
-            int(opt.friction_passes), float(opt.force_tol), float(opt.normal_tol),
-        )
+        try:
+            status, it, res, rounds, u, g = self._kernel.contact_step_current(
+                kind, self._parts, float(self.probe.radius), p, np.ascontiguousarray(Rm), self._Xw,
+                np.ascontiguousarray(Ce), np.ascontiguousarray(u0w), active, xi, f, float(opt.friction),
+                float(opt.gap_tol), float(opt.max_penetration), int(opt.max_iterations),
+                int(opt.friction_passes), float(opt.force_tol), float(opt.normal_tol),
+            )
+        except np.linalg.LinAlgError as e:  # a Cholesky / LU of the contact matrices failed
+            raise SimulationDiverged(f"contact matrices singular at t = {self.time:.6f} s: {e}") from e
         if status == 1:
             raise SimulationDiverged(
                 f"contact did not converge in {opt.max_iterations} passes at t = {self.time:.6f} s"
@@ -489,6 +492,12 @@ class Phantom:
         to the probe point the node touched (probe-frame xi) or slide on the cone
         (Tresca solve with radial return, W_ab = T_a^T C_ab T_b). Repeats as in the vertical
         formulation (``friction_passes``, warm started over steps).
+
+        The re-linearisation of (i) is a fixed point x_A = G(x_A) of the active nodes'
+        positions that contracts by only ~0.6 per pass at 3 mm (`bench contact`); between
+        passes on one active set, the next linearisation point is an Anderson step on it
+        (``anderson`` below; 12.6 -> 8.2 passes per step with friction, 5.6 -> 4.2
+        frictionless). The convergence test is the one above, at the true positions.
         """
         mu = self.options.friction
         tol = self.options.gap_tol
