@@ -928,29 +928,16 @@ def contact_step_current(kind, parts, radius, p, Rm, X, Ce, u0, active, xi, f, m
             for q in range(2):
                 bvec[2 * a + q] = TT[a, 0, q] * r3[0] + TT[a, 1, q] * r3[1] + TT[a, 2, q] * r3[2]
                 tau[a, q] = TT[a, 0, q] * f[i, 0] + TT[a, 1, q] * f[i, 1] + TT[a, 2, q] * f[i, 2]
-            # W_ab = T_a^T C_ab T_b for b <= a, by the rows of C T (W is symmetric: mirrored)
-            for b in range(a + 1):
+            for b in range(na):
                 j = A[b]
-                w00 = w01 = w10 = w11 = 0.0
-                for kk in range(3):
-                    row = 3 * i + kk
-                    c0 = Ce[row, 3 * j]
-                    c1 = Ce[row, 3 * j + 1]
-                    c2 = Ce[row, 3 * j + 2]
-                    q0 = c0 * TT[b, 0, 0] + c1 * TT[b, 1, 0] + c2 * TT[b, 2, 0]
-                    q1 = c0 * TT[b, 0, 1] + c1 * TT[b, 1, 1] + c2 * TT[b, 2, 1]
-                    w00 += TT[a, kk, 0] * q0
-                    w01 += TT[a, kk, 0] * q1
-                    w10 += TT[a, kk, 1] * q0
-                    w11 += TT[a, kk, 1] * q1
-                W[2 * a, 2 * b] = w00
-                W[2 * a, 2 * b + 1] = w01
-                W[2 * a + 1, 2 * b] = w10
-                W[2 * a + 1, 2 * b + 1] = w11
-                W[2 * b, 2 * a] = w00
-                W[2 * b + 1, 2 * a] = w01
-                W[2 * b, 2 * a + 1] = w10
-                W[2 * b + 1, 2 * a + 1] = w11
+                for q in range(2):
+                    for s in range(2):
+                        acc = 0.0
+                        for kk in range(3):
+                            row = 3 * i + kk
+                            cb = Ce[row, 3 * j] * TT[b, 0, s] + Ce[row, 3 * j + 1] * TT[b, 1, s] + Ce[row, 3 * j + 2] * TT[b, 2, s]
+                            acc += TT[a, kk, q] * cb
+                        W[2 * a + q, 2 * b + s] = acc
         rounds += _tresca_w(W, bvec, lim, tau)
         dz = 0.0
         fmax = 1e-12
