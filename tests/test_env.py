@@ -59,7 +59,10 @@ def test_safety_terminates_and_time_truncates():
         if term or trunc:
             break
     assert term and not trunc and info["reason"] == "max_indentation", info
-    assert info["indentation"] > 1.5e-3
+    # the runner's safety chain (env.arm.ArmCore): the action whose target lies deeper than
+    # max_indentation - tracking_margin (1.45 mm) is refused before it is commanded
+    assert info["indentation"] < 1.5e-3
+    assert -info["setpoint"][2] <= 1.45e-3 < -info["setpoint"][2] + 0.5e-3, info
     with pytest.raises(ConfigError, match="reset"):
         e.unwrapped.core.step(np.zeros(3))
     e.reset(seed=0)

@@ -38,7 +38,8 @@ def _median_mm(ctrl) -> float | None:
 
 
 def run(args) -> int:
-    from ..control.base import RunnerConfig, run_controller
+    from ..control.base import RunnerConfig
+    from ..env.runner import run_controller
     from ..scenes.robotic_palpation import arm_kinematics
     from ..sensors.ft import FTSensor
     from ..trials.konstantinova2017 import KonstantinovaParams, build_location, make_controller

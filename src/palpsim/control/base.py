@@ -1,11 +1,13 @@
-"""The controller interface and the runner that closes the loop through the Simulation.
+"""The controller interface, the runner's settings and its log.
 
 A controller sees only what the rig's computer would see: the latest samples of the
 simulated F/T sensors (ATI convention, tared before touch), the TCP pose from the arm's
 forward kinematics of the measured joint angles, the simulated time and an indentation
 estimate from kinematics relative to the contact point found at touch. It never sees the
 FE phantom. It answers each tick with a :class:`Command` (an absolute TCP target or an
-increment). :func:`run_controller` does the rest at 1 kHz:
+increment). :func:`run_controller` (:mod:`palpsim.env.runner`, a loop of phases over the
+arm's step path :class:`palpsim.env.arm.ArmCore`; importable from here too) does the rest
+at 1 kHz:
 
 1. positions the probe above the site, tares the sensors, approaches until touch and
    estimates the contact height (Hertz extrapolation of the approach force, see
@@ -24,16 +26,15 @@ increment). :func:`run_controller` does the rest at 1 kHz:
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from ..errors import ConfigError, check_range
-from ..robots.arm import ArmKinematics
-from ..scenes.arm_rig import ArmRig, ArmServo
-from ..sensors.ft import FTSample, FTSensor
+from ..errors import check_range
+from ..scenes.arm_rig import ArmServo
+from ..sensors.ft import FTSample
 
 __all__ = [
     "Observation",
@@ -41,7 +42,7 @@ __all__ = [
     "Controller",
     "RunnerConfig",
     "RunLog",
-    "run_controller",
+    "run_controller",  # noqa: F822 (module __getattr__, below)
     "estimate_contact_height",
     "normal_force",
     "STOP_REASONS",
@@ -237,7 +238,9 @@ def estimate_contact_height(z: np.ndarray, f: np.ndarray, search: float = 1.5e-3
     return None if i == len(cands) - 1 else float(cands[i])  # at the search edge: no fit
 
 
-def _rate_limit(cur: np.ndarray, target: np.ndarray, cfg: RunnerConfig, dt: float) -> np.ndarray:
+def rate_limit(cur: np.ndarray, target: np.ndarray, cfg: RunnerConfig, dt: float) -> np.ndarray:
+    """The setpoint one physics step ``dt`` [s] from ``cur`` towards ``target`` (3,) [m],
+    limited to ``cfg.max_lateral_speed`` in x, y and ``cfg.max_normal_speed`` along z."""
     step = target - cur
     lat = math.hypot(step[0], step[1])
     lmax = cfg.max_lateral_speed * dt
@@ -248,261 +251,13 @@ def _rate_limit(cur: np.ndarray, target: np.ndarray, cfg: RunnerConfig, dt: floa
     return cur + step
 
 
-def run_controller(
-    sim,
-    controller: Controller,
-    duration_s: float,
-    ft_sensors: Mapping[str, FTSensor],
-    arm_kin: ArmKinematics,
-    *,
-    site_xy: tuple[float, float],
-    rng: np.random.Generator,
-    config: RunnerConfig | None = None,
-    primary_sensor: str | None = None,
-    rotation: np.ndarray | None = None,
-    force_source: Callable[[float], float | None] | None = None,
-    on_step: Callable[[object], None] | None = None,
-    surface: tuple[np.ndarray, np.ndarray] | None = None,
-) -> RunLog:
-    """Approach the site, run ``controller`` for ``duration_s`` [s] after touch, return the log.
+def __getattr__(name: str):
+    # run_controller is a loop of phases over the arm's step path, which lives one layer up
+    # (palpsim.env.runner, beside the Gymnasium core that steps the same path). This module
+    # keeps the name for its callers, resolved by name at first use (no static import, so
+    # the layer contract "control imports no environment" holds; docs/architecture.md).
+    if name == "run_controller":
+        import importlib
 
-    Args:
-        sim: a :class:`palpsim.sim.Simulation` of the ``robotic_palpation`` scene.
-        controller: any :class:`Controller`.
-        duration_s: palpation time after touch [s] (seed 001: 55 s).
-        ft_sensors: scene sensor name (``sim.scene.ft_sensors``) -> FTSensor model.
-        arm_kin: kinematics with the TCP at the indenter centre (``arm_kinematics()``).
-        site_xy: palpation site in the phantom frame [m].
-        rng: the controller's generator (passed to ``controller.reset``).
-        config: runner and safety settings.
-        primary_sensor: the sensor whose normal force the safety limits and
-            ``Observation.normal_force`` use (default: the first).
-        rotation: TCP orientation (default probe pointing down).
-        force_source: optional other force sensor for the controller: called at each
-            controller tick (after touch) with the simulated time [s]; a float replaces
-            ``Observation.normal_force`` [N] for that tick, None keeps the primary F/T
-            value. Touch detection, the contact-height fit and every safety limit keep
-            using the primary F/T sensor (a real rig keeps its force limit). Default None:
-            the runner behaves exactly as without it.
-        on_step: optional observer called with ``sim`` after every physics step (logging,
-            visualisation); it must not change the simulation.
-        surface: ``(point (3,), outward unit normal (3,))`` of the site on a curved phantom
-            surface, phantom frame [m] (``SurfacePhantom.site_points / site_normals``). The
-            runner then works in the *site frame* (origin at the point, z along the normal,
-            :func:`palpsim.tissue.surface_phantom.surface_frame`): the probe approaches and
-            indents along the normal, the controller's positions (``Observation``,
-            ``Command``) and the log's poses are site-frame coordinates, and ``site_xy`` is
-            not used. Default None: the arm base frame, probe pointing down, as before.
-    """
-    from ..scenes.robotic_palpation import PROBE_DOWN
-
-    cfg = config or RunnerConfig()
-    check_range("duration_s", duration_s, 0.0, 3600.0, lo_inclusive=False, unit="s")
-    if not ft_sensors:
-        raise ConfigError("ft_sensors", ft_sensors, "at least one sensor")
-    primary = primary_sensor or next(iter(ft_sensors))
-    if primary not in ft_sensors:
-        raise ConfigError("primary_sensor", primary, f"one of {sorted(ft_sensors)}")
-    rig = ArmRig(sim, arm_kin, ft_sensors, cfg.feedforward)  # checks the sensors are the scene's
-    rate = float(controller.rate_hz)
-    check_range("controller.rate_hz", rate, 0.0, 1.0 / sim.dt, lo_inclusive=False, unit="Hz")
-    R = PROBE_DOWN if rotation is None else np.asarray(rotation, float)
-    servo = rig.home()
-    if surface is None:  # arm base frame
-        origin, Rf = np.zeros(3), np.eye(3)
-        site = rig.site_point(site_xy)
-    else:  # site frame on the curved surface (the scene's arm base frame is the world frame)
-        from ..tissue.surface_phantom import surface_frame
-
-        o_ph, R_ph = sim.phantom_pose()
-        origin = o_ph + R_ph @ np.asarray(surface[0], float)
-        Rf = R_ph @ surface_frame(surface[1])
-        site = np.zeros(3)
-    r = float(sim.scene.probe.radius)
-    setpoint = site + np.array([0.0, 0.0, r + cfg.approach_height])
-    servo = _FramedServo(servo, origin, Rf)
-    servo.set_pose(setpoint, R)
-    sim.phantom.reset()
-    dt = sim.dt
-    # the TCP pose each step: MuJoCo's own forward kinematics of the probe site (the same
-    # MJCF as the Pinocchio model; Simulation.step keeps it current) when it is the TCP,
-    # checked here once; else Pinocchio FK of the measured joints
-    rig.check_tcp()
-
-    ft_log = {n: {"time": [], "force": [], "torque": []} for n in ft_sensors}
-    pose_t, pose_tcp, pose_sp = [], [], []
-    gt_t, gt_f, gt_d = [], [], []
-    cmd_t, cmd_target = [], []
-    ctrl_state: list[dict[str, float]] = []
-
-    tcp_rot = np.eye(3)  # TCP rotation of the last sense() (one pose read per step)
-
-    def sense() -> tuple[np.ndarray, float]:
-        nonlocal tcp_rot
-        for n, samples in rig.sample_ft().items():
-            lg = ft_log[n]
-            for smp in samples:
-                lg["time"].append(smp.t)
-                lg["force"].append(smp.force)
-                lg["torque"].append(smp.torque)
-        p, rot = rig.tcp()
-        p, rot = Rf.T @ (p - origin), Rf.T @ rot
-        tcp_rot = rot
-        pose_t.append(sim.time)
-        pose_tcp.append(p)
-        pose_sp.append(setpoint.copy())
-        res = sim.phantom.last
-        gt_t.append(sim.time)
-        gt_f.append(np.zeros(3) if res is None else res.force_on_probe)
-        gt_d.append(0.0 if res is None else res.max_indentation)
-        return p, normal_force(ft_sensors[primary].latest)
-
-    def step() -> None:
-        sim.step(1)
-        if on_step is not None:
-            on_step(sim)
-
-    # settle above the site, then tare (the Net F/T "bias" before touching)
-    for _ in range(max(1, int(round(cfg.settle_s / dt)))):
-        step()
-        sense()
-    for s in ft_sensors.values():
-        s.tare(min(20, s.samples_held))
-    for _ in range(max(1, int(round(cfg.settle_s / dt)))):
-        step()
-        sense()
-    # approach at constant speed until touch
-    z_app, f_app = [], []
-    reason = ""
-    contact_z = math.nan
-    n_app = int(math.ceil((cfg.approach_height + 3e-3) / (cfg.approach_speed * dt)))
-    n_acc = 20  # steps of a linear speed ramp: no acceleration spike on the sensor
-    for k in range(n_app):
-        setpoint = setpoint + np.array([0.0, 0.0, -cfg.approach_speed * dt * min(1.0, (k + 1) / n_acc)])
-        ok, why = servo.command(setpoint, R)
-        if not ok:
-            reason = why
-            break
-        step()
-        p, fn = sense()
-        z_app.append(p[2])
-        f_app.append(fn)
-        if fn >= cfg.touch_force:
-            break
-    else:
-        reason = "no_contact"
-    t_touch = sim.time
-    if not reason:
-        est = estimate_contact_height(np.array(z_app), np.array(f_app))
-        contact_z = est if est is not None else float(z_app[-1])
-    t_end_ctrl = t_touch + duration_s
-    max_kin = 0.0
-    if not reason:
-        controller.reset(rng)
-        target = setpoint.copy()
-        period = 1.0 / rate
-        next_tick = t_touch
-        prev_fn, prev_ind = 0.0, 0.0
-        tol = 1e-9
-        while True:
-            p, fn = sense()
-            ind = contact_z - p[2]
-            max_kin = max(max_kin, ind)
-            if sim.time >= t_end_ctrl - tol:
-                reason = "duration"
-                break
-            if fn >= cfg.force_limit - cfg.force_guard:
-                reason = "force_limit"
-                break
-            if ind > cfg.max_indentation:
-                reason = "max_indentation"
-                break
-            if sim.time >= next_tick - tol:
-                next_tick += period
-                ft_now = {n: s.latest for n, s in ft_sensors.items()}
-                fn_obs = fn
-                if force_source is not None:
-                    alt = force_source(sim.time)
-                    if alt is not None:
-                        fn_obs = float(alt)
-                obs = Observation(sim.time, ft_now, p, tcp_rot, setpoint.copy(),
-                                  contact_z, ind, fn_obs)
-                cmd = controller.tick(obs)
-                if cmd.position is not None and cmd.delta is not None:
-                    raise ConfigError("command", cmd, "position or delta, not both")
-                if cmd.position is not None:
-                    target = np.asarray(cmd.position, float).reshape(3).copy()
-                elif cmd.delta is not None:
-                    target = setpoint + np.asarray(cmd.delta, float).reshape(3)
-                if not math.isfinite(float(target.sum())):
-                    raise ConfigError("command.position", target, "finite values [m]")
-                cmd_t.append(sim.time)
-                cmd_target.append(target.copy())
-                ctrl_state.append({k: float(v) for k, v in cmd.state.items()})
-                # safety, before commanding: depth of the target from the contact point
-                if contact_z - target[2] > cfg.max_indentation - cfg.tracking_margin + 1e-12:
-                    reason = "max_indentation"
-                    break
-                if controller.done:
-                    reason = controller.reason or "controller"
-                    break
-            new_sp = _rate_limit(setpoint, target, cfg, dt)
-            # safety, before commanding: force predicted after this step (Hertz local slope
-            # 1.5 f / d, or the slope seen over the last step if larger)
-            dz = setpoint[2] - new_sp[2]
-            if dz > 0:
-                k_h = 1.5 * fn / max(ind, 1e-4)
-                k_s = (fn - prev_fn) / (ind - prev_ind) if ind - prev_ind > 1e-7 else 0.0
-                if fn + max(k_h, k_s) * dz >= cfg.force_limit - cfg.force_guard:
-                    reason = "force_limit"
-                    break
-            prev_fn, prev_ind = fn, ind
-            ok, why = servo.command(new_sp, R)
-            if not ok:
-                reason = why
-                break
-            setpoint = new_sp
-            step()
-    t_end = sim.time
-    if reason != "duration" and cfg.retract_s > 0 and math.isfinite(contact_z):
-        # a safety stop: back off to above the contact point, still recording
-        up = setpoint.copy()
-        up[2] = contact_z + cfg.approach_height
-        for _ in range(int(round(cfg.retract_s / dt))):
-            sp = _rate_limit(setpoint, up, cfg, dt)
-            ok, _ = servo.command(sp, R)
-            if ok:
-                setpoint = sp
-            step()
-            sense()
-
-    keys = sorted({k for st in ctrl_state for k in st})
-    controller_arrays = {k: np.array([st.get(k, np.nan) for st in ctrl_state], float) for k in keys}
-    return RunLog(
-        ft={n: {"time": np.array(v["time"]), "force": np.array(v["force"]).reshape(-1, 3),
-                "torque": np.array(v["torque"]).reshape(-1, 3)} for n, v in ft_log.items()},
-        poses={"time": np.array(pose_t), "tcp": np.array(pose_tcp), "setpoint": np.array(pose_sp)},
-        commands={"time": np.array(cmd_t), "target": np.array(cmd_target).reshape(-1, 3)},
-        controller=controller_arrays,
-        ground_truth={"time": np.array(gt_t), "force": np.array(gt_f), "indentation": np.array(gt_d)},
-        contact_height=float(contact_z), site_position=site, reason=reason, t_touch=float(t_touch),
-        t_end=float(t_end), max_kinematic_indentation=float(max_kin),
-    )
-
-
-class _FramedServo:
-    """An :class:`ArmServo` commanded in a frame (origin [m], rotation frame -> arm base):
-    the identity frame passes every pose through unchanged."""
-
-    def __init__(self, servo: ArmServo, origin: np.ndarray, rotation: np.ndarray) -> None:
-        self._s, self._o, self._R = servo, origin, rotation
-
-    def set_pose(self, position: np.ndarray, rotation: np.ndarray) -> None:
-        self._s.set_pose(self._o + self._R @ position, self._R @ rotation)
-
-    def command(self, position: np.ndarray, rotation: np.ndarray) -> tuple[bool, str]:
-        return self._s.command(self._o + self._R @ position, self._R @ rotation)
-
-
-# public name for the step-level environment (palpsim.env), which runs the same chain
-rate_limit = _rate_limit
+        return importlib.import_module("palpsim.env.runner").run_controller
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -2,9 +2,10 @@
 Simulation and the seed 001 arm rig, with separate ``terminated`` / ``truncated`` flags.
 
 This is what a learning agent or a hand-written controller steps at its own rate
-(``control_period_s``); under it every physics step (1 ms) runs the same chain as
-:func:`palpsim.control.base.run_controller`: rate-limited setpoint -> arm IK and joint
-servos -> FE contact and MuJoCo -> F/T sensor model. What the agent sees is what the rig's
+(``control_period_s``); under it every physics step (1 ms) runs the arm's step path
+:class:`palpsim.env.arm.ArmCore`, the one :func:`palpsim.env.runner.run_controller` steps
+in its phases: rate-limited setpoint and predicted-force check -> arm IK and joint servos ->
+FE contact and MuJoCo -> F/T sensor model -> measured force and depth limits. What the agent sees is what the rig's
 computer sees (the Nano17 after tare, the TCP from the arm's kinematics); the FE ground
 truth goes into ``info`` only.
 
@@ -45,8 +46,9 @@ class PalpationEnvConfig:
         start_jitter: uniform lateral jitter of the start position, +- [m] (0: none).
         max_indentation: kinematic depth below the surface that ends the episode [m]
             (seed 001: 6 mm).
-        force_limit: Nano17 normal force that ends the episode [N] (assumed 10 N, as the
-            runner's; below the Nano17 Fz range of 17 N).
+        force_limit: Nano17 normal force limit [N] (assumed 10 N, as the runner's; below the
+            Nano17 Fz range of 17 N): the episode ends when the measured force comes within
+            the runner's ``force_guard`` (0.2 N) of it or a step would be predicted to reach it.
         target_force: normal force of the default reward [N] (an example: seed 001's
             palpation works at 0.1-1 N).
         friction: probe-tissue Coulomb coefficient [-].
@@ -119,25 +121,25 @@ class PalpationCore:
     """The seed 001 arm over a silicone phantom, stepped at ``control_period_s``.
 
     ``step(delta)`` adds ``delta`` (3,) [m] (clipped to ``max_increment`` per axis and to
-    the workspace) to the TCP setpoint and simulates one control period.
+    the workspace) to the TCP setpoint and simulates one control period. Below it runs the
+    arm's step path :class:`palpsim.env.arm.ArmCore`, the one the trial runner
+    (:func:`palpsim.env.runner.run_controller`) steps: per 1 ms the rate-limited setpoint
+    with the predicted-force check, IK and servos, the physics step, the F/T model and the
+    measured-force / depth limits; a target deeper than ``max_indentation`` less the
+    runner's tracking margin ends the episode before it is commanded.
     """
 
     def __init__(self, config: PalpationEnvConfig | None = None) -> None:
-        from ..control.base import rate_limit
         from ..scenes.arm_rig import ArmRig
-        from ..scenes.robotic_palpation import PROBE_DOWN, arm_kinematics
+        from ..scenes.robotic_palpation import arm_kinematics
         from ..scenes.robotic_palpation import location_simulation
 
         self.config = c = config or PalpationEnvConfig()
         # the seed 001 trial kind's rig defaults (contact radius 6 mm, viscoelastic)
         self.sim, self.site_xy = location_simulation(c.location, mesh_size_mm=c.mesh_size_mm, friction=c.friction)
         self.kin = arm_kinematics()
-        self._rot = PROBE_DOWN
         self._runner = RunnerConfig(max_indentation=c.max_indentation, force_limit=c.force_limit)
-        self._rate_limit = rate_limit
-        self._rig_cls = ArmRig
-        self.rig: ArmRig | None = None
-        self._servo = None
+        self.arm = None  # the ArmCore of the episode (made in reset)
         self.radius = float(self.sim.scene.probe.radius)
         from ..sensors.ft import get_calibration
 
@@ -145,9 +147,18 @@ class PalpationCore:
         self.surface_point = ArmRig(self.sim, self.kin).site_point(self.site_xy)
         self.n_sub = max(1, int(round(c.control_period_s / self.sim.dt)))
         self.ft = None
-        self.setpoint = np.zeros(3)
         self.t0 = 0.0
         self._done = True
+
+    @property
+    def rig(self):
+        """The episode's :class:`palpsim.scenes.arm_rig.ArmRig` (None before ``reset``)."""
+        return None if self.arm is None else self.arm.rig
+
+    @property
+    def setpoint(self) -> np.ndarray:
+        """(3,) the TCP setpoint commanded now, arm base frame [m]."""
+        return np.zeros(3) if self.arm is None else self.arm.setpoint
 
     # ------------------------------------------------------------------ episode
     def reset(self, seed: int | None = None, options: dict | None = None) -> StepResult:
@@ -156,6 +167,8 @@ class PalpationCore:
         ``options``: ``{"start_height": m, "site_offset": (dx, dy) m}`` override the start.
         """
         from ..sensors.ft import FTSensor
+        from .arm import ArmCore
+        from .runner import settle, tare
 
         c = self.config
         options = dict(options or {})
@@ -164,11 +177,10 @@ class PalpationCore:
             raise ConfigError("options", sorted(unknown), "keys start_height, site_offset")
         rng = np.random.default_rng(seed)
         ft_rng, start_rng = rng.spawn(2)
-        sim = self.sim
         kw = {} if c.noise_scale is None else {"noise_scale": c.noise_scale}
         self.ft = FTSensor("nano17", 1000.0, rng=ft_rng, filter_span=c.filter_span, **kw)
-        self.rig = self._rig_cls(sim, self.kin, {"nano17": self.ft}, feedforward=True)
-        self._servo = self.rig.home()
+        self.arm = arm = ArmCore(self.sim, self.kin, {"nano17": self.ft}, self._runner)
+        arm.home()
         h = check_range("options.start_height", options.get("start_height", c.start_height), 0.0, 20e-3,
                         lo_inclusive=False, unit="m")
         off = np.asarray(options.get("site_offset", (0.0, 0.0)), float).reshape(2)
@@ -176,20 +188,15 @@ class PalpationCore:
             off = off + start_rng.uniform(-c.start_jitter, c.start_jitter, 2)
         if math.hypot(*off) > c.workspace_radius:
             raise ConfigError("options.site_offset", tuple(off), f"within workspace_radius = {c.workspace_radius} m")
-        self.setpoint = self.surface_point + np.array([off[0], off[1], self.radius + h])
-        self._servo.set_pose(self.setpoint, self._rot)
-        self.rig.check_tcp()
-        sim.phantom.reset()
-        settle = max(1, int(round(self._runner.settle_s / sim.dt)))
-        try:
-            for _ in range(settle):
-                self._physics_step()
-            self.ft.tare(min(20, self.ft.samples_held))
-            for _ in range(settle):
-                self._physics_step()
+        arm.place(self.surface_point + np.array([off[0], off[1], self.radius + h]))
+        arm.contact_height = float(self.surface_point[2] + self.radius)  # TCP z at the undeformed surface
+        try:  # the runner's phases: settle, tare, settle
+            settle(arm, self._runner.settle_s)
+            tare(arm)
+            settle(arm, self._runner.settle_s)
         except SimulationDiverged as exc:
             raise SimulationDiverged(f"palpation env reset: {exc}") from exc
-        self.t0 = sim.time
+        self.t0 = self.sim.time
         self._done = False
         return self._result(False, False, "")
 
@@ -197,32 +204,27 @@ class PalpationCore:
         """Apply a setpoint increment ``delta`` (3,) [m] and simulate one control period."""
         if self._done:
             raise ConfigError("step", "after the episode ended", "reset() first")
-        c = self.config
+        c, arm = self.config, self.arm
         dlt = np.asarray(delta, float).reshape(3)
         if not np.all(np.isfinite(dlt)):
             raise ConfigError("action", delta, "3 finite values [m]")
         dlt = np.clip(dlt, -c.max_increment, c.max_increment)
-        target = self.setpoint + dlt
+        target = arm.setpoint + dlt
         lat = target[:2] - self.surface_point[:2]
         r = math.hypot(*lat)
         if r > c.workspace_radius:
             target[:2] = self.surface_point[:2] + lat * (c.workspace_radius / r)
-        reason = ""
+        reason = arm.target_stop(target)  # safety, before commanding
         try:
-            for _ in range(self.n_sub):
-                new_sp = self._rate_limit(self.setpoint, target, self._runner, self.sim.dt)
-                ok, why = self._servo.command(new_sp, self._rot)
-                if not ok:
-                    reason = why.split(":", 1)[0]
+            fn, ind = arm.normal_force(), arm.indentation(arm.tcp())
+            for _ in range(0 if reason else self.n_sub):
+                reason = arm.move(target, fn, ind)
+                if reason:
                     break
-                self.setpoint = new_sp
-                self._physics_step()
-                fn = -float(self.ft.latest.force[2]) if self.ft.latest is not None else 0.0
-                if fn >= c.force_limit:
-                    reason = "force_limit"
-                    break
-                if self._indentation() > c.max_indentation:
-                    reason = "max_indentation"
+                arm.advance()
+                fn, ind = arm.normal_force(), arm.indentation(arm.tcp())
+                reason = arm.sensed_stop(fn, ind)
+                if reason:
                     break
         except SimulationDiverged as exc:
             reason = "diverged"
@@ -230,22 +232,19 @@ class PalpationCore:
             res.info["diverged"] = str(exc)
             self._done = True
             return res
+        reason = reason.split(":", 1)[0]  # the servo's "ik: ..." / "joint_velocity: ..."
         terminated = bool(reason)
         truncated = (not terminated) and self.sim.time - self.t0 >= c.duration_s - 1e-9
         self._done = terminated or truncated
         return self._result(terminated, truncated, reason or ("duration" if truncated else ""))
 
     # ------------------------------------------------------------------ internals
-    def _physics_step(self) -> None:
-        self.sim.step(1)
-        self.rig.sample_ft()
-
     def _tcp(self) -> np.ndarray:
-        return self.rig.tcp()[0]
+        return self.arm.tcp()
 
     def _indentation(self) -> float:
         """Kinematic depth of the probe bottom below the undeformed surface [m]."""
-        return float(self.surface_point[2] - (self._tcp()[2] - self.radius))
+        return float(self.arm.indentation(self._tcp()))
 
     def _result(self, terminated: bool, truncated: bool, reason: str) -> StepResult:
         s = self.ft.latest

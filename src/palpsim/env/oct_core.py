@@ -1,7 +1,8 @@
 """Step-level core of the seed 000 rig: the PI H-820 hexapod moving the OCT instrument
 through the trocar into the gelatin cylinder on the ATI Nano43, under the OCT scanner.
 
-``reset(seed, options)`` places the instrument at a random P0 on the undeformed surface
+Every physics step runs through :class:`palpsim.env.hexapod.HexapodCore`, the trial kinds'
+step path. ``reset(seed, options)`` places the instrument at a random P0 on the undeformed surface
 exactly as the ``otte2016_pose_set`` and ``closed_loop_indentation`` trial kinds do (the
 tissue-free approach, then :meth:`HexapodRig.touch_lift`), tares the Nano43 there and takes
 the reference OCT volume. ``step(delta)`` moves the platform by ``delta`` (3,) [m, robot
@@ -192,6 +193,7 @@ class OCTIndentationCore:
         self.n_avg = min(self.n_period - self.n_move, max(1, int(round(c.ft_average_s / dt))))
         self.n_tare = max(1, int(round(c.tare_s / dt)))
         self.ft = None
+        self.hexapod = None  # the episode's HexapodCore (the step path, made in reset)
         self.scanner = None
         self.oct_rng = None
         self.P0 = None
@@ -209,13 +211,12 @@ class OCTIndentationCore:
     def reset(self, seed: int | None = None, options: dict | None = None) -> OCTStepResult:
         """Start an episode at a random P0 (``options``: ``{"p0": (x, y) m}`` fixes it, robot
         coordinates), Nano43 tared, reference volume taken."""
-        import mujoco
-
         from ..control.trajectories import seed000_library
         from ..robots.hexapod import HexapodPose
         from ..scenes.oct_indentation import APPROACH_CLEARANCE
         from ..sensors.ft import FTSensor
         from ..sensors.oct import OCTScanner
+        from .hexapod import HexapodCore
 
         c = self.config
         options = dict(options or {})
@@ -227,8 +228,8 @@ class OCTIndentationCore:
         # a fresh simulation of the cached scene and phantom: mjData at the model's rest state
         self.sim.close()
         self.sim = sim = self._new_sim()
-        m, d = sim.model, sim.data
         self.ft = FTSensor("nano43", 1000.0, c.noise_scale, rng=ft_rng)
+        self.hexapod = hx = HexapodCore(sim, self.rig, self.ft)
         self.oct_rng = oct_rng
         self.scanner = OCTScanner(self.oct_cfg, rng=oct_rng)
         p0 = seed000_library(p0_rng, step=1e-4, n_poses=1, start_radius=c.start_radius,
@@ -240,15 +241,14 @@ class OCTIndentationCore:
             p0 = HexapodPose(float(xy[0]), float(xy[1]), p0.z, p0.u, p0.v, p0.w)
         surface_z = float(sim.phantom_pose()[0][2])
         self._samples = []
-        lift = self.rig.touch_lift(d, p0, surface_z, APPROACH_CLEARANCE,
-                                   lambda: (mujoco.mj_step(m, d), self._feed()))
+        lift = hx.touch_lift(p0, surface_z, APPROACH_CLEARANCE)
         self.P0 = HexapodPose(p0.x, p0.y, p0.z + lift, p0.u, p0.v, p0.w)
         self.offset = np.zeros(3)
         try:
-            self.rig.ramp(d, self.P0, self.n_move, self._coupled)
-            self._hold(self.n_period + self.n_tare)
+            hx.ramp(self.P0, self.n_move)
+            hx.hold(self.n_period + self.n_tare)
             self.ft.tare(self.n_tare)
-            self._samples = self._hold(self.n_avg)
+            self._samples = hx.hold(self.n_avg)
         except SimulationDiverged as exc:
             raise SimulationDiverged(f"OCT indentation env reset: {exc}") from exc
         vol = self._scan()
@@ -279,9 +279,9 @@ class OCTIndentationCore:
         self.offset = off
         pose = HexapodPose(self.P0.x + off[0], self.P0.y + off[1], self.P0.z + off[2], self.P0.u, self.P0.v, self.P0.w)
         reason, extra = "", {}
-        d = self.sim.data
+        hx = self.hexapod
         try:
-            s = self.rig.ramp(d, pose, self.n_move, self._coupled) + self._hold(self.n_period - self.n_move)
+            s = hx.ramp(pose, self.n_move) + hx.hold(self.n_period - self.n_move)
             self._samples = s
             true_f = float(np.linalg.norm(self.sim.last.force_on_probe))
             if true_f > c.force_limit:
@@ -305,20 +305,6 @@ class OCTIndentationCore:
 
         c = self.config
         return indentation_simulation(c.E_kpa, None, c.mesh_size_mm, c.refined_radius_mm, c.friction)
-
-    def _feed(self) -> list:
-        from ..sensors.ft import mujoco_to_ati
-
-        d, mount = self.sim.data, self.sim.scene.ft_sensors["nano43"]
-        F, T = mujoco_to_ati(d.sensor(mount.force_sensor).data, d.sensor(mount.torque_sensor).data)
-        return self.ft.sample(self.sim.time, np.concatenate([F, T]))
-
-    def _coupled(self) -> list:
-        self.sim.step(1)
-        return self._feed()
-
-    def _hold(self, n: int) -> list:
-        return [x for _ in range(n) for x in self._coupled()]
 
     def _scan(self):
         from ..sensors.oct.sim_adapter import scan_simulation

@@ -145,13 +145,12 @@ class OCTForceEstimator:
 
 
 def run_closed_loop(p: ClosedLoopParams, rng: np.random.Generator, ctx: TrialContext) -> TrialResult:
-    import mujoco
-
     from ..control.trajectories import seed000_library
     from ..estimation import spread_search
     from ..robots.hexapod import HexapodPose
     from ..scenes.oct_indentation import HexapodRig
-    from ..sensors.ft import FTSensor, mujoco_to_ati
+    from ..env.hexapod import HexapodCore
+    from ..sensors.ft import FTSensor
     from ..sensors.oct import OCTScanner
     from ..sensors.oct.sim_adapter import scan_simulation
     from .otte2016 import APPROACH_CLEARANCE, MODULI_KPA, OtteParams, _oct_config, get_simulation
@@ -172,9 +171,7 @@ def run_closed_loop(p: ClosedLoopParams, rng: np.random.Generator, ctx: TrialCon
     op = OtteParams(E_kpa=p.E_kpa, trajectory="downwards", mesh_size_mm=p.mesh_size_mm,
                     refined_radius_mm=p.refined_radius_mm, friction=0.0, oct="fast64")
     sim = get_simulation(op)
-    scene, m, dat = sim.scene, sim.model, sim.data
-    rig = HexapodRig(scene)
-    mount = scene.ft_sensors["nano43"]
+    rig = HexapodRig(sim.scene)
     ft = FTSensor("nano43", 1000.0, p.noise_scale, rng=rng)
     scanner = OCTScanner(_oct_config("fast64", p.oct_offset_y_mm * 1e-3), rng=rng)
     dt = sim.dt
@@ -186,28 +183,18 @@ def run_closed_loop(p: ClosedLoopParams, rng: np.random.Generator, ctx: TrialCon
 
     ft_t, ft_F, gt_t, gt_F = [], [], [], []
 
-    def feed():
-        F, T = mujoco_to_ati(dat.sensor(mount.force_sensor).data, dat.sensor(mount.torque_sensor).data)
-        return ft.sample(sim.time, np.concatenate([F, T]))
+    def ground_truth(sim) -> None:
+        gt_t.append(sim.time)
+        gt_F.append(np.linalg.norm(sim.last.force_on_probe))
 
-    def step(coupled=True):
-        if coupled:
-            sim.step(1)
-            gt_t.append(sim.time)
-            gt_F.append(np.linalg.norm(sim.last.force_on_probe))
-        else:
-            mujoco.mj_step(m, dat)
-        s = feed()
+    def samples(s) -> None:
         for x in s:
             ft_t.append(float(x.t))
             ft_F.append(np.asarray(x.force, float))
-        return s
 
-    def ramp(pose, n):
-        return rig.ramp(dat, pose, n, step)
-
-    def hold(n):
-        return [x for _ in range(n) for x in step()]
+    # the step path (coupled / tissue-free steps, each sampling the Nano43), recording both
+    hx = HexapodCore(sim, rig, ft, on_coupled=ground_truth, on_samples=samples)
+    ramp, hold = hx.ramp, hx.hold
 
     def shifted(pose, dz):
         return HexapodPose(pose.x, pose.y, pose.z + dz, pose.u, pose.v, pose.w)
@@ -215,7 +202,7 @@ def run_closed_loop(p: ClosedLoopParams, rng: np.random.Generator, ctx: TrialCon
     p0 = seed000_library(rng, step=1e-4, n_poses=1, start_radius=p.start_radius_mm * 1e-3,
                          table=(("downwards", 0.0, 1),))[0].poses[0]
     surface_z = float(sim.phantom_pose()[0][2])
-    lift = rig.touch_lift(dat, p0, surface_z, APPROACH_CLEARANCE, lambda: step(coupled=False))
+    lift = hx.touch_lift(p0, surface_z, APPROACH_CLEARANCE)
     ft_t.clear(), ft_F.clear()
     P0 = shifted(p0, lift)
     t_start = sim.time

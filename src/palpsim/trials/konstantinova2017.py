@@ -113,7 +113,8 @@ def make_controller(p: KonstantinovaParams):
 
 
 def run_konstantinova2017(p: KonstantinovaParams, rng: np.random.Generator, ctx: TrialContext) -> TrialResult:
-    from ..control.base import RunnerConfig, run_controller
+    from ..control.base import RunnerConfig
+    from ..env.runner import run_controller
     from ..scenes.robotic_palpation import arm_kinematics
     from ..sensors.ft import FTSensor
 

@@ -75,7 +75,8 @@ def build_mesh_site(p: MeshPalpationParams):
 
 
 def run_mesh_palpation(p: MeshPalpationParams, rng: np.random.Generator, ctx: TrialContext) -> TrialResult:
-    from ..control.base import RunnerConfig, run_controller
+    from ..control.base import RunnerConfig
+    from ..env.runner import run_controller
     from ..scenes.robotic_palpation import arm_kinematics
     from ..sensors.ft import FTSensor
 

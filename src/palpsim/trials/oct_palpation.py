@@ -214,7 +214,8 @@ def _k_params(p, **kw) -> KonstantinovaParams:
 
 
 def run_arm_oct_training(p: ArmOCTTrainingParams, rng: np.random.Generator, ctx: TrialContext) -> TrialResult:
-    from ..control.base import RunnerConfig, run_controller
+    from ..control.base import RunnerConfig
+    from ..env.runner import run_controller
     from ..estimation import process_sequence
     from ..scenes.robotic_palpation import arm_kinematics
     from ..sensors.ft import FTSensor
@@ -417,7 +418,8 @@ def _add_k2017_outputs(res: TrialResult, p, log, ctrl, sim=None, ft=None) -> Non
 
 def run_oct_ar_palpation(p: OCTPalpationParams, rng: np.random.Generator, ctx: TrialContext) -> TrialResult:
     from ..control.ar_palpation import ARPalpationController
-    from ..control.base import RunnerConfig, run_controller
+    from ..control.base import RunnerConfig
+    from ..env.runner import run_controller
     from ..estimation import spread_search
     from ..scenes.robotic_palpation import arm_kinematics
     from ..sensors.ft import FTSensor

@@ -38,7 +38,6 @@ from __future__ import annotations
 import math
 from typing import Literal
 
-import mujoco
 import numpy as np
 from pydantic import Field, model_validator
 
@@ -148,7 +147,8 @@ def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> 
     from ..estimation import process_sequences
     from ..robots.hexapod import HexapodPose
     from ..scenes.oct_indentation import HexapodRig
-    from ..sensors.ft import FTSensor, mujoco_to_ati
+    from ..env.hexapod import HexapodCore
+    from ..sensors.ft import FTSensor
     from ..sensors.oct import OCTScanner
     from ..sensors.oct.sim_adapter import scan_simulation
 
@@ -158,7 +158,6 @@ def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> 
     sim = get_simulation(p)
     scene, m, d = sim.scene, sim.model, sim.data
     rig = HexapodRig(scene)
-    mount = scene.ft_sensors["nano43"]
     ft = FTSensor("nano43", 1000.0, p.noise_scale, rng=rng)
     cfg = _oct_config(p.oct, p.oct_offset_y_mm * 1e-3)
     scanner = OCTScanner(cfg, rng=rng)
@@ -171,23 +170,8 @@ def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> 
     n_acq = max(1, int(round(cfg.acquisition_time / dt)))
     n_label = n_acq if p.label_window == "acquisition" else n_avg
 
-    def feed():
-        F, T = mujoco_to_ati(d.sensor(mount.force_sensor).data, d.sensor(mount.torque_sensor).data)
-        return ft.sample(sim.time, np.concatenate([F, T]))
-
-    def coupled() -> list:
-        sim.step(1)
-        return feed()
-
-    def free() -> list:  # tissue-free step; the F/T keeps sampling (its clock and noise draws)
-        mujoco.mj_step(m, d)
-        return feed()
-
-    def ramp(pose: HexapodPose, n: int) -> list:
-        return rig.ramp(d, pose, n, coupled)
-
-    def hold(n: int) -> list:
-        return [x for _ in range(n) for x in coupled()]
+    hx = HexapodCore(sim, rig, ft)  # the step path: coupled / tissue-free steps, each sampling the Nano43
+    ramp, hold = hx.ramp, hx.hold
 
     def shifted(pose: HexapodPose, dz: float) -> HexapodPose:
         return HexapodPose(pose.x, pose.y, pose.z + dz, pose.u, pose.v, pose.w)
@@ -195,7 +179,7 @@ def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> 
     # tissue-free approach, then the lift that puts the capsule's lowest point on the
     # undeformed surface (the phantom origin is on its top)
     surface_z = float(sim.phantom_pose()[0][2])
-    lift = rig.touch_lift(d, tset.poses[0], surface_z, APPROACH_CLEARANCE, free)
+    lift = hx.touch_lift(tset.poses[0], surface_z, APPROACH_CLEARANCE)
     # P0 placement error (tracking camera): + above the surface, - into it
     p0_offset = float(rng.uniform(-1.0, 1.0)) * p.p0_error_mm * 1e-3 if p.p0_error_mm > 0 else 0.0
     poses = [shifted(q, lift + p0_offset) for q in tset.poses]
