@@ -3,8 +3,9 @@ rigid sphere probe on a three-axis driven carriage above it.
 
 Used by ``palpsim bench hertz`` / ``bench contact`` and the coupling tests. Built with
 ``mujoco.MjSpec`` (no XML). Dimensions of the sensor body: ATI Nano43 Ø 43 x 11.5 mm
-(ATI catalogue, 2H); sensing-frame offset Dz = 4.3434 mm above the mounting face
-(.cal BasicTransform, C, docs/hardware.md).
+(ATI catalogue, 2H) and the sensing-frame offset Dz above the mounting face (.cal
+BasicTransform, C, docs/hardware.md) are read from the compiled part model models/ati_nano43
+(the body here is built in code, its dimensions are not copied).
 """
 
 from __future__ import annotations
@@ -14,15 +15,15 @@ import numpy as np
 
 from .errors import ConfigError
 from .scene import FTMount, Scene, register_scene
-from .scenes._common import add_mesh_body_geoms, add_surface_mesh, phantom_footprint
+from .scenes._common import add_mesh_body_geoms, add_surface_mesh, part_geom_size, part_site_position, phantom_footprint
 from .tissue.spec import PhantomSpec, otte2016_phantom
 from .tissue.types import ParaboloidProbe, SphereProbe
 
 __all__ = ["build_minimal_indentation"]
 
-NANO43_DIAMETER = 0.043  # [m] ATI Nano43 outer diameter (catalogue, 2H)
-NANO43_HEIGHT = 0.0115  # [m] ATI Nano43 height (catalogue, 2H)
-NANO43_DZ = 4.3434e-3  # [m] sensing origin above the mounting face (.cal, C)
+NANO43_DIAMETER = 2 * float(part_geom_size("ati_nano43", "housing")[0])  # [m] outer diameter (models/ati_nano43)
+NANO43_HEIGHT = float(part_site_position("ati_nano43", "tool_mount")[2])  # [m] height (models/ati_nano43)
+NANO43_DZ = float(part_site_position("ati_nano43", "sensing")[2])  # [m] sensing origin above the mounting face
 PLATE_THICKNESS = 0.005  # [m] aluminium base plate (assumed)
 PLATE_DENSITY = 2700.0  # [kg/m^3] aluminium
 PROBE_MASS = 0.5  # [kg] carriage + probe (assumed: keeps the 1 ms servo loop well damped)

@@ -53,7 +53,9 @@ import numpy as np
 from ..analysis import PAPER_REACTIVE_AR2
 from ..contact_theory import hertz_stiffness_konstantinova
 from ..errors import ConfigError, check_range
+from ..scenes.robotic_palpation import PROBE_RADIUS
 from .base import Command, Observation
+from .limits import SEED001_LIMITS as _L
 
 __all__ = ["ARPalpationConfig", "ARPalpationController", "MODES", "AR_MEANS", "INITS", "Iteration", "min_jerk"]
 
@@ -121,11 +123,11 @@ class ARPalpationConfig:
     lateral_frequency_hz: float = 22.3
     lateral_direction: tuple[float, float] = (1.0, 0.0)
     init: str = "project"
-    first_indentation: float = 4.0e-3
-    static_depth: float = 5.0e-3
+    first_indentation: float = _L.first_indentation_mm * 1e-3  # the seed 001 limits: one source
+    static_depth: float = _L.static_depth_mm * 1e-3
     static_ramp_s: float = 2.0
-    fixed_depth: float = 5.0e-3
-    max_depth: float = 5.75e-3
+    fixed_depth: float = _L.fixed_depth_mm * 1e-3
+    max_depth: float = _L.max_depth_mm * 1e-3
     first_indentation_s: float = 1.0
     increment_s: float = 0.010
     check_delay_s: float | None = None
@@ -133,7 +135,7 @@ class ARPalpationConfig:
     sensor_rate_hz: float = 1000.0
     hold_s: float = 0.120
     nu: float = 0.5
-    radius: float = 4.0e-3
+    radius: float = PROBE_RADIUS  # the probe's sphere (compiled part model)
     rate_hz: float = 1000.0
 
     def __post_init__(self) -> None:

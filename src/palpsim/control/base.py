@@ -35,6 +35,7 @@ import numpy as np
 from ..errors import check_range
 from ..scenes.arm_rig import ArmServo
 from ..sensors.ft import FTSample
+from .limits import SEED001_LIMITS
 
 __all__ = [
     "Observation",
@@ -149,8 +150,8 @@ class RunnerConfig:
             largest overshoot seen with feedforward).
     """
 
-    max_indentation: float = 6.0e-3
-    force_limit: float = 10.0
+    max_indentation: float = SEED001_LIMITS.max_indentation_mm * 1e-3  # one source: palpsim.control.limits
+    force_limit: float = SEED001_LIMITS.force_limit_N
     force_guard: float = 0.2
     approach_height: float = 1.0e-3
     approach_speed: float = 2.0e-3

@@ -11,6 +11,8 @@ import numpy as np
 
 from ..contact_theory import hertz_stiffness_konstantinova
 from ..errors import check_range
+from ..scenes.robotic_palpation import PROBE_RADIUS
+from .limits import SEED001_LIMITS
 from .ar_palpation import min_jerk
 from .base import Command, Observation
 
@@ -27,11 +29,11 @@ class StaticIndentationConfig:
         rate_hz: tick rate [Hz] (assumed 1 kHz).
     """
 
-    depth: float = 5.0e-3
+    depth: float = SEED001_LIMITS.static_depth_mm * 1e-3  # one source: palpsim.control.limits
     ramp_s: float = 2.0
     hold_s: float = 0.120
     nu: float = 0.5
-    radius: float = 4.0e-3
+    radius: float = PROBE_RADIUS  # the probe's sphere (compiled part model)
     rate_hz: float = 1000.0
 
     def __post_init__(self) -> None:

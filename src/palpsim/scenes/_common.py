@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 
 import mujoco
@@ -11,7 +12,7 @@ from ..scene import SURFACE_MESH, FTMount
 from ..tissue.spec import PhantomSpec
 from ..assets import model_path
 
-__all__ = ["load_part", "attach_at_site", "add_world", "add_phantom", "add_ati", "set_gravcomp", "quat_from_matrix",
+__all__ = ["load_part", "part_site_position", "part_geom_size", "attach_at_site", "add_world", "add_phantom", "add_ati", "set_gravcomp", "quat_from_matrix",
            "add_surface_mesh", "SURFACE_MESH", "top_surface_mesh", "phantom_footprint", "add_mesh_body_geoms"]
 
 
@@ -21,6 +22,27 @@ ALUMINIUM_DENSITY = 2700.0  # kg/m^3, handbook value for base plates and stands
 def load_part(name: str) -> mujoco.MjSpec:
     """MjSpec of ``models/<name>/<name>.xml``."""
     return mujoco.MjSpec.from_file(str(model_path(name)))
+
+
+@functools.lru_cache(maxsize=None)
+def _compiled_part(name: str) -> tuple[mujoco.MjModel, mujoco.MjData]:
+    m = load_part(name).compile()
+    d = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, d)
+    return m, d
+
+
+def part_site_position(name: str, site: str) -> np.ndarray:
+    """(3,) position [m] of ``site`` in the frame of part model ``name`` (its origin), from the
+    compiled part: the one source of a part's dimensions (heights, sensing offsets, TCPs)."""
+    m, d = _compiled_part(name)
+    return d.site_xpos[m.site(site).id].copy()
+
+
+def part_geom_size(name: str, geom: str) -> np.ndarray:
+    """MuJoCo ``size`` of ``geom`` of part model ``name`` (compiled) [m]."""
+    m, _ = _compiled_part(name)
+    return m.geom(geom).size.copy()
 
 
 def attach_at_site(parent: mujoco.MjSpec, site_name: str, child: mujoco.MjSpec, prefix: str) -> None:

@@ -20,7 +20,8 @@ from ..robots.hexapod_mjcf import hexapod_spec
 from ..scene import Scene, register_scene
 from ..tissue.spec import otte2016_phantom
 from ..tissue.types import CapsuleProbe
-from ._common import add_ati, add_phantom, add_world, attach_at_site, load_part, quat_from_matrix, set_gravcomp
+from ._common import (add_ati, add_phantom, add_world, attach_at_site, load_part, part_geom_size, part_site_position,
+                      quat_from_matrix, set_gravcomp)
 
 __all__ = ["build_oct_indentation", "HexapodRig", "MODULI_KPA", "APPROACH_CLEARANCE", "indentation_simulation",
            "clear_simulation_cache", "oct_config", "SURFACE_HEIGHT", "INSTRUMENT_TILT_DEG", "rod_bending_stiffness",
@@ -30,8 +31,8 @@ SURFACE_HEIGHT = 0.200  # m, phantom top above the table (assumed)
 PLATE_THICKNESS = 0.005  # m, aluminium base plate under the phantom (assumed)
 HEXAPOD_BASE = (0.0, -0.300, 0.0)  # m, hexapod base frame in the world (assumed)
 INSTRUMENT_TILT_DEG = 45.0  # deg, rod axis from vertical, tip toward +y (assumed)
-INSTRUMENT_LENGTH = 0.120  # m, must match models/instrument_oct
-INSTRUMENT_RADIUS = 0.0015  # m, idem
+INSTRUMENT_LENGTH = float(-part_site_position("instrument_oct", "tip")[2])  # m, from the compiled part model
+INSTRUMENT_RADIUS = float(part_geom_size("instrument_oct", "rod_tip")[0])  # m, idem
 TROCAR_DISTANCE = 0.060  # m, trocar pivot from the tip along the rod (assumed)
 # Trocar: a sleeve in a compliant abdominal wall (models/instrument_oct/README.md, "Trocar").
 TROCAR_CLEARANCE = 1.0e-3  # m, radial gap rod-sleeve (assumed: a standard 5 mm port for the 3 mm rod)
@@ -51,7 +52,7 @@ TROCAR_RING_RADIUS = 0.001  # m
 TROCAR_SOLREF = [0.004, 1.0]
 TROCAR_SOLIMP = [0.99, 0.999, 0.0005, 0.5, 2.0]
 OCT_WORKING_DISTANCE = 0.025  # m, scanner frame above the surface (LSM03 ~25 mm: 2H, assumed)
-NANO43_HEIGHT = 0.0115  # m, must match models/ati_nano43
+NANO43_HEIGHT = float(part_site_position("ati_nano43", "tool_mount")[2])  # m, from the compiled part model
 MODULI_KPA = (18.1, 38.0, 82.7)  # kPa, seed 000 gelatin phantoms (C)
 APPROACH_CLEARANCE = 1e-3  # m above P0 for the tissue-free approach (assumed)
 

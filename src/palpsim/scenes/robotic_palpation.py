@@ -15,9 +15,10 @@ from ..robots.arm import ArmKinematics
 from ..scene import Scene, register_scene
 from ..tissue.spec import PhantomSpec, konstantinova2017_phantom
 from ..tissue.types import SphereProbe
-from ._common import add_ati, add_phantom, add_world, attach_at_site, load_part
+from ._common import add_ati, add_phantom, add_world, attach_at_site, load_part, part_geom_size, part_site_position
 
-__all__ = ["build_robotic_palpation", "TABLE_HEIGHT", "PHANTOM_XY", "TCP_IN_TOOL0", "PROBE_DOWN", "arm_kinematics",
+__all__ = ["build_robotic_palpation", "TABLE_HEIGHT", "PHANTOM_XY", "TCP_IN_TOOL0", "PROBE_DOWN", "PROBE_RADIUS",
+           "arm_kinematics",
            "LOCATIONS", "location_simulation"]
 
 # Seed 001 palpation sites (Konstantinova 2017, human study layout; the layer below the trial
@@ -35,9 +36,11 @@ LOCATIONS: dict[str, tuple[tuple[float, float], tuple[float, float], float]] = {
 TABLE_HEIGHT = 0.300  # m, table top above the floor (assumed)
 PHANTOM_XY = (0.700, 0.0)  # m, phantom centre in the arm base frame (assumed)
 PLATE_THICKNESS = 0.005  # m, aluminium base plate (assumed)
-MINI40_HEIGHT = 0.0122  # m, must match models/ati_mini40
-NANO17_HEIGHT = 0.0145  # m, must match models/ati_nano17
-PROBE_CENTRE = 0.0300  # m, sphere centre from the probe mounting face (models/probe_sphere8mm)
+# part dimensions from the compiled part models (one source: models/*/README.md)
+MINI40_HEIGHT = float(part_site_position("ati_mini40", "tool_mount")[2])  # m, mounting face to tool face
+NANO17_HEIGHT = float(part_site_position("ati_nano17", "tool_mount")[2])  # m, idem
+PROBE_CENTRE = float(part_site_position("probe_sphere8mm", "tip_centre")[2])  # m, sphere centre from the probe mounting face
+PROBE_RADIUS = float(part_geom_size("probe_sphere8mm", "sphere")[0])  # m, the 8 mm indenter's radius
 TCP_IN_TOOL0 = np.array([0.0, 0.0, NANO17_HEIGHT + PROBE_CENTRE])  # m, sphere centre in tool0
 PROBE_DOWN = np.diag([1.0, -1.0, -1.0])  # tool0 orientation with the probe pointing down (-z)
 HOVER = 0.010  # m, sphere bottom above the surface at the home configuration
@@ -108,7 +111,7 @@ def build_robotic_palpation(phantom: PhantomSpec | None = None, mini40: bool = T
     # home: indenter 10 mm above the phantom centre, pointing down
     kin = arm_kinematics()
     top = TABLE_HEIGHT + (MINI40_HEIGHT if mini40 else 0.0) + PLATE_THICKNESS + phantom.thickness
-    target = np.array([PHANTOM_XY[0], PHANTOM_XY[1], top + 0.004 + HOVER])
+    target = np.array([PHANTOM_XY[0], PHANTOM_XY[1], top + PROBE_RADIUS + HOVER])
     q_home = kin.ik(target, PROBE_DOWN, np.array([0.0, 0.3, -0.5, 0.0, -1.3, 0.0])).q
     spec.add_key(name="home", qpos=list(q_home), ctrl=list(q_home))
 

@@ -18,6 +18,7 @@ from typing import Literal
 import numpy as np
 from pydantic import Field, model_validator
 
+from ..control.limits import limit_field
 from ..campaign.trials import merge_case, TrialContext, TrialParams, TrialResult, register_trial_kind
 from ..errors import SimulationDiverged
 from ..scenes.robotic_palpation import LOCATIONS  # the sites live with the scene (one source)
@@ -66,12 +67,13 @@ class KonstantinovaParams(PalpationRigParams):
         "combined", description="AR palpation mode, or the static 5 mm indentation baseline")
     duration_s: float = Field(55.0, gt=0, le=600, description="palpation time after touch [s] (paper: 55 s)")
     filter_span: int = Field(21, ge=1, le=201, description="moving-average span [samples] (human study: 21)")
-    first_indentation_mm: float = Field(4.0, gt=0, le=10, description="first indentation depth [mm] (assumed)")
-    max_depth_mm: float = Field(5.75, gt=0, le=10, description="deepest commanded depth [mm] (assumed)")
-    fixed_depth_mm: float = Field(5.0, gt=0, le=10, description="lateral-only depth [mm] (paper: 5 mm)")
-    static_depth_mm: float = Field(5.0, gt=0, le=10, description="static baseline depth [mm] (paper: 5 mm)")
-    max_indentation_mm: float = Field(6.0, gt=0, le=10, description="safety limit [mm] (paper: 6 mm)")
-    force_limit_N: float = Field(10.0, gt=0, le=17, description="safety force limit [N] (Nano17 Fz range 17 N)")
+    # the seed 001 depths and limits: one source, palpsim.control.limits
+    first_indentation_mm: float = limit_field("first_indentation_mm")
+    max_depth_mm: float = limit_field("max_depth_mm")
+    fixed_depth_mm: float = limit_field("fixed_depth_mm")
+    static_depth_mm: float = limit_field("static_depth_mm")
+    max_indentation_mm: float = limit_field("max_indentation_mm")
+    force_limit_N: float = limit_field("force_limit_N")
     ar_mean: Literal["zero", "initial", "running"] = Field(
         "zero", description="AR mean: 'zero' (paper's c = 0, literal), 'initial' (force at the end of "
                             "initialisation), 'running' (mean of the last ar_mean_window AR inputs)")

@@ -17,6 +17,7 @@ from typing import Literal
 import numpy as np
 from pydantic import Field, model_validator
 
+from ..control.limits import limit_field
 from ..campaign.trials import TrialContext, TrialParams, TrialResult, merge_case, register_trial_kind
 from ..errors import SimulationDiverged
 from .konstantinova2017 import add_palpation_outputs, contact_model_name, make_controller, rerun_observer
@@ -39,12 +40,13 @@ class MeshPalpationParams(TrialParams):
     viscoelastic: bool = Field(True, description="RTV6166 Prony relaxation on")
     noise_scale: float = Field(1.5, ge=0, le=20, description="Nano17 noise sigma / resolution [-]")
     filter_span: int = Field(21, ge=1, le=201, description="moving-average span [samples]")
-    first_indentation_mm: float = Field(4.0, gt=0, le=10, description="first indentation depth [mm] (assumed)")
-    max_depth_mm: float = Field(5.75, gt=0, le=10, description="deepest commanded depth [mm] (assumed)")
-    fixed_depth_mm: float = Field(5.0, gt=0, le=10, description="lateral-only depth [mm]")
-    static_depth_mm: float = Field(5.0, gt=0, le=10, description="static indentation depth [mm] (paper: 5 mm)")
-    max_indentation_mm: float = Field(6.0, gt=0, le=10, description="safety limit [mm] (paper: 6 mm)")
-    force_limit_N: float = Field(10.0, gt=0, le=17, description="safety force limit [N]")
+    # the seed 001 depths and limits: one source, palpsim.control.limits
+    first_indentation_mm: float = limit_field("first_indentation_mm")
+    max_depth_mm: float = limit_field("max_depth_mm")
+    fixed_depth_mm: float = limit_field("fixed_depth_mm")
+    static_depth_mm: float = limit_field("static_depth_mm")
+    max_indentation_mm: float = limit_field("max_indentation_mm")
+    force_limit_N: float = limit_field("force_limit_N")
     ar_mean: Literal["zero", "initial", "running"] = Field("zero", description="see konstantinova2017")
     init: Literal["project", "paper"] = Field("project", description="see konstantinova2017")
     ar_mean_window: int = Field(50, ge=2, le=100_000, description="iterations of the 'running' AR mean [-]")

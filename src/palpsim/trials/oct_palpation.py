@@ -48,6 +48,7 @@ from pydantic import Field, model_validator
 
 from ..campaign.spec import ExistingFile
 from ..campaign.trials import TrialContext, TrialResult, merge_case, register_trial_kind
+from ..control.limits import SEED001_LIMITS
 from ..errors import ConfigError
 from .konstantinova2017 import LOCATIONS, KonstantinovaParams, PalpationRigParams, build_location, make_controller
 
@@ -125,7 +126,7 @@ class ArmOCTTrainingParams(PalpationRigParams):
     site_dy_mm: float = Field(0.0, ge=-2, le=2, description="probe site offset from the location along y [mm]")
     filter_span: int = Field(5, ge=1, le=201, description="Nano17 moving average [samples]: the label window (5 ms)")
     step_mm: float = Field(0.25, gt=0, le=1, description="depth increment [mm] (AR increment)")
-    max_depth_mm: float = Field(5.75, gt=0, le=5.9, description="deepest pose [mm] (AR max depth)")
+    max_depth_mm: float = Field(SEED001_LIMITS.max_depth_mm, gt=0, le=5.9, description="deepest pose [mm] (AR max depth)")
     return_mm: float = Field(4.0, ge=0, le=5.9, description="after the deepest pose, step back up to this depth [mm]")
     cycles: int = Field(1, ge=1, le=10, description="down/up passes between return_mm and max_depth_mm")
     move_ms: float = Field(10.0, ge=2, le=500, description="move of one increment [ms] (AR: 10 ms)")
