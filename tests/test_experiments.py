@@ -33,8 +33,34 @@ def test_builtin_experiments_are_the_folders_and_complete():
     from palpsim.cli import commands
     from palpsim.report.cli import reports
 
-    assert commands()["bench"]["grnn"][0] == "palpsim.bench.grnn"
-    assert reports()["oct_ar_palpation"] == "palpsim.report.oct_palpation"
+    assert commands()["bench"]["grnn"][0] == "palpsim.experiments.otte2016.bench"
+    assert reports()["oct_ar_palpation"] == "palpsim.experiments.oct_palpation.report"
+
+
+# global_palpation's trial and report stay in palpsim.trials / palpsim.report for now (being
+# changed in another branch); every other experiment owns its code
+NOT_MOVED = {"global_palpation"}
+
+
+def test_each_experiment_owns_its_code():
+    """An experiment's trial kinds, report and bench commands are modules of its own package
+    (a new experiment touches one folder); the old paths are the same module objects."""
+    import importlib
+
+    from palpsim.experiments import experiments
+
+    for e in experiments().values():
+        if e.name in NOT_MOVED:
+            continue
+        mods = [*e.trial_modules, e.report, *(m for m, _ in e.bench.values())]
+        assert all(m.startswith(e.package + ".") for m in mods), (e.name, mods)
+    for old, new in (("palpsim.trials.otte2016", "palpsim.experiments.otte2016.trial"),
+                     ("palpsim.report.konstantinova2017", "palpsim.experiments.konstantinova2017.report"),
+                     ("palpsim.bench.palpation", "palpsim.experiments.konstantinova2017.bench")):
+        assert importlib.import_module(old) is importlib.import_module(new)
+    from palpsim.trials.konstantinova2017 import KonstantinovaParams
+
+    assert KonstantinovaParams.__module__ == "palpsim.experiments.konstantinova2017.trial"
 
 
 def test_a_new_experiment_is_found_by_every_front_end(tmp_path, monkeypatch):

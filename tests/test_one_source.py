@@ -24,7 +24,7 @@ LIMIT_FIELDS = {
 LIMITS_FILE = SRC / "control" / "limits.py"
 # seed 000 / other rigs' own limits of the same name (not seed 001's): file -> fields allowed a literal
 OTHER_RIGS = {
-    SRC / "trials" / "closed_loop.py": {"max_depth_mm"},  # the hexapod's training range below P0 (1 mm)
+    SRC / "experiments" / "closed_loop" / "trial.py": {"max_depth_mm"},  # the hexapod's training range below P0 (1 mm)
     SRC / "env" / "oct_core.py": {"max_depth", "force_limit"},  # the hexapod env (1.5 mm, 40 mN)
 }
 

@@ -86,6 +86,7 @@ def indentation_scene(depth_m: float = INDENT_DEPTH_M, E_kpa: float = 38.0):
     below it over 0.15 s and hold 0.1 s. Returns (Simulation, info dict).
     """
 
+    from ..env.hexapod import HexapodCore
     from ..robots.hexapod import HexapodPose
     from ..scene import build_scene
     from ..scenes.oct_indentation import HexapodRig
@@ -97,14 +98,11 @@ def indentation_scene(depth_m: float = INDENT_DEPTH_M, E_kpa: float = 38.0):
     sim = Simulation(scene, mesh=MeshSpec(**INDENT_MESH), contact=ContactOptions(friction=0.0))
     d = sim.data
     rig = HexapodRig(scene)
+    hx = HexapodCore(sim, rig, None)  # the rig's step path (no F/T in this bench)
     surf = float(sim.phantom_pose()[0][2])
-    lift = rig.touch_lift(d, HexapodPose(0.0, 0.0, 0.0, 0.0, 0.0, 0.0), surf, clearance=1e-3)
-
-    def coupled() -> None:
-        sim.step(1)
-
-    rig.ramp(d, HexapodPose(0.0, 0.0, lift - depth_m, 0.0, 0.0, 0.0), max(1, int(round(0.15 / sim.dt))), coupled)
-    sim.step(int(round(0.1 / sim.dt)))
+    lift = hx.touch_lift(HexapodPose(0.0, 0.0, 0.0, 0.0, 0.0, 0.0), surf, clearance=1e-3)
+    hx.ramp(HexapodPose(0.0, 0.0, lift - depth_m, 0.0, 0.0, 0.0), max(1, int(round(0.15 / sim.dt))))
+    hx.hold(int(round(0.1 / sim.dt)))
     F = sim.last.force_on_probe if sim.last is not None else np.zeros(3)
     info = {"indentation_mm": (surf - rig.instrument_lowest_z(d)) * 1e3, "contact_force_mN": float(np.linalg.norm(F)) * 1e3}
     return sim, info

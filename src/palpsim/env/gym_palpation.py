@@ -14,8 +14,11 @@ default is an example, not part of the physics: force regulation at ``target_for
 ``-|F_n - F_target| / F_target``, minus 1 on a safety termination. Write your own for search,
 stiffness mapping or nodule detection.
 
-Ends: ``terminated`` on a safety stop (normal force over ``force_limit``, depth over
-``max_indentation``, IK or joint-velocity failure, a diverged simulation: ``info["reason"]``);
+Ends: ``terminated`` on a safety stop of the trial runner's chain (:class:`palpsim.env.arm.ArmCore`):
+``force_limit`` (the normal force within the 0.2 N guard of ``force_limit``, or a step
+predicted to reach it), ``max_indentation`` (depth over ``max_indentation``, or an action whose
+target lies deeper than ``max_indentation`` less the 0.05 mm tracking margin, refused before
+it is commanded), IK or joint-velocity failure, a diverged simulation (``info["reason"]``);
 ``truncated`` at ``duration_s``.
 
 Rendering: ``render_mode="rgb_array"`` through MuJoCo's offscreen renderer with the deformed

@@ -33,13 +33,13 @@ class HexapodCore:
     Args:
         sim: a :class:`palpsim.sim.Simulation` of the ``oct_indentation`` scene.
         rig: its :class:`palpsim.scenes.oct_indentation.HexapodRig`.
-        ft: the Nano43 :class:`FTSensor` model.
+        ft: the Nano43 :class:`FTSensor` model (None: no F/T, e.g. an OCT bench scene).
         on_coupled: observer called with ``sim`` after every coupled physics step, before
             the F/T model samples; it must not change the simulation.
         on_samples: callback with every physics step's new F/T samples (coupled or free).
     """
 
-    def __init__(self, sim, rig, ft: FTSensor, *, on_coupled: Callable[[object], None] | None = None,
+    def __init__(self, sim, rig, ft: FTSensor | None, *, on_coupled: Callable[[object], None] | None = None,
                  on_samples: Callable[[list[FTSample]], None] | None = None) -> None:
         self.sim, self.rig, self.ft = sim, rig, ft
         self.on_coupled, self.on_samples = on_coupled, on_samples
@@ -48,6 +48,8 @@ class HexapodCore:
 
     def feed(self) -> list[FTSample]:
         """Sample the Nano43 model from the current sensordata (ATI convention)."""
+        if self.ft is None:
+            return []
         d = self.sim.data
         F, T = mujoco_to_ati(d.sensor(self._force).data, d.sensor(self._torque).data)
         s = self.ft.sample(self.sim.time, np.concatenate([F, T]))

@@ -52,13 +52,13 @@ class Dataset:
 
 def load_dataset(path, feature_set: str = "C") -> Dataset:
     """Load a ``.npz`` design matrix (module docstring), or ``features.npz`` inside a directory.
-    A seed 000 campaign directory is read by :func:`palpsim.trials.otte2016.load_design`
+    A seed 000 campaign directory is read by :func:`palpsim.experiments.otte2016.trial.load_design`
     (through the campaign loader, a layer above this one); ``feature_set`` is for that case
     and is checked here only for a campaign directory, which is an error naming it."""
     p = pathlib.Path(path)
     if p.is_dir() and any((p / "trials").glob("*.h5")) and not (p / "features.npz").is_file():
         raise ConfigError("data", str(path), "a .npz design matrix; a campaign directory is read by "
-                          f"palpsim.trials.otte2016.load_design(path, feature_set={feature_set!r})")
+                          f"palpsim.experiments.otte2016.trial.load_design(path, feature_set={feature_set!r})")
     if p.is_dir():
         p = p / "features.npz"
     if p.suffix != ".npz" or not p.is_file():

@@ -18,8 +18,12 @@ The campaign machinery (:func:`palpsim.campaign.trials.load_kind_modules`), the 
 by listing this folder, so a new experiment is one new folder (docs/experiments.md); other
 packages can add theirs through the ``palpsim.experiments`` entry point group.
 
-The built-in experiments' code still lives in the layered modules (``palpsim.trials.*``,
-``palpsim.report.*``, ``palpsim.bench.*``); their packages here point to it.
+Each built-in experiment owns its code: ``palpsim/experiments/<name>/trial.py`` (params
+model, trial kind), ``report.py``, ``bench.py`` where it has a bench command, ``demo.py``.
+The old module paths (``palpsim.trials.<name>``, ``palpsim.report.<name>``,
+``palpsim.bench.grnn`` / ``palpsim.bench.palpation``) are the same module objects (thin
+aliases). ``global_palpation`` still has its trial and report in ``palpsim.trials`` /
+``palpsim.report`` (changed elsewhere at the time of the move).
 """
 
 from __future__ import annotations

@@ -34,7 +34,7 @@ def campaigns(z: dict, rec: dict, toml) -> dict[str, str]:
 
 
 def _report(d, o, z: dict, seed: int) -> dict:
-    from ...report.closed_loop import write_report
+    from .report import write_report
 
     return write_report(d, o)
 

@@ -4,9 +4,9 @@ from .. import register_experiment
 
 EXPERIMENT = register_experiment(
     "konstantinova2017", "Konstantinova et al. 2017 (seed 001): AR palpation with the Nano17 over silicone nodules, arm rig",
-    trial_modules=("palpsim.trials.konstantinova2017",),
-    report="palpsim.report.konstantinova2017", report_kinds=("konstantinova2017_palpation",),
-    bench={"palpation": ("palpsim.bench.palpation", "wall time of one 55 s AR palpation trial (seed 001)")},
+    trial_modules=("palpsim.experiments.konstantinova2017.trial",),
+    report="palpsim.experiments.konstantinova2017.report", report_kinds=("konstantinova2017_palpation",),
+    bench={"palpation": ("palpsim.experiments.konstantinova2017.bench", "wall time of one 55 s AR palpation trial (seed 001)")},
     demo="palpsim.experiments.konstantinova2017.demo:DEMO",
     campaigns=("scenes/konstantinova2017.toml", "scenes/konstantinova2017_reduced.toml"),
     order=20,

@@ -18,7 +18,7 @@ def campaigns(z: dict, rec: dict, toml) -> dict[str, str]:
 
 
 def _report(d, o, z: dict, seed: int) -> dict:
-    from ...report.konstantinova2017 import write_report
+    from .report import write_report
 
     return write_report(d, o)
 
@@ -26,12 +26,12 @@ def _report(d, o, z: dict, seed: int) -> dict:
 def detection(campaign_dir) -> dict:
     """Nodule detection of the palpation demo with the F/T force: sensitivity, specificity.
 
-    The threshold rule of :func:`palpsim.report.oct_palpation.detection` (a combined-AR trial
+    The threshold rule of :func:`palpsim.experiments.oct_palpation.report.detection` (a combined-AR trial
     is a "nodule" when its mean E exceeds ``NODULE_FACTOR`` x the nodule-free site's static
     E; assumed, the paper's classifier needs >= 2 repetitions per site), which the OCT
     palpation report applies to both force sources."""
-    from ...report.oct_palpation import NODULE_FACTOR, collect
-    from ...report.oct_palpation import detection as threshold_rule
+    from ..oct_palpation.report import NODULE_FACTOR, collect
+    from ..oct_palpation.report import detection as threshold_rule
 
     rows = collect(campaign_dir, force_source="ft")
     if not any(r["location"] == "none" and r["strategy"] == "static" for r in rows):

@@ -20,7 +20,7 @@ def campaigns(z: dict, rec: dict, toml) -> dict[str, str]:
 
 
 def _report(d, o, z: dict, seed: int) -> dict:
-    from ...report.otte2016 import write_report
+    from .report import write_report
 
     return write_report(d, o, n_repeats=z["report_repeats"], seed=seed)
 
