@@ -22,7 +22,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import carray, njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from .speckle import column_start, fmix, hash3
 
@@ -35,6 +38,27 @@ _RIGID_TAG = 0x0B1D
 # [dB] a tissue/rigid contribution whose amplitude bound lies this far below the mean
 # noise power is not computed (its effect on a voxel is < 1e-4 of the noise amplitude)
 NEGLIGIBLE_DB = 80.0
+
+
+# voxels of one speckle block: the lattice walk runs 16 voxels at a time (AVX-512 width
+# for float32; LLVM vectorises the block with gathers from the table)
+_BLOCK = 16
+# [voxels] per-A-scan stack buffers of the speckle blocks: n_z <= 8192 (config) plus a block
+_NBUF = 8192 + 2 * _BLOCK
+
+
+@intrinsic
+def _stack_f32(typingctx):
+    """A float32 buffer of :data:`_NBUF` entries on the kernel's stack (an alloca in its
+    entry block). LLVM knows stack memory does not alias the argument arrays, so the
+    block loop that reads the table and writes here is vectorised; a heap buffer (np.empty)
+    or the field arrays themselves might alias the table, which keeps that loop scalar."""
+    sig = types.CPointer(types.float32)()
+
+    def codegen(context, builder, signature, args):
+        return cgutils.alloca_once(builder, ir.FloatType(), size=ir.Constant(ir.IntType(64), _NBUF))
+
+    return sig, codegen
 
 
 # [lattice cells] shift making lattice coordinates positive (|X| < 2^22 cells ~ 20 m)
@@ -88,15 +112,22 @@ def _run_end(a0, b0, c0, i, i_hi):
 
 
 @njit(cache=True, fastmath=_FAST, error_model="numpy", inline="always")
-def _speckle_run(bre, bim, k0, i0, i1, ax, bx, ay, by, az, bz, cx, cy, q0, q1, q2, q3, mask2, tab, amp):
-    """Voxels k0 + i, i in [i0, i1), one lattice column pair (cx, cy): lattice coordinates
-    (a + b i), amplitude amp[i] (float32: attenuation, roll-off, confocal), trilinear CN(0,1)
-    renormalised by √Σw².
+def _speckle_run(ore, oim, i0, i1, ax, bx, ay, by, az, bz, cx, cy, q0, q1, q2, q3, mask2, tab, att, srol, k0,
+                 amp0, qa, qb):
+    """Speckle terms of voxels i in [i0, i1) of one lattice column pair (cx, cy) into
+    ore/oim[i] (float32; the blocks of :data:`_BLOCK` voxels overrun i1 by up to a block
+    minus one, harmless: the next run starts at i1 and writes over them, the caller reads
+    only below the last run's end): lattice coordinates (a + b i), trilinear CN(0,1)
+    renormalised by √Σw², times the voxel's amplitude amp0 · att[i] · srol[k0 + i] /
+    √(1 + qf²) with qf = qa + qb i (float32 attenuation, roll-off and confocal factor,
+    one square root for the confocal factor and the renormalisation).
 
     ``tab``: the table flattened (re, im interleaved) with entry 0 repeated at the end,
     so node e and the one below it are the four floats from 2e (q*: 2 × column start,
     mask2 = 2 × mask + 1). The weights and the sum run in float32 (relative error
     ~1e-7, far below the 1e-5 dB of the log compression); coordinates in float64.
+    ``ore``/``oim`` are stack buffers (:func:`_stack_f32`): the block loop has no store
+    that may alias the table and is vectorised (gathers).
     """
     fx0 = ax - cx
     fy0 = ay - cy
@@ -104,42 +135,45 @@ def _speckle_run(bre, bim, k0, i0, i1, ax, bx, ay, by, az, bz, cx, cy, q0, q1, q
     u2 = np.uint64(2)
     u3 = np.uint64(3)
     one = np.float32(1.0)
-    for i in range(i0, i1):
-        k = k0 + i
-        gz = az + bz * i
-        cz = int(gz)
-        fz = np.float32(gz - cz)
-        fx = np.float32(fx0 + bx * i)
-        fy = np.float32(fy0 + by * i)
-        # unsigned indices: no negative-index wraparound test per load
-        c2 = np.uint64(2 * cz)
-        e0 = (q0 + c2) & mask2
-        e1 = (q1 + c2) & mask2
-        e2 = (q2 + c2) & mask2
-        e3 = (q3 + c2) & mask2
-        ax0 = one - fx
-        ay0 = one - fy
-        az0 = one - fz
-        w00 = ax0 * ay0
-        w10 = fx * ay0
-        w01 = ax0 * fy
-        w11 = fx * fy
-        a00 = w00 * az0
-        a10 = w10 * az0
-        a01 = w01 * az0
-        a11 = w11 * az0
-        b00 = w00 * fz
-        b10 = w10 * fz
-        b01 = w01 * fz
-        b11 = w11 * fz
-        re = a00 * tab[e0] + b00 * tab[e0 + u2] + a10 * tab[e1] + b10 * tab[e1 + u2] \
-            + a01 * tab[e2] + b01 * tab[e2 + u2] + a11 * tab[e3] + b11 * tab[e3 + u2]
-        im = a00 * tab[e0 + u1] + b00 * tab[e0 + u3] + a10 * tab[e1 + u1] + b10 * tab[e1 + u3] \
-            + a01 * tab[e2 + u1] + b01 * tab[e2 + u3] + a11 * tab[e3 + u1] + b11 * tab[e3 + u3]
-        wn = (ax0 * ax0 + fx * fx) * (ay0 * ay0 + fy * fy) * (az0 * az0 + fz * fz)
-        sv = amp[i] / math.sqrt(wn)
-        bre[k] += sv * re
-        bim[k] += sv * im
+    for blk in range((i1 - i0 + _BLOCK - 1) // _BLOCK):
+        base = i0 + _BLOCK * blk
+        for lane in range(_BLOCK):
+            i = base + lane
+            gz = az + bz * i
+            cz = int(gz)
+            fz = np.float32(gz - cz)
+            fx = np.float32(fx0 + bx * i)
+            fy = np.float32(fy0 + by * i)
+            # unsigned indices: no negative-index wraparound test per load
+            c2 = np.uint64(2 * cz)
+            e0 = (q0 + c2) & mask2
+            e1 = (q1 + c2) & mask2
+            e2 = (q2 + c2) & mask2
+            e3 = (q3 + c2) & mask2
+            ax0 = one - fx
+            ay0 = one - fy
+            az0 = one - fz
+            w00 = ax0 * ay0
+            w10 = fx * ay0
+            w01 = ax0 * fy
+            w11 = fx * fy
+            a00 = w00 * az0
+            a10 = w10 * az0
+            a01 = w01 * az0
+            a11 = w11 * az0
+            b00 = w00 * fz
+            b10 = w10 * fz
+            b01 = w01 * fz
+            b11 = w11 * fz
+            re = a00 * tab[e0] + b00 * tab[e0 + u2] + a10 * tab[e1] + b10 * tab[e1 + u2] \
+                + a01 * tab[e2] + b01 * tab[e2 + u2] + a11 * tab[e3] + b11 * tab[e3 + u2]
+            im = a00 * tab[e0 + u1] + b00 * tab[e0 + u3] + a10 * tab[e1 + u1] + b10 * tab[e1 + u3] \
+                + a01 * tab[e2 + u1] + b01 * tab[e2 + u3] + a11 * tab[e3 + u1] + b11 * tab[e3 + u3]
+            qf = qa + qb * np.float32(i)
+            wn = (ax0 * ax0 + fx * fx) * (ay0 * ay0 + fy * fy) * (az0 * az0 + fz * fz) * (one + qf * qf)
+            sv = amp0 * att[i] * srol[k0 + i] / math.sqrt(wn)
+            ore[i] = sv * re
+            oim[i] = sv * im
 
 
 @njit(cache=True, fastmath=_FAST, error_model="numpy")
@@ -209,7 +243,18 @@ def synthesize(
     sgy = np.zeros(nz)
     sgz = np.zeros(nz)
     G = np.empty((J, 3))
-    samp = np.empty(nz + 1, dtype=np.float32)
+    # float32 attenuation and roll-off for the speckle blocks (they read up to a block past
+    # the run's end: padded with zeros)
+    att32 = np.zeros(nz + 2 * _BLOCK, dtype=np.float32)
+    srol32 = np.zeros(nz + 2 * _BLOCK, dtype=np.float32)
+    for i in range(nz + 1):
+        att32[i] = att[i]
+    for k in range(nz):
+        srol32[k] = srolloff[k]
+    if nz + 2 * _BLOCK > _NBUF:
+        raise ValueError("synthesize: nz exceeds the speckle buffers (n_z <= 8192)")
+    ore = carray(_stack_f32(), _NBUF)
+    oim = carray(_stack_f32(), _NBUF)
     one = np.uint64(1)
     ibits = ib.view(np.int32)
     c0, c1, c2, c3, c4, c5, c6, c7 = log_c[0], log_c[1], log_c[2], log_c[3], log_c[4], log_c[5], log_c[6], log_c[7]
@@ -278,11 +323,10 @@ def synthesize(
                     qf = (pk0 + step0 * i - df) * inv_zr
                     bre[k] += amp_c * att[i] * srolloff[k] / math.sqrt(1.0 + qf * qf)
             else:
-                df = dfocus[a]
-                # the voxel amplitudes first (a loop without table reads: vectorised)
-                for i in range(n_run):
-                    qf = (pk0 + step0 * i - df) * inv_zr
-                    samp[i] = np.float32(amp_c * att[i] * srolloff[k_t0 + i] / math.sqrt(1.0 + qf * qf))
+                # confocal term qf = qa + qb i (i: voxels below the first tissue voxel)
+                qa = np.float32((pk0 - dfocus[a]) * inv_zr)
+                qb = np.float32(step0 * inv_zr)
+                amp0 = np.float32(amp_c)
                 for j in range(J):
                     G[j, 0] = Xc[a, j, 0] * inv_cell_t[0] + _OFF
                     G[j, 1] = Xc[a, j, 1] * inv_cell_t[1] + _OFF
@@ -314,9 +358,12 @@ def synthesize(
                         q1 = np.uint64(2 * column_start(seed_t, cx + 1, cy, umask))
                         q2 = np.uint64(2 * column_start(seed_t, cx, cy + 1, umask))
                         q3 = np.uint64(2 * column_start(seed_t, cx + 1, cy + 1, umask))
-                        _speckle_run(bre, bim, k_t0, i, r, ax, bx, ay, by, az, bz, float(cx), float(cy),
-                                     q0, q1, q2, q3, mask2, tab, samp)
+                        _speckle_run(ore, oim, i, r, ax, bx, ay, by, az, bz, float(cx), float(cy),
+                                     q0, q1, q2, q3, mask2, tab, att32, srol32, k_t0, amp0, qa, qb)
                         i = r
+                for i in range(n_run):
+                    bre[k_t0 + i] += ore[i]
+                    bim[k_t0 + i] += oim[i]
         elif k_t0 < k_t1:
             # ---- general walk (a nodule may lie on the ray): region test per voxel
             tr2 = trans2[a]
