@@ -378,3 +378,57 @@ def test_coarse_displacement_grid_follows_the_exact_solve(monkeypatch):
         err = np.abs(captured[4][0] - captured[1][0]).max()
         # interpolation error, checked at the cells' centres against COARSE_TOL_M
         assert err < 10 * S.COARSE_TOL_M, (field.__name__, err)
+
+
+# ---- issue 19, session 5: packed 16-bit tables, vectorised speckle blocks ---------------------
+
+def test_packed_table_holds_the_table_values_exactly():
+    # the kernel reads the tables as int16 pairs; they must be the float32 values the
+    # other paths (region walk, rigid field, ScattererField) read, bit for bit
+    from palpsim.sensors.oct import speckle
+
+    rng = np.random.default_rng(11)
+    tab = speckle.gaussian_table(rng, bits=12)
+    z = np.random.default_rng(11).standard_normal((1 << 12, 2))
+    z -= z.mean(axis=0)
+    z /= np.sqrt(np.mean(np.sum(z * z, axis=1)))
+    q = 1.0 / (1 << speckle.QUANT_BITS)
+    # rounded to the 16-bit grid: within half a step of the unrounded CN(0, 1) samples
+    assert np.max(np.abs(tab - z)) <= 0.5 * q + 1e-9
+    assert np.mean(np.sum(tab.astype(float) ** 2, axis=1)) == pytest.approx(1.0, abs=1e-6)
+    w = speckle.packed_table(tab, pad=1)
+    assert w.dtype == np.int32 and len(w) == len(tab) + 1
+    lo = (w.astype(np.int64) & 0xFFFF).astype(np.uint16).view(np.int16) * q
+    hi = (w.astype(np.int64) >> 16) * q
+    np.testing.assert_array_equal(lo[:-1], tab[:, 0])
+    np.testing.assert_array_equal(hi[:-1], tab[:, 1])
+    assert lo[-1] == tab[0, 0] and hi[-1] == tab[0, 1]
+    with pytest.raises(ValueError, match="16-bit grid"):
+        speckle.packed_table(z.astype(np.float32))
+
+
+def test_speckle_blocks_equal_the_field_sampler():
+    # the matrix path's vectorised blocks (16 voxels, packed table, overrun past each run)
+    # give the trilinear field of ScattererField at the voxels' material points: a flat
+    # phantom without noise, speckle over unit reflectivity vs the same scan without speckle
+    cfg = _cfg(n_x=8, n_y=8, noise=False)
+    v, t = plane_mesh(0.006, 32)
+    pose = pose_matrix((0, 0, TOP))
+    sc = OCTScanner(cfg, 4)
+    with_s = sc.scan(TissueInput(v, t), scan_pose=pose).intensity()
+    without = OCTScanner(cfg.with_(speckle=False), 4).scan(TissueInput(v, t), scan_pose=pose).intensity()
+    # material points of the voxels: vertical rays into the flat surface at z = 0
+    c = sc.config
+    mat = GELATIN_TIO2
+    grid = sc.ray_grid()
+    k0 = int(math.ceil(TOP / c.axial_opl_per_px))
+    ks = np.arange(k0 + 8, k0 + 200)  # below the specular peak (+-4 px)
+    depth = (ks * c.axial_opl_per_px - TOP) / mat.group_index  # physical path below the surface
+    # the kernel's axial lattice coordinate is path x n_g / cell (the cell is the axial
+    # resolution in air): the field sampler's z is the path times n_g
+    zg = -depth * mat.group_index
+    X = np.concatenate([np.stack([np.full_like(zg, g[0]), np.full_like(zg, g[1]), zg], 1) for g in grid])
+    S = sc._tissue_field(X).reshape(len(grid), len(ks))
+    ratio = with_s.reshape(len(grid), -1)[:, ks] / without.reshape(len(grid), -1)[:, ks]
+    # float32 sums and the polynomial log: 1e-4 relative, far below speckle's factor-of-e spread
+    np.testing.assert_allclose(ratio, np.abs(S) ** 2, rtol=2e-4, atol=1e-5)

@@ -257,7 +257,11 @@ def measure(n_volumes: int = 5, seed: int = 0, indentation: bool = True) -> dict
     return {
         "ascans_per_s": cfg.n_ascans / volume_s,  # median of the repeats
         "ascans_per_s_best": cfg.n_ascans / timing.best_s,
+        # A-scans per CPU second of the median CPU time: what the code costs when the
+        # shared machine stretches the wall time (the load fields say how much)
+        "ascans_per_cpu_s": cfg.n_ascans / timing.cpu_median_s if timing.cpu_median_s > 0 else 0.0,
         "runs": timing.runs,
+        "warmup": timing.warmup,
         "spread": timing.spread,
         "load_before": timing.load_before,
         "load_after": timing.load_after,
@@ -306,8 +310,10 @@ def run(args) -> int:
             print(f"{k}: {v}")
         ts = d["timed_scene"]
         rows = [
-            [f"A-scans/s (1 core, 128x128x512), median of {d['runs']}", ts, d["ascans_per_s"], ">= 76000"],
+            [f"A-scans/s (1 core, 128x128x512), median of {d['runs']} after {d['warmup']} warm-up",
+             ts, d["ascans_per_s"], ">= 150000"],
             ["A-scans/s, best run", ts, d["ascans_per_s_best"], ""],
+            ["A-scans per CPU second (median CPU time)", ts, d["ascans_per_cpu_s"], ""],
             ["spread (max - min) / median", ts, d["spread"], ""],
             ["load average before / after", ts, f"{d['load_before']} / {d['load_after']}", ""],
             ["volume time [s] (median wall)", ts, d["volume_s"], "< 0.216"],
@@ -339,6 +345,6 @@ def run(args) -> int:
     res["blas_single_thread"] = blas
     keys = ("ascans_per_s", "volume_s", "surface_rms_px", "normal_err_deg", "speckle_contrast", "attenuation_rel_err",
             "timed_scene", "flat_ascans_per_s", "ascans_per_s_best", "runs", "spread", "load_before", "load_after",
-            "stages_s", "volume_cpu_s")
+            "stages_s", "volume_cpu_s", "ascans_per_cpu_s", "warmup")
     emit({k: res[k] for k in keys} if args.json else res, args.json, table)
     return 0

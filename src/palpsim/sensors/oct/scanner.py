@@ -31,7 +31,7 @@ from ...errors import ConfigError
 from . import optics
 from .config import GELATIN_TIO2, OCTConfig, OpticalMaterial, SphereRegion
 from .raycast import SurfaceMesh, cast_rigid, cast_surface
-from .speckle import ScattererField, gaussian_table
+from .speckle import ScattererField, gaussian_table, packed_table
 from .synth import LOG2_COEFFS, NEGLIGIBLE_DB, synthesize, to_uint8
 
 __all__ = ["TissueInput", "GroundTruth", "OCTVolume", "VOLUME_AXES", "OCTScanner", "tissue_from_surface_state", "pose_matrix"]
@@ -213,13 +213,13 @@ class OCTScanner:
             "config": c,
             "ray_grid": self.ray_grid(),
             "srolloff": np.sqrt(rolloff),
-            "noise_re": np.ascontiguousarray(self._noise_table[:, 0]),
-            "noise_im": np.ascontiguousarray(self._noise_table[:, 1]),
+            # both tables packed for the kernel (16-bit re/im per int32, the same values)
+            "noise_w": packed_table(self._noise_table),
             # |S| <= sqrt(8) max|table| (Cauchy-Schwarz on the renormalised trilinear sum)
             "field_max": math.sqrt(8.0) * float(np.sqrt(np.max(np.sum(table.astype(np.float64) ** 2, axis=1)))),
             "noise_sigma": sigma,
-            # the table flattened, entry 0 repeated at the end: nodes e and e + 1 without wrapping
-            "tab": np.ascontiguousarray(np.concatenate([table, table[:1]]).reshape(-1)),
+            # entry 0 repeated at the end: nodes e and e + 1 without wrapping
+            "tab": packed_table(table, pad=1),
             "cut": sigma * 10.0 ** (-NEGLIGIBLE_DB / 20.0),
         }
         return k
@@ -422,7 +422,7 @@ class OCTScanner:
             mat_mu_t, mat_ref, mat_ng, nod_c, nod_r2, nod_m,
             K["srolloff"], dz, zr_t, zr_air, s_f, c.rigid_mu_t_per_mm * 1e3,
             c.rigid_mu_b_per_mm * 1e3 * lc_air / c.rigid_group_index, c.rigid_group_index,
-            K["noise_sigma"], tf.table, K["noise_re"], K["noise_im"], np.uint64(tf.seed), np.uint64(rf.seed),
+            K["noise_sigma"], tf.table, K["noise_w"], np.uint64(tf.seed), np.uint64(rf.seed),
             np.uint64(seed_n), inv_cell_t, rf.inv_cell, psf_a, c.speckle, c.noise,
             K["field_max"], K["cut"] if c.noise else 0.0, LOG2_COEFFS, top_db, K["tab"],
         )

@@ -21,20 +21,39 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["TABLE_BITS", "ScattererField", "gaussian_table", "fmix", "hash3", "column_start", "sample_field"]
+__all__ = ["TABLE_BITS", "QUANT_BITS", "ScattererField", "gaussian_table", "packed_table", "fmix", "hash3",
+           "column_start", "sample_field"]
 
 TABLE_BITS = 20  # 2^20 CN(0,1) samples (8 MiB): columns overlap with probability ~5e-4 per pair
+# table values are multiples of 2^-QUANT_BITS (16-bit fixed point, |value| < 8: a component
+# of CN(0, 1) has sigma 0.71, so 8 is 11 sigma; quantisation step 2.4e-4, i.e. its noise lies
+# 75 dB below the value's power). The synthesis kernel reads the tables as int16 pairs:
+# half the memory traffic of float32, the same values (see packed_table).
+QUANT_BITS = 12
 _C1 = np.uint64(0x9E3779B97F4A7C15)
 _C2 = np.uint64(0xC2B2AE3D27D4EB4F)
 _C3 = np.uint64(0x165667B19E3779F9)
 
 
 def gaussian_table(rng: np.random.Generator, bits: int = TABLE_BITS) -> np.ndarray:
-    """(2^bits, 2) float32 table of CN(0, 1) samples (re, im), normalised to mean power 1."""
+    """(2^bits, 2) float32 table of CN(0, 1) samples (re, im), normalised to mean power 1,
+    rounded to multiples of 2^-:data:`QUANT_BITS` (exact in float32 and in int16)."""
     z = rng.standard_normal((1 << bits, 2))
     z -= z.mean(axis=0)
     z /= np.sqrt(np.mean(np.sum(z * z, axis=1)))
-    return np.ascontiguousarray(z, dtype=np.float32)
+    q = np.clip(np.rint(z * float(1 << QUANT_BITS)), -32767, 32767)
+    return np.ascontiguousarray(q / float(1 << QUANT_BITS), dtype=np.float32)
+
+
+def packed_table(table: np.ndarray, pad: int = 0) -> np.ndarray:
+    """(n + pad,) int32 of a :func:`gaussian_table` ``table`` (n, 2): entry e holds
+    table[e] as 16-bit fixed point, re in the low half, im in the high half (value =
+    int16 · 2^-QUANT_BITS, exact); the first ``pad`` entries repeated at the end."""
+    q = np.rint(np.asarray(table, dtype=np.float64) * float(1 << QUANT_BITS)).astype(np.int64)
+    if np.any(np.abs(q) > 32767) or not np.array_equal(q / float(1 << QUANT_BITS), np.asarray(table, np.float64)):
+        raise ValueError("packed_table: the table is not on the 16-bit grid of gaussian_table")
+    w = ((q[:, 1] << 16) | (q[:, 0] & 0xFFFF)).astype(np.int32)  # im * 2^16 + (re mod 2^16)
+    return np.ascontiguousarray(np.concatenate([w, w[:pad]]))
 
 
 @njit(cache=True, inline="always")

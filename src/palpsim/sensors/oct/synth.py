@@ -13,7 +13,10 @@ sample interval, the speckle lattice per run of constant lattice column (run end
 solved from the linear coordinates; four column hashes per run, the nodes down a
 column are consecutive entries of the padded table). The others walk voxel by voxel
 with the region test, then sample the lattice per run. Contributions bounded below
-``NEGLIGIBLE_DB`` under the noise amplitude are not computed (early exit).
+``NEGLIGIBLE_DB`` under the noise amplitude are not computed (early exit). The
+matrix path's lattice runs in blocks of ``_BLOCK`` voxels into stack buffers, which
+LLVM vectorises (the stores cannot alias the table); the speckle and noise tables are
+read packed (two int16 per int32, :func:`~.speckle.packed_table`).
 ``to_db`` / ``to_uint8`` convert whole arrays (uint8 output, external use).
 """
 
@@ -27,7 +30,7 @@ from numba import carray, njit, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-from .speckle import column_start, fmix, hash3
+from .speckle import QUANT_BITS, column_start, fmix, hash3
 
 __all__ = ["synthesize", "to_db", "to_uint8", "LOG2_COEFFS", "NEGLIGIBLE_DB"]
 
@@ -111,8 +114,20 @@ def _run_end(a0, b0, c0, i, i_hi):
     return min(max(r, i + 1), i_hi)
 
 
+@njit(cache=True, inline="always")
+def _lo(w):
+    # low int16 of a packed table entry (re), as float32
+    return np.float32(np.int16(w))
+
+
+@njit(cache=True, inline="always")
+def _hi(w):
+    # high int16 of a packed table entry (im), as float32 (arithmetic shift)
+    return np.float32(w >> 16)
+
+
 @njit(cache=True, fastmath=_FAST, error_model="numpy", inline="always")
-def _speckle_run(ore, oim, i0, i1, ax, bx, ay, by, az, bz, cx, cy, q0, q1, q2, q3, mask2, tab, att, srol, k0,
+def _speckle_run(ore, oim, i0, i1, ax, bx, ay, by, az, bz, cx, cy, q0, q1, q2, q3, umask, tab, att, srol, k0,
                  amp0, qa, qb):
     """Speckle terms of voxels i in [i0, i1) of one lattice column pair (cx, cy) into
     ore/oim[i] (float32; the blocks of :data:`_BLOCK` voxels overrun i1 by up to a block
@@ -122,18 +137,18 @@ def _speckle_run(ore, oim, i0, i1, ax, bx, ay, by, az, bz, cx, cy, q0, q1, q2, q
     √(1 + qf²) with qf = qa + qb i (float32 attenuation, roll-off and confocal factor,
     one square root for the confocal factor and the renormalisation).
 
-    ``tab``: the table flattened (re, im interleaved) with entry 0 repeated at the end,
-    so node e and the one below it are the four floats from 2e (q*: 2 × column start,
-    mask2 = 2 × mask + 1). The weights and the sum run in float32 (relative error
-    ~1e-7, far below the 1e-5 dB of the log compression); coordinates in float64.
+    ``tab``: the table packed (:func:`~.speckle.packed_table`, int32 = two int16, re low,
+    im high, in units of 2^-QUANT_BITS: the caller folds that scale into amp0) with entry
+    0 repeated at the end, so node e and the one below it are entries e and e + 1 (q*:
+    column starts, umask = table size - 1). The weights and the sum run in float32
+    (relative error ~1e-7, far below the 1e-5 dB of the log compression); coordinates
+    in float64.
     ``ore``/``oim`` are stack buffers (:func:`_stack_f32`): the block loop has no store
     that may alias the table and is vectorised (gathers).
     """
     fx0 = ax - cx
     fy0 = ay - cy
     u1 = np.uint64(1)
-    u2 = np.uint64(2)
-    u3 = np.uint64(3)
     one = np.float32(1.0)
     for blk in range((i1 - i0 + _BLOCK - 1) // _BLOCK):
         base = i0 + _BLOCK * blk
@@ -145,11 +160,20 @@ def _speckle_run(ore, oim, i0, i1, ax, bx, ay, by, az, bz, cx, cy, q0, q1, q2, q
             fx = np.float32(fx0 + bx * i)
             fy = np.float32(fy0 + by * i)
             # unsigned indices: no negative-index wraparound test per load
-            c2 = np.uint64(2 * cz)
-            e0 = (q0 + c2) & mask2
-            e1 = (q1 + c2) & mask2
-            e2 = (q2 + c2) & mask2
-            e3 = (q3 + c2) & mask2
+            c = np.uint64(cz)
+            e0 = (q0 + c) & umask
+            e1 = (q1 + c) & umask
+            e2 = (q2 + c) & umask
+            e3 = (q3 + c) & umask
+            # nodes (re low, im high) of the four columns at cz and cz + 1
+            n0l = tab[e0]
+            n0h = tab[e0 + u1]
+            n1l = tab[e1]
+            n1h = tab[e1 + u1]
+            n2l = tab[e2]
+            n2h = tab[e2 + u1]
+            n3l = tab[e3]
+            n3h = tab[e3 + u1]
             ax0 = one - fx
             ay0 = one - fy
             az0 = one - fz
@@ -165,10 +189,10 @@ def _speckle_run(ore, oim, i0, i1, ax, bx, ay, by, az, bz, cx, cy, q0, q1, q2, q
             b10 = w10 * fz
             b01 = w01 * fz
             b11 = w11 * fz
-            re = a00 * tab[e0] + b00 * tab[e0 + u2] + a10 * tab[e1] + b10 * tab[e1 + u2] \
-                + a01 * tab[e2] + b01 * tab[e2 + u2] + a11 * tab[e3] + b11 * tab[e3 + u2]
-            im = a00 * tab[e0 + u1] + b00 * tab[e0 + u3] + a10 * tab[e1 + u1] + b10 * tab[e1 + u3] \
-                + a01 * tab[e2 + u1] + b01 * tab[e2 + u3] + a11 * tab[e3 + u1] + b11 * tab[e3 + u3]
+            re = a00 * _lo(n0l) + b00 * _lo(n0h) + a10 * _lo(n1l) + b10 * _lo(n1h) \
+                + a01 * _lo(n2l) + b01 * _lo(n2h) + a11 * _lo(n3l) + b11 * _lo(n3h)
+            im = a00 * _hi(n0l) + b00 * _hi(n0h) + a10 * _hi(n1l) + b10 * _hi(n1h) \
+                + a01 * _hi(n2l) + b01 * _hi(n2h) + a11 * _hi(n3l) + b11 * _hi(n3h)
             qf = qa + qb * np.float32(i)
             wn = (ax0 * ax0 + fx * fx) * (ay0 * ay0 + fy * fy) * (az0 * az0 + fz * fz) * (one + qf * qf)
             sv = amp0 * att[i] * srol[k0 + i] / math.sqrt(wn)
@@ -182,7 +206,7 @@ def synthesize(
     s_rig, rig_amp, rig_X0, rig_d, rig_in_tissue,
     mat_mu_t, mat_ref, mat_ng, nod_c, nod_r2, nod_m,
     srolloff, dz, zr_t, zr_air, s_focus, mu_t_r, ref_r, ng_r,
-    noise_sigma, table, noise_re, noise_im, seed_t, seed_r, seed_n, inv_cell_t, inv_cell_r, psf_a,
+    noise_sigma, table, noise_w, seed_t, seed_r, seed_n, inv_cell_t, inv_cell_r, psf_a,
     do_speckle, do_noise, field_max, cut, log_c, top_db, tab,
 ):
     """Fill ``out`` (n_ascans, nz) float32 with 10·log10 of the intensity re a perfect
@@ -199,8 +223,11 @@ def synthesize(
     fixed fraction of the noise amplitude; 0 disables the early exit): the walk down
     an A-scan stops once the bound on every deeper contribution (all its factors are
     non-increasing with depth, the confocal factor <= 1) falls below it. tab: ``table``
-    flattened with entry 0 repeated at the end (a node and the one below it are read
-    without wrapping).
+    packed (:func:`~.speckle.packed_table`, 16-bit re/im per int32) with entry 0
+    repeated at the end (a node and the one below it are read without wrapping);
+    noise_w: the noise table packed the same way (CN(0, 1) samples, scaled by
+    noise_sigma). Both tables are on the 16-bit grid (:data:`~.speckle.QUANT_BITS`),
+    so the packed entries are the float32 table values exactly.
 
     A-scans whose material samples cannot reach a nodule (bounding box test) take the
     matrix-only path: attenuation from a table of exp(−μ_t·step)^i, the material
@@ -211,8 +238,9 @@ def synthesize(
     na = s_surf.shape[0]
     J = Xc.shape[1]
     umask = np.uint64(table.shape[0] - 1)
-    mask2 = np.uint64(2 * table.shape[0] - 1)
-    nnoise = noise_re.shape[0]
+    nnoise = noise_w.shape[0]
+    qscale = 1.0 / float(1 << QUANT_BITS)  # packed units -> value (exact power of two)
+    sig_q = noise_sigma * qscale
     ntab = nnoise - 1
     nmat = mat_mu_t.shape[0]
     step = np.empty(nmat)
@@ -272,11 +300,13 @@ def synthesize(
             n0 = int(fmix(np.uint64(seed_n) ^ (np.uint64(a) * _C1)) & np.uint64(ntab))
             kk = min(nz, nnoise - n0)
             for k in range(kk):
-                bre[k] = noise_sigma * noise_re[n0 + k]
-                bim[k] = noise_sigma * noise_im[n0 + k]
+                w = noise_w[n0 + k]
+                bre[k] = sig_q * _lo(w)
+                bim[k] = sig_q * _hi(w)
             for k in range(kk, nz):
-                bre[k] = noise_sigma * noise_re[k - kk]
-                bim[k] = noise_sigma * noise_im[k - kk]
+                w = noise_w[k - kk]
+                bre[k] = sig_q * _lo(w)
+                bim[k] = sig_q * _hi(w)
         else:
             bre[:] = 0.0
             bim[:] = 0.0
@@ -326,7 +356,7 @@ def synthesize(
                 # confocal term qf = qa + qb i (i: voxels below the first tissue voxel)
                 qa = np.float32((pk0 - dfocus[a]) * inv_zr)
                 qb = np.float32(step0 * inv_zr)
-                amp0 = np.float32(amp_c)
+                amp0 = np.float32(amp_c * qscale)  # the packed table's unit folded in
                 for j in range(J):
                     G[j, 0] = Xc[a, j, 0] * inv_cell_t[0] + _OFF
                     G[j, 1] = Xc[a, j, 1] * inv_cell_t[1] + _OFF
@@ -354,12 +384,12 @@ def synthesize(
                         cx = int(ax + bx * i)
                         cy = int(ay + by * i)
                         r = min(_run_end(ax, bx, float(cx), i, i_hi), _run_end(ay, by, float(cy), i, i_hi))
-                        q0 = np.uint64(2 * column_start(seed_t, cx, cy, umask))
-                        q1 = np.uint64(2 * column_start(seed_t, cx + 1, cy, umask))
-                        q2 = np.uint64(2 * column_start(seed_t, cx, cy + 1, umask))
-                        q3 = np.uint64(2 * column_start(seed_t, cx + 1, cy + 1, umask))
+                        q0 = np.uint64(column_start(seed_t, cx, cy, umask))
+                        q1 = np.uint64(column_start(seed_t, cx + 1, cy, umask))
+                        q2 = np.uint64(column_start(seed_t, cx, cy + 1, umask))
+                        q3 = np.uint64(column_start(seed_t, cx + 1, cy + 1, umask))
                         _speckle_run(ore, oim, i, r, ax, bx, ay, by, az, bz, float(cx), float(cy),
-                                     q0, q1, q2, q3, mask2, tab, att32, srol32, k_t0, amp0, qa, qb)
+                                     q0, q1, q2, q3, umask, tab, att32, srol32, k_t0, amp0, qa, qb)
                         i = r
                 for i in range(n_run):
                     bre[k_t0 + i] += ore[i]
