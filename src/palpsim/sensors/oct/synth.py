@@ -13,7 +13,10 @@ sample interval, the speckle lattice per run of constant lattice column (run end
 solved from the linear coordinates; four column hashes per run, the nodes down a
 column are consecutive entries of the padded table). The others walk voxel by voxel
 with the region test, then sample the lattice per run. Contributions bounded below
-``NEGLIGIBLE_DB`` under the noise amplitude are not computed (early exit).
+``NEGLIGIBLE_DB`` under the noise amplitude are not computed (early exit). The
+matrix path's lattice runs in blocks of ``_BLOCK`` voxels into stack buffers, which
+LLVM vectorises (the stores cannot alias the table); the speckle and noise tables are
+read packed (two int16 per int32, :func:`~.speckle.packed_table`).
 ``to_db`` / ``to_uint8`` convert whole arrays (uint8 output, external use).
 """
 
@@ -22,9 +25,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import carray, njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
-from .speckle import column_start, fmix, hash3
+from .speckle import QUANT_BITS, column_start, fmix, hash3
 
 __all__ = ["synthesize", "to_db", "to_uint8", "LOG2_COEFFS", "NEGLIGIBLE_DB"]
 
@@ -35,6 +41,27 @@ _RIGID_TAG = 0x0B1D
 # [dB] a tissue/rigid contribution whose amplitude bound lies this far below the mean
 # noise power is not computed (its effect on a voxel is < 1e-4 of the noise amplitude)
 NEGLIGIBLE_DB = 80.0
+
+
+# voxels of one speckle block: the lattice walk runs 16 voxels at a time (AVX-512 width
+# for float32; LLVM vectorises the block with gathers from the table)
+_BLOCK = 16
+# [voxels] per-A-scan stack buffers of the speckle blocks: n_z <= 8192 (config) plus a block
+_NBUF = 8192 + 2 * _BLOCK
+
+
+@intrinsic
+def _stack_f32(typingctx):
+    """A float32 buffer of :data:`_NBUF` entries on the kernel's stack (an alloca in its
+    entry block). LLVM knows stack memory does not alias the argument arrays, so the
+    block loop that reads the table and writes here is vectorised; a heap buffer (np.empty)
+    or the field arrays themselves might alias the table, which keeps that loop scalar."""
+    sig = types.CPointer(types.float32)()
+
+    def codegen(context, builder, signature, args):
+        return cgutils.alloca_once(builder, ir.FloatType(), size=ir.Constant(ir.IntType(64), _NBUF))
+
+    return sig, codegen
 
 
 # [lattice cells] shift making lattice coordinates positive (|X| < 2^22 cells ~ 20 m)
@@ -87,59 +114,90 @@ def _run_end(a0, b0, c0, i, i_hi):
     return min(max(r, i + 1), i_hi)
 
 
-@njit(cache=True, fastmath=_FAST, error_model="numpy", inline="always")
-def _speckle_run(bre, bim, k0, i0, i1, ax, bx, ay, by, az, bz, cx, cy, q0, q1, q2, q3, mask2, tab, amp):
-    """Voxels k0 + i, i in [i0, i1), one lattice column pair (cx, cy): lattice coordinates
-    (a + b i), amplitude amp[i] (float32: attenuation, roll-off, confocal), trilinear CN(0,1)
-    renormalised by √Σw².
+@njit(cache=True, inline="always")
+def _lo(w):
+    # low int16 of a packed table entry (re), as float32
+    return np.float32(np.int16(w))
 
-    ``tab``: the table flattened (re, im interleaved) with entry 0 repeated at the end,
-    so node e and the one below it are the four floats from 2e (q*: 2 × column start,
-    mask2 = 2 × mask + 1). The weights and the sum run in float32 (relative error
-    ~1e-7, far below the 1e-5 dB of the log compression); coordinates in float64.
+
+@njit(cache=True, inline="always")
+def _hi(w):
+    # high int16 of a packed table entry (im), as float32 (arithmetic shift)
+    return np.float32(w >> 16)
+
+
+@njit(cache=True, fastmath=_FAST, error_model="numpy", inline="always")
+def _speckle_run(ore, oim, i0, i1, ax, bx, ay, by, az, bz, cx, cy, q0, q1, q2, q3, umask, tab, att, srol, k0,
+                 amp0, qa, qb):
+    """Speckle terms of voxels i in [i0, i1) of one lattice column pair (cx, cy) into
+    ore/oim[i] (float32; the blocks of :data:`_BLOCK` voxels overrun i1 by up to a block
+    minus one, harmless: the next run starts at i1 and writes over them, the caller reads
+    only below the last run's end): lattice coordinates (a + b i), trilinear CN(0,1)
+    renormalised by √Σw², times the voxel's amplitude amp0 · att[i] · srol[k0 + i] /
+    √(1 + qf²) with qf = qa + qb i (float32 attenuation, roll-off and confocal factor,
+    one square root for the confocal factor and the renormalisation).
+
+    ``tab``: the table packed (:func:`~.speckle.packed_table`, int32 = two int16, re low,
+    im high, in units of 2^-QUANT_BITS: the caller folds that scale into amp0) with entry
+    0 repeated at the end, so node e and the one below it are entries e and e + 1 (q*:
+    column starts, umask = table size - 1). The weights and the sum run in float32
+    (relative error ~1e-7, far below the 1e-5 dB of the log compression); coordinates
+    in float64.
+    ``ore``/``oim`` are stack buffers (:func:`_stack_f32`): the block loop has no store
+    that may alias the table and is vectorised (gathers).
     """
     fx0 = ax - cx
     fy0 = ay - cy
     u1 = np.uint64(1)
-    u2 = np.uint64(2)
-    u3 = np.uint64(3)
     one = np.float32(1.0)
-    for i in range(i0, i1):
-        k = k0 + i
-        gz = az + bz * i
-        cz = int(gz)
-        fz = np.float32(gz - cz)
-        fx = np.float32(fx0 + bx * i)
-        fy = np.float32(fy0 + by * i)
-        # unsigned indices: no negative-index wraparound test per load
-        c2 = np.uint64(2 * cz)
-        e0 = (q0 + c2) & mask2
-        e1 = (q1 + c2) & mask2
-        e2 = (q2 + c2) & mask2
-        e3 = (q3 + c2) & mask2
-        ax0 = one - fx
-        ay0 = one - fy
-        az0 = one - fz
-        w00 = ax0 * ay0
-        w10 = fx * ay0
-        w01 = ax0 * fy
-        w11 = fx * fy
-        a00 = w00 * az0
-        a10 = w10 * az0
-        a01 = w01 * az0
-        a11 = w11 * az0
-        b00 = w00 * fz
-        b10 = w10 * fz
-        b01 = w01 * fz
-        b11 = w11 * fz
-        re = a00 * tab[e0] + b00 * tab[e0 + u2] + a10 * tab[e1] + b10 * tab[e1 + u2] \
-            + a01 * tab[e2] + b01 * tab[e2 + u2] + a11 * tab[e3] + b11 * tab[e3 + u2]
-        im = a00 * tab[e0 + u1] + b00 * tab[e0 + u3] + a10 * tab[e1 + u1] + b10 * tab[e1 + u3] \
-            + a01 * tab[e2 + u1] + b01 * tab[e2 + u3] + a11 * tab[e3 + u1] + b11 * tab[e3 + u3]
-        wn = (ax0 * ax0 + fx * fx) * (ay0 * ay0 + fy * fy) * (az0 * az0 + fz * fz)
-        sv = amp[i] / math.sqrt(wn)
-        bre[k] += sv * re
-        bim[k] += sv * im
+    for blk in range((i1 - i0 + _BLOCK - 1) // _BLOCK):
+        base = i0 + _BLOCK * blk
+        for lane in range(_BLOCK):
+            i = base + lane
+            gz = az + bz * i
+            cz = int(gz)
+            fz = np.float32(gz - cz)
+            fx = np.float32(fx0 + bx * i)
+            fy = np.float32(fy0 + by * i)
+            # unsigned indices: no negative-index wraparound test per load
+            c = np.uint64(cz)
+            e0 = (q0 + c) & umask
+            e1 = (q1 + c) & umask
+            e2 = (q2 + c) & umask
+            e3 = (q3 + c) & umask
+            # nodes (re low, im high) of the four columns at cz and cz + 1
+            n0l = tab[e0]
+            n0h = tab[e0 + u1]
+            n1l = tab[e1]
+            n1h = tab[e1 + u1]
+            n2l = tab[e2]
+            n2h = tab[e2 + u1]
+            n3l = tab[e3]
+            n3h = tab[e3 + u1]
+            ax0 = one - fx
+            ay0 = one - fy
+            az0 = one - fz
+            w00 = ax0 * ay0
+            w10 = fx * ay0
+            w01 = ax0 * fy
+            w11 = fx * fy
+            a00 = w00 * az0
+            a10 = w10 * az0
+            a01 = w01 * az0
+            a11 = w11 * az0
+            b00 = w00 * fz
+            b10 = w10 * fz
+            b01 = w01 * fz
+            b11 = w11 * fz
+            re = a00 * _lo(n0l) + b00 * _lo(n0h) + a10 * _lo(n1l) + b10 * _lo(n1h) \
+                + a01 * _lo(n2l) + b01 * _lo(n2h) + a11 * _lo(n3l) + b11 * _lo(n3h)
+            im = a00 * _hi(n0l) + b00 * _hi(n0h) + a10 * _hi(n1l) + b10 * _hi(n1h) \
+                + a01 * _hi(n2l) + b01 * _hi(n2h) + a11 * _hi(n3l) + b11 * _hi(n3h)
+            qf = qa + qb * np.float32(i)
+            wn = (ax0 * ax0 + fx * fx) * (ay0 * ay0 + fy * fy) * (az0 * az0 + fz * fz) * (one + qf * qf)
+            sv = amp0 * att[i] * srol[k0 + i] / math.sqrt(wn)
+            ore[i] = sv * re
+            oim[i] = sv * im
 
 
 @njit(cache=True, fastmath=_FAST, error_model="numpy")
@@ -148,7 +206,7 @@ def synthesize(
     s_rig, rig_amp, rig_X0, rig_d, rig_in_tissue,
     mat_mu_t, mat_ref, mat_ng, nod_c, nod_r2, nod_m,
     srolloff, dz, zr_t, zr_air, s_focus, mu_t_r, ref_r, ng_r,
-    noise_sigma, table, noise_re, noise_im, seed_t, seed_r, seed_n, inv_cell_t, inv_cell_r, psf_a,
+    noise_sigma, table, noise_w, seed_t, seed_r, seed_n, inv_cell_t, inv_cell_r, psf_a,
     do_speckle, do_noise, field_max, cut, log_c, top_db, tab,
 ):
     """Fill ``out`` (n_ascans, nz) float32 with 10·log10 of the intensity re a perfect
@@ -165,8 +223,11 @@ def synthesize(
     fixed fraction of the noise amplitude; 0 disables the early exit): the walk down
     an A-scan stops once the bound on every deeper contribution (all its factors are
     non-increasing with depth, the confocal factor <= 1) falls below it. tab: ``table``
-    flattened with entry 0 repeated at the end (a node and the one below it are read
-    without wrapping).
+    packed (:func:`~.speckle.packed_table`, 16-bit re/im per int32) with entry 0
+    repeated at the end (a node and the one below it are read without wrapping);
+    noise_w: the noise table packed the same way (CN(0, 1) samples, scaled by
+    noise_sigma). Both tables are on the 16-bit grid (:data:`~.speckle.QUANT_BITS`),
+    so the packed entries are the float32 table values exactly.
 
     A-scans whose material samples cannot reach a nodule (bounding box test) take the
     matrix-only path: attenuation from a table of exp(−μ_t·step)^i, the material
@@ -177,8 +238,9 @@ def synthesize(
     na = s_surf.shape[0]
     J = Xc.shape[1]
     umask = np.uint64(table.shape[0] - 1)
-    mask2 = np.uint64(2 * table.shape[0] - 1)
-    nnoise = noise_re.shape[0]
+    nnoise = noise_w.shape[0]
+    qscale = 1.0 / float(1 << QUANT_BITS)  # packed units -> value (exact power of two)
+    sig_q = noise_sigma * qscale
     ntab = nnoise - 1
     nmat = mat_mu_t.shape[0]
     step = np.empty(nmat)
@@ -209,7 +271,18 @@ def synthesize(
     sgy = np.zeros(nz)
     sgz = np.zeros(nz)
     G = np.empty((J, 3))
-    samp = np.empty(nz + 1, dtype=np.float32)
+    # float32 attenuation and roll-off for the speckle blocks (they read up to a block past
+    # the run's end: padded with zeros)
+    att32 = np.zeros(nz + 2 * _BLOCK, dtype=np.float32)
+    srol32 = np.zeros(nz + 2 * _BLOCK, dtype=np.float32)
+    for i in range(nz + 1):
+        att32[i] = att[i]
+    for k in range(nz):
+        srol32[k] = srolloff[k]
+    if nz + 2 * _BLOCK > _NBUF:
+        raise ValueError("synthesize: nz exceeds the speckle buffers (n_z <= 8192)")
+    ore = carray(_stack_f32(), _NBUF)
+    oim = carray(_stack_f32(), _NBUF)
     one = np.uint64(1)
     ibits = ib.view(np.int32)
     c0, c1, c2, c3, c4, c5, c6, c7 = log_c[0], log_c[1], log_c[2], log_c[3], log_c[4], log_c[5], log_c[6], log_c[7]
@@ -227,11 +300,13 @@ def synthesize(
             n0 = int(fmix(np.uint64(seed_n) ^ (np.uint64(a) * _C1)) & np.uint64(ntab))
             kk = min(nz, nnoise - n0)
             for k in range(kk):
-                bre[k] = noise_sigma * noise_re[n0 + k]
-                bim[k] = noise_sigma * noise_im[n0 + k]
+                w = noise_w[n0 + k]
+                bre[k] = sig_q * _lo(w)
+                bim[k] = sig_q * _hi(w)
             for k in range(kk, nz):
-                bre[k] = noise_sigma * noise_re[k - kk]
-                bim[k] = noise_sigma * noise_im[k - kk]
+                w = noise_w[k - kk]
+                bre[k] = sig_q * _lo(w)
+                bim[k] = sig_q * _hi(w)
         else:
             bre[:] = 0.0
             bim[:] = 0.0
@@ -278,11 +353,10 @@ def synthesize(
                     qf = (pk0 + step0 * i - df) * inv_zr
                     bre[k] += amp_c * att[i] * srolloff[k] / math.sqrt(1.0 + qf * qf)
             else:
-                df = dfocus[a]
-                # the voxel amplitudes first (a loop without table reads: vectorised)
-                for i in range(n_run):
-                    qf = (pk0 + step0 * i - df) * inv_zr
-                    samp[i] = np.float32(amp_c * att[i] * srolloff[k_t0 + i] / math.sqrt(1.0 + qf * qf))
+                # confocal term qf = qa + qb i (i: voxels below the first tissue voxel)
+                qa = np.float32((pk0 - dfocus[a]) * inv_zr)
+                qb = np.float32(step0 * inv_zr)
+                amp0 = np.float32(amp_c * qscale)  # the packed table's unit folded in
                 for j in range(J):
                     G[j, 0] = Xc[a, j, 0] * inv_cell_t[0] + _OFF
                     G[j, 1] = Xc[a, j, 1] * inv_cell_t[1] + _OFF
@@ -310,13 +384,16 @@ def synthesize(
                         cx = int(ax + bx * i)
                         cy = int(ay + by * i)
                         r = min(_run_end(ax, bx, float(cx), i, i_hi), _run_end(ay, by, float(cy), i, i_hi))
-                        q0 = np.uint64(2 * column_start(seed_t, cx, cy, umask))
-                        q1 = np.uint64(2 * column_start(seed_t, cx + 1, cy, umask))
-                        q2 = np.uint64(2 * column_start(seed_t, cx, cy + 1, umask))
-                        q3 = np.uint64(2 * column_start(seed_t, cx + 1, cy + 1, umask))
-                        _speckle_run(bre, bim, k_t0, i, r, ax, bx, ay, by, az, bz, float(cx), float(cy),
-                                     q0, q1, q2, q3, mask2, tab, samp)
+                        q0 = np.uint64(column_start(seed_t, cx, cy, umask))
+                        q1 = np.uint64(column_start(seed_t, cx + 1, cy, umask))
+                        q2 = np.uint64(column_start(seed_t, cx, cy + 1, umask))
+                        q3 = np.uint64(column_start(seed_t, cx + 1, cy + 1, umask))
+                        _speckle_run(ore, oim, i, r, ax, bx, ay, by, az, bz, float(cx), float(cy),
+                                     q0, q1, q2, q3, umask, tab, att32, srol32, k_t0, amp0, qa, qb)
                         i = r
+                for i in range(n_run):
+                    bre[k_t0 + i] += ore[i]
+                    bim[k_t0 + i] += oim[i]
         elif k_t0 < k_t1:
             # ---- general walk (a nodule may lie on the ray): region test per voxel
             tr2 = trans2[a]
