@@ -45,11 +45,9 @@ def _median_mm(ctrl) -> float | None:
 
 
 def run(args) -> int:
-    from ...control.base import RunnerConfig
     from ...env.runner import run_controller
     from ...scenes.robotic_palpation import arm_kinematics
-    from ...sensors.ft import FTSensor
-    from .trial import KonstantinovaParams, build_location, make_controller
+    from .trial import KonstantinovaParams, build_location, make_controller, rig_sensors
 
     from ...control.ar_palpation import AR_MEANS, INITS
     from ...errors import ConfigError
@@ -75,9 +73,8 @@ def run(args) -> int:
         sim, site = build_location(q)
         build_s = time.perf_counter() - t0
         rng = np.random.default_rng(args.seed)
-        ft = {"nano17": FTSensor("nano17", 1000.0, q.noise_scale, rng=rng, filter_span=q.filter_span)}
+        ft, cfg = rig_sensors(q, rng)
         ctrl = make_controller(q)
-        cfg = RunnerConfig(max_indentation=q.max_indentation_mm * 1e-3, force_limit=q.force_limit_N)
         with timers if timers is not None else contextlib.nullcontext():
             t0, c0 = time.perf_counter(), time.process_time()
             log = run_controller(sim, ctrl, q.duration_s, ft, arm_kinematics(), site_xy=site, rng=rng, config=cfg)

@@ -114,16 +114,24 @@ def make_controller(p: KonstantinovaParams):
         filter_span=p.filter_span))
 
 
-def run_konstantinova2017(p: KonstantinovaParams, rng: np.random.Generator, ctx: TrialContext) -> TrialResult:
+def rig_sensors(p, rng: np.random.Generator):
+    """The arm rig's Nano17 model ({"nano17": FTSensor}, drawing from ``rng``) and the runner's
+    limits (RunnerConfig) of a seed 001-style trial's params (``noise_scale``, ``filter_span``,
+    ``max_indentation_mm``, ``force_limit_N``): one place for the trial, its bench and the mesh trial."""
     from ...control.base import RunnerConfig
+    from ...sensors.ft import FTSensor
+
+    ft = {"nano17": FTSensor("nano17", 1000.0, p.noise_scale, rng=rng, filter_span=p.filter_span)}
+    return ft, RunnerConfig(max_indentation=p.max_indentation_mm * 1e-3, force_limit=p.force_limit_N)
+
+
+def run_konstantinova2017(p: KonstantinovaParams, rng: np.random.Generator, ctx: TrialContext) -> TrialResult:
     from ...env.runner import run_controller
     from ...scenes.robotic_palpation import arm_kinematics
-    from ...sensors.ft import FTSensor
 
     sim, site = build_location(p)
     ctrl = make_controller(p)
-    ft = {"nano17": FTSensor("nano17", 1000.0, p.noise_scale, rng=rng, filter_span=p.filter_span)}
-    cfg = RunnerConfig(max_indentation=p.max_indentation_mm * 1e-3, force_limit=p.force_limit_N)
+    ft, cfg = rig_sensors(p, rng)
     duration = 60.0 if p.strategy == "static" else p.duration_s
     try:
         log = run_controller(sim, ctrl, duration, ft, arm_kinematics(), site_xy=site, rng=rng, config=cfg,

@@ -20,7 +20,8 @@ from pydantic import Field, model_validator
 from ...control.limits import limit_field
 from ...campaign.trials import TrialContext, TrialParams, TrialResult, merge_case, register_trial_kind
 from ...errors import SimulationDiverged
-from ..konstantinova2017.trial import add_palpation_outputs, contact_model_name, make_controller, rerun_observer
+from ..konstantinova2017.trial import (add_palpation_outputs, contact_model_name, make_controller, rerun_observer,
+                                       rig_sensors)
 
 __all__ = ["MeshPalpationParams", "run_mesh_palpation", "build_mesh_site"]
 
@@ -77,15 +78,12 @@ def build_mesh_site(p: MeshPalpationParams):
 
 
 def run_mesh_palpation(p: MeshPalpationParams, rng: np.random.Generator, ctx: TrialContext) -> TrialResult:
-    from ...control.base import RunnerConfig
     from ...env.runner import run_controller
     from ...scenes.robotic_palpation import arm_kinematics
-    from ...sensors.ft import FTSensor
 
     sim, site = build_mesh_site(p)
     ctrl = make_controller(p)
-    ft = {"nano17": FTSensor("nano17", 1000.0, p.noise_scale, rng=rng, filter_span=p.filter_span)}
-    cfg = RunnerConfig(max_indentation=p.max_indentation_mm * 1e-3, force_limit=p.force_limit_N)
+    ft, cfg = rig_sensors(p, rng)
     duration = 60.0 if p.strategy == "static" else p.duration_s
     point, normal = sim.phantom.site_points[0], sim.phantom.site_normals[0]
     try:
