@@ -135,12 +135,55 @@ def test_part_dimensions_are_the_compiled_models():
 @pytest.mark.parametrize("model, part", [("nano17", "ati_nano17"), ("nano43", "ati_nano43"),
                                          ("mini40_si_80_4", "ati_mini40")])
 def test_ft_calibration_offset_is_the_models_sensing_site(model, part):
-    """The .cal sensing offset Dz is in the part model (site ``sensing``) and, for now, in the
-    calibration table of sensors/ft.py: they must be the same number."""
+    """The .cal sensing offset Dz has one source, the part model's site ``sensing``: the
+    calibration names its part and reads the site's z from the compiled model (exactly)."""
     from palpsim.sensors.ft import get_calibration
 
+    cal = get_calibration(model)
     m, d = _part(part)
-    assert get_calibration(model).dz_m == pytest.approx(float(d.site_xpos[m.site("sensing").id][2]), abs=1e-12)
+    assert cal.part == part
+    assert cal.dz_m == float(d.site_xpos[m.site("sensing").id][2])  # the compiled value, not a copy of it
+
+
+def test_ft_calibration_reads_the_offset_from_the_part_model(tmp_path, monkeypatch):
+    """Move the Nano43's sensing site in a copy of the models: the calibration follows it (so
+    no second copy of the offset can be what it reports)."""
+    import shutil
+
+    from palpsim.assets import MODELS_ENV, models_dir
+    from palpsim.sensors import ft
+
+    src = models_dir()
+    dst = tmp_path / "models"
+    shutil.copytree(src / "ati_nano43", dst / "ati_nano43")
+    xml = dst / "ati_nano43" / "ati_nano43.xml"
+    text = xml.read_text()
+    m0, d0 = _part("ati_nano43")
+    spec = mujoco.MjSpec.from_file(str(xml))
+    site = spec.site("sensing")
+    site.pos = np.asarray(site.pos) + [0.0, 0.0, 1e-3]
+    xml.write_text(spec.to_xml())
+    assert xml.read_text() != text
+    monkeypatch.setenv(MODELS_ENV, str(dst))
+    ft.sensing_offset.cache_clear()
+    try:
+        moved = ft.get_calibration("nano43").dz_m
+    finally:
+        monkeypatch.delenv(MODELS_ENV)
+        ft.sensing_offset.cache_clear()
+    assert moved == pytest.approx(float(d0.site_xpos[m0.site("sensing").id][2]) + 1e-3, abs=1e-12)
+    assert ft.get_calibration("nano43").dz_m == float(d0.site_xpos[m0.site("sensing").id][2])
+
+
+def test_ft_calibration_keeps_no_offset_of_its_own():
+    """ATICalibration has no offset field: dz_m is a property over the part model."""
+    import dataclasses
+
+    from palpsim.sensors.ft import ATICalibration
+
+    names = {f.name for f in dataclasses.fields(ATICalibration)}
+    assert not names & {"dz_m", "dz_mm", "dz"}, names
+    assert isinstance(ATICalibration.__dict__["dz_m"], property)
 
 
 # part dimensions that live in models/*.xml: none of them typed into Python source again
@@ -151,9 +194,10 @@ PART_LITERALS = {
     r"0\.0043434|4\.3434e-3": "Nano43 sensing offset (models/ati_nano43)",
     r"0\.006096|6\.096e-3": "Nano17 sensing offset (models/ati_nano17)",
     r"0\.0053594|5\.3594e-3": "Mini40 sensing offset (models/ati_mini40)",
+    r"\b4\.3434\b": "Nano43 sensing offset in mm (models/ati_nano43)",
+    r"\b6\.096\b": "Nano17 sensing offset in mm (models/ati_nano17)",
+    r"\b5\.3594\b": "Mini40 sensing offset in mm (models/ati_mini40)",
 }
-# sensors/ft.py states the .cal table in mm (4.3434, 6.096: not matched above); it is checked
-# against the models by test_ft_calibration_offset_is_the_models_sensing_site
 
 
 def test_no_part_dimension_typed_into_source():

@@ -37,6 +37,7 @@ statuses C / 2H / U as defined there. Where a resolution is not in the specs it 
 
 from __future__ import annotations
 
+import functools
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -58,6 +59,7 @@ __all__ = [
     "ToolTransform",
     "FTSensor",
     "get_calibration",
+    "sensing_offset",
     "quantise",
     "moving_average",
     "transform_wrench",
@@ -93,7 +95,9 @@ class ATICalibration:
         torque_range_Nm: (3,) full-scale |Tx|, |Ty|, |Tz| [N·m].
         force_resolution_N: (3,) one count on Fx, Fy, Fz [N].
         torque_resolution_Nm: (3,) one count on Tx, Ty, Tz [N·m].
-        dz_m: sensing-frame origin above the mounting face (.cal BasicTransform Dz) [m].
+        part: the part model under ``models/`` (``ati_nano17`` ...) whose site ``sensing``
+            holds the sensing-frame origin (the .cal BasicTransform Dz): the one source of
+            :attr:`dz_m`.
         mass_kg: sensor mass [kg], None where no source gives it.
         range_status: specs status of the ranges (C / 2H / U).
         resolution_status: specs status of the resolution, or ``"assumed"``.
@@ -106,11 +110,17 @@ class ATICalibration:
     torque_range_Nm: tuple[float, float, float]
     force_resolution_N: tuple[float, float, float]
     torque_resolution_Nm: tuple[float, float, float]
-    dz_m: float
+    part: str
     mass_kg: float | None
     range_status: str
     resolution_status: str
     sources: str
+
+    @property
+    def dz_m(self) -> float:
+        """Sensing-frame origin above the mounting face [m] (.cal BasicTransform Dz): the z of
+        site ``sensing`` of the compiled part model :attr:`part` (read once per part)."""
+        return sensing_offset(self.part)
 
     @property
     def range(self) -> NDArray[np.float64]:
@@ -124,7 +134,21 @@ class ATICalibration:
 
 
 _SPECS = "docs/hardware.md, ATI table"
-_DZ_SRC = "Dz: docs/hardware.md (.cal BasicTransform), C"
+_DZ_SRC = "Dz: site 'sensing' of the part model (models/<part>/README.md: .cal BasicTransform, C)"
+
+
+@functools.lru_cache(maxsize=None)
+def sensing_offset(part: str) -> float:
+    """z [m] of site ``sensing`` in part model ``part`` (``models/<part>/<part>.xml``, compiled):
+    the sensing-frame origin above the mounting face. The one source of the sensing offset."""
+    import mujoco
+
+    from ..assets import model_path
+
+    m = mujoco.MjSpec.from_file(str(model_path(part))).compile()
+    d = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, d)
+    return float(d.site_xpos[m.site("sensing").id][2])
 
 
 def _assumed_resolution(fxy: float, fz: float, t: float) -> tuple[tuple, tuple]:
@@ -141,7 +165,7 @@ def _cal(
     fz: float,
     t_Nm: float,
     res: tuple[tuple, tuple] | None,
-    dz_mm: float,
+    part: str,
     mass_kg: float | None,
     range_status: str,
     resolution_status: str,
@@ -155,7 +179,7 @@ def _cal(
         torque_range_Nm=(t_Nm,) * 3,
         force_resolution_N=tuple(float(v) for v in fres),
         torque_resolution_Nm=tuple(float(v) for v in tres),
-        dz_m=dz_mm * 1e-3,
+        part=part,
         mass_kg=mass_kg,
         range_status=range_status,
         resolution_status=resolution_status,
@@ -167,21 +191,21 @@ CALIBRATIONS: dict[str, ATICalibration] = {
     c.key: c
     for c in (
         _cal("nano17_si_12_0.12", "nano17", 12.0, 17.0, 0.120,
-             ((1 / 320,) * 3, (1 / 64e3,) * 3), 6.096, 9.07e-3, "2H", "2H",
+             ((1 / 320,) * 3, (1 / 64e3,) * 3), "ati_nano17", 9.07e-3, "2H", "2H",
              "ranges and resolution 1/320 N, 1/64 N·mm 2H; mass 9.07 g 2H"),
         _cal("nano17_si_25_0.25", "nano17", 25.0, 35.0, 0.250,
-             ((1 / 160,) * 3, (0.250 / ASSUMED_COUNTS["torque"],) * 3), 6.096, 9.07e-3,
+             ((1 / 160,) * 3, (0.250 / ASSUMED_COUNTS["torque"],) * 3), "ati_nano17", 9.07e-3,
              "C", "2H",
              "ranges C; force resolution 1/160 N 2H; torque resolution assumed "
              "range/ASSUMED_COUNTS = 1/32 N·mm; mass 9.07 g 2H"),
-        _cal("nano43_si_18_0.25", "nano43", 18.0, 18.0, 0.250, None, 4.3434, None,
+        _cal("nano43_si_18_0.25", "nano43", 18.0, 18.0, 0.250, None, "ati_nano43", None,
              "C", "assumed", "ranges C; resolution not in docs/hardware.md: assumed range/ASSUMED_COUNTS"),
-        _cal("nano43_si_36_0.5", "nano43", 36.0, 36.0, 0.500, None, 4.3434, None,
+        _cal("nano43_si_36_0.5", "nano43", 36.0, 36.0, 0.500, None, "ati_nano43", None,
              "C", "assumed", "ranges C; resolution not in docs/hardware.md: assumed range/ASSUMED_COUNTS"),
         _cal("mini40_si_40_2", "mini40", 40.0, 120.0, 2.0,
-             ((1 / 100, 1 / 100, 1 / 50), (1 / 4000,) * 3), 5.3594, None, "2H", "2H",
+             ((1 / 100, 1 / 100, 1 / 50), (1 / 4000,) * 3), "ati_mini40", None, "2H", "2H",
              "ranges and resolution Fxy 1/100 N, Fz 1/50 N, T 1/4000 N·m 2H"),
-        _cal("mini40_si_80_4", "mini40", 80.0, 240.0, 4.0, None, 5.3594, None,
+        _cal("mini40_si_80_4", "mini40", 80.0, 240.0, 4.0, None, "ati_mini40", None,
              "C", "assumed", "ranges C; resolution not in docs/hardware.md: assumed range/ASSUMED_COUNTS"),
     )
 }
