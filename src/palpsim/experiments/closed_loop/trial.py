@@ -33,9 +33,17 @@ from pydantic import Field
 from ...campaign.spec import ExistingFile
 from ...campaign.trials import TrialContext, TrialParams, TrialResult, register_trial_kind
 from ...errors import ConfigError
+from ...rngs import spawn_streams
 from ...estimation.force import ESTIMATOR_FEATURES as FEATURES, OCTForceEstimator  # the estimator (re-exported)
 
-__all__ = ["ClosedLoopParams", "run_closed_loop", "OCTForceEstimator", "load_training", "closed_loop_features", "FEATURES"]
+__all__ = ["ClosedLoopParams", "run_closed_loop", "OCTForceEstimator", "load_training", "closed_loop_features", "FEATURES",
+           "RNG_STREAMS"]
+
+RNG_STREAMS = ("spread_search", "nano43", "oct", "start")
+"""The trial's random streams, spawned in this order from its generator
+(:func:`palpsim.rngs.spawn_streams`): the estimator's spread search (its CV splits), the
+Nano43's noise, the OCT scanner (speckle fields, then each volume's noise), the P0 start
+location. A new consumer is appended at the end."""
 
 FAST64_ACQ_S = 64 * 64 / 76e3  # s, fast64 volume at the Telesto's 76 kA/s line rate (seed 000, C)
 
@@ -123,6 +131,8 @@ def run_closed_loop(p: ClosedLoopParams, rng: np.random.Generator, ctx: TrialCon
     from ...sensors.oct.sim_adapter import scan_simulation
     from ..otte2016.trial import APPROACH_CLEARANCE, MODULI_KPA, OtteParams, _oct_config, get_simulation
 
+    streams = spawn_streams(rng, RNG_STREAMS)  # one stream per component (issue 15)
+
     if float(p.E_kpa) not in MODULI_KPA:
         raise ConfigError("E_kpa", p.E_kpa, f"one of {list(MODULI_KPA)} (seed 000 phantoms)")
     # --- estimator from the training campaign (features + Nano43 labels only)
@@ -133,15 +143,15 @@ def run_closed_loop(p: ClosedLoopParams, rng: np.random.Generator, ctx: TrialCon
         raise ConfigError("training", p.training, "a campaign with >= 4 labelled poses")
     spread = p.spread
     if spread == 0.0:
-        spread = float(spread_search(X, y, rng, n_repeats=50).best_spread)
+        spread = float(spread_search(X, y, streams["spread_search"], n_repeats=50).best_spread)
     k_est = float(np.dot(d, y) / np.dot(d, d))  # N/m, least squares through the origin
 
     op = OtteParams(E_kpa=p.E_kpa, trajectory="downwards", mesh_size_mm=p.mesh_size_mm,
                     refined_radius_mm=p.refined_radius_mm, friction=0.0, oct="fast64")
     sim = get_simulation(op)
     rig = HexapodRig(sim.scene)
-    ft = FTSensor("nano43", 1000.0, p.noise_scale, rng=rng)
-    scanner = OCTScanner(_oct_config("fast64", p.oct_offset_y_mm * 1e-3), rng=rng)
+    ft = FTSensor("nano43", 1000.0, p.noise_scale, rng=streams["nano43"])
+    scanner = OCTScanner(_oct_config("fast64", p.oct_offset_y_mm * 1e-3), rng=streams["oct"])
     dt = sim.dt
     n_move = max(1, int(round(p.move_ms * 1e-3 / dt)))
     n_period = max(n_move + 1, int(round(p.period_ms * 1e-3 / dt)))
@@ -167,7 +177,7 @@ def run_closed_loop(p: ClosedLoopParams, rng: np.random.Generator, ctx: TrialCon
     def shifted(pose, dz):
         return HexapodPose(pose.x, pose.y, pose.z + dz, pose.u, pose.v, pose.w)
 
-    p0 = seed000_library(rng, step=1e-4, n_poses=1, start_radius=p.start_radius_mm * 1e-3,
+    p0 = seed000_library(streams["start"], step=1e-4, n_poses=1, start_radius=p.start_radius_mm * 1e-3,
                          table=(("downwards", 0.0, 1),))[0].poses[0]
     surface_z = float(sim.phantom_pose()[0][2])
     lift = hx.touch_lift(p0, surface_z, APPROACH_CLEARANCE)
@@ -178,7 +188,7 @@ def run_closed_loop(p: ClosedLoopParams, rng: np.random.Generator, ctx: TrialCon
     hold(n_period)
     hold(n_tare)
     ft.tare(n_tare)
-    vol0 = scan_simulation(sim, scanner, rng=rng)
+    vol0 = scan_simulation(sim, scanner, rng=streams["oct"])
     est = OCTForceEstimator(X, y, vol0.voxel_size, spread, features=p.features, axes=vol0.axes)
     est.set_reference(vol0.data)
 
@@ -194,7 +204,7 @@ def run_closed_loop(p: ClosedLoopParams, rng: np.random.Generator, ctx: TrialCon
         it_fn.append(float(-w.mean(axis=0)[2]))
         F_true = float(np.linalg.norm(sim.last.force_on_probe))
         ctx.check_finite("ground_truth/force", F_true, step=i)
-        vol = scan_simulation(sim, scanner, rng=rng)
+        vol = scan_simulation(sim, scanner, rng=streams["oct"])
         F_hat = est.estimate(vol.data)
         ctx.check_finite("estimator/force", F_hat, step=i)
         it_t.append(sim.time - t_start), it_est.append(F_hat), it_ft.append(F_ft)

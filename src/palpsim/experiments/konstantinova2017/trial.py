@@ -21,10 +21,18 @@ from pydantic import Field, model_validator
 from ...control.limits import limit_field
 from ...campaign.trials import merge_case, TrialContext, TrialParams, TrialResult, register_trial_kind
 from ...errors import SimulationDiverged
+from ...rngs import spawn_streams
 from ...scenes.robotic_palpation import LOCATIONS  # the sites live with the scene (one source)
 
 __all__ = ["PalpationRigParams", "KonstantinovaParams", "run_konstantinova2017", "LOCATIONS", "STRATEGIES", "build_location",
-           "add_palpation_outputs", "rerun_observer", "resolved_depth", "contact_model_name", "CONTACT_MODEL"]
+           "add_palpation_outputs", "rerun_observer", "resolved_depth", "contact_model_name", "CONTACT_MODEL",
+           "RNG_STREAMS", "rig_sensors"]
+
+RNG_STREAMS = ("nano17", "controller")
+"""The trial's random streams, spawned in this order from its generator
+(:func:`palpsim.rngs.spawn_streams`): the Nano17's noise, the controller's ``reset`` generator
+(the seed 001 controllers draw nothing from it). A new consumer is appended at the end.
+The mesh trial and the seed 001 bench use the same streams."""
 
 CONTACT_MODEL = "signorini_vertical_gap_small_strain"
 """The tissue contact model the trials ran on, recorded with every result: the current
@@ -115,8 +123,9 @@ def make_controller(p: KonstantinovaParams):
 
 
 def rig_sensors(p, rng: np.random.Generator):
-    """The arm rig's Nano17 model ({"nano17": FTSensor}, drawing from ``rng``) and the runner's
-    limits (RunnerConfig) of a seed 001-style trial's params (``noise_scale``, ``filter_span``,
+    """The arm rig's Nano17 model ({"nano17": FTSensor}, drawing from ``rng``: the sensor's own
+    stream, ``spawn_streams(trial_rng, RNG_STREAMS)["nano17"]``) and the runner's limits
+    (RunnerConfig) of a seed 001-style trial's params (``noise_scale``, ``filter_span``,
     ``max_indentation_mm``, ``force_limit_N``): one place for the trial, its bench and the mesh trial."""
     from ...control.base import RunnerConfig
     from ...sensors.ft import FTSensor
@@ -131,10 +140,12 @@ def run_konstantinova2017(p: KonstantinovaParams, rng: np.random.Generator, ctx:
 
     sim, site = build_location(p)
     ctrl = make_controller(p)
-    ft, cfg = rig_sensors(p, rng)
+    streams = spawn_streams(rng, RNG_STREAMS)  # one stream per component (issue 15)
+    ft, cfg = rig_sensors(p, streams["nano17"])
     duration = 60.0 if p.strategy == "static" else p.duration_s
     try:
-        log = run_controller(sim, ctrl, duration, ft, arm_kinematics(), site_xy=site, rng=rng, config=cfg,
+        log = run_controller(sim, ctrl, duration, ft, arm_kinematics(), site_xy=site, rng=streams["controller"],
+                             config=cfg,
                              on_step=rerun_observer(ctx, ft["nano17"]))
     except SimulationDiverged as exc:  # say where: the depth and phase the controller was at
         depth = getattr(ctrl, "_depth", getattr(ctrl, "indentation", math.nan))

@@ -20,8 +20,9 @@ from pydantic import Field, model_validator
 from ...control.limits import limit_field
 from ...campaign.trials import TrialContext, TrialParams, TrialResult, merge_case, register_trial_kind
 from ...errors import SimulationDiverged
-from ..konstantinova2017.trial import (add_palpation_outputs, contact_model_name, make_controller, rerun_observer,
-                                       rig_sensors)
+from ...rngs import spawn_streams
+from ..konstantinova2017.trial import (RNG_STREAMS, add_palpation_outputs, contact_model_name, make_controller,
+                                       rerun_observer, rig_sensors)
 
 __all__ = ["MeshPalpationParams", "run_mesh_palpation", "build_mesh_site"]
 
@@ -83,11 +84,13 @@ def run_mesh_palpation(p: MeshPalpationParams, rng: np.random.Generator, ctx: Tr
 
     sim, site = build_mesh_site(p)
     ctrl = make_controller(p)
-    ft, cfg = rig_sensors(p, rng)
+    streams = spawn_streams(rng, RNG_STREAMS)  # the seed 001 trial's streams: Nano17, controller
+    ft, cfg = rig_sensors(p, streams["nano17"])
     duration = 60.0 if p.strategy == "static" else p.duration_s
     point, normal = sim.phantom.site_points[0], sim.phantom.site_normals[0]
     try:
-        log = run_controller(sim, ctrl, duration, ft, arm_kinematics(), site_xy=site, rng=rng, config=cfg,
+        log = run_controller(sim, ctrl, duration, ft, arm_kinematics(), site_xy=site, rng=streams["controller"],
+                             config=cfg,
                              on_step=rerun_observer(ctx, ft["nano17"]), surface=(point, normal))
     except SimulationDiverged as exc:
         depth = getattr(ctrl, "_depth", getattr(ctrl, "indentation", math.nan))

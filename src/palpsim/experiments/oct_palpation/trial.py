@@ -50,12 +50,25 @@ from ...campaign.spec import ExistingFile
 from ...campaign.trials import TrialContext, TrialResult, merge_case, register_trial_kind
 from ...control.limits import SEED001_LIMITS
 from ...errors import ConfigError
+from ...rngs import spawn_streams
 from ..konstantinova2017.trial import LOCATIONS, KonstantinovaParams, PalpationRigParams, build_location, make_controller
 
 __all__ = [
     "PATTERNS", "ProbeOCT", "ArmOCTTrainingParams", "OCTPalpationParams", "OCTForceSource",
     "run_arm_oct_training", "run_oct_ar_palpation", "load_arm_training", "pattern_config",
+    "TRAINING_RNG_STREAMS", "PALPATION_RNG_STREAMS",
 ]
+
+TRAINING_RNG_STREAMS = ("oct", "nano17", "controller")
+"""``arm_oct_training``'s random streams, spawned in this order from the trial's generator
+(:func:`palpsim.rngs.spawn_streams`): the probe's OCT scanner (speckle fields, then each
+volume's noise), the Nano17's noise, the training controller (its scan times). A new
+consumer is appended at the end."""
+
+PALPATION_RNG_STREAMS = ("spread_search", "nano17", "oct", "controller")
+"""``oct_ar_palpation``'s random streams, in this order: the estimator's spread search, the
+Nano17's noise, the probe's OCT scanner (speckle fields, each volume's noise), the
+controller's ``reset`` generator. A new consumer is appended at the end."""
 
 LINE_RATE_HZ = 76e3  # Telesto fastest A-scan rate (seed 000)
 # pattern -> (A-scans per side, pitch [um], ROI [px])
@@ -225,13 +238,14 @@ def run_arm_oct_training(p: ArmOCTTrainingParams, rng: np.random.Generator, ctx:
         raise ConfigError("return_mm", p.return_mm, f"<= max_depth_mm ({p.max_depth_mm})")
     sim, site = build_location(_k_params(p))
     site = (site[0] + p.site_dx_mm * 1e-3, site[1] + p.site_dy_mm * 1e-3)
-    oct_ = ProbeOCT(sim, p.pattern, p.oct_offset_y_mm * 1e-3, p.oct_top_mm * 1e-3, rng)
-    ft = {"nano17": FTSensor("nano17", 1000.0, p.noise_scale, rng=rng, filter_span=p.filter_span)}
+    streams = spawn_streams(rng, TRAINING_RNG_STREAMS)  # one stream per component (issue 15)
+    oct_ = ProbeOCT(sim, p.pattern, p.oct_offset_y_mm * 1e-3, p.oct_top_mm * 1e-3, streams["oct"])
+    ft = {"nano17": FTSensor("nano17", 1000.0, p.noise_scale, rng=streams["nano17"], filter_span=p.filter_span)}
     rows: list[dict] = []
     state = {"ref": None, "voxel": None}
 
     def on_scan(obs, depth, lateral):
-        vol = oct_.scan(rng)
+        vol = oct_.scan(streams["oct"])
         if state["ref"] is None:
             state["ref"], state["voxel"], state["axes"] = vol.data, vol.voxel_size, vol.axes
             return
@@ -255,7 +269,8 @@ def run_arm_oct_training(p: ArmOCTTrainingParams, rng: np.random.Generator, ctx:
 
     ctrl.tick = tick  # reference volume on the first tick (at touch)
     cfg = RunnerConfig()
-    log = run_controller(sim, ctrl, ctrl.total_s + 0.05, ft, arm_kinematics(), site_xy=site, rng=rng, config=cfg)
+    log = run_controller(sim, ctrl, ctrl.total_s + 0.05, ft, arm_kinematics(), site_xy=site,
+                         rng=streams["controller"], config=cfg)
     if not rows:
         raise ConfigError("arm_oct_training", log.reason, "a trial that reaches the step-down (no OCT samples)")
     X = np.array([r["X"] for r in rows])
@@ -431,7 +446,8 @@ def run_oct_ar_palpation(p: OCTPalpationParams, rng: np.random.Generator, ctx: T
     X, y = tr["X"], tr["y"]
     if len(y) < 4:
         raise ConfigError("training", p.training, "a campaign with >= 4 labelled samples")
-    spread = p.spread if p.spread > 0 else float(spread_search(X, y, rng, n_repeats=50).best_spread)
+    streams = spawn_streams(rng, PALPATION_RNG_STREAMS)  # one stream per component (issue 15)
+    spread = p.spread if p.spread > 0 else float(spread_search(X, y, streams["spread_search"], n_repeats=50).best_spread)
 
     sim, site = build_location(p)
     acq = acquisition_s(p.pattern)
@@ -444,17 +460,19 @@ def run_oct_ar_palpation(p: OCTPalpationParams, rng: np.random.Generator, ctx: T
             ctrl.cfg.settle_s if isinstance(ctrl, ARPalpationController) else 0.0)
     if isinstance(ctrl, ARPalpationController):
         ctrl = ARPalpationController(replace(ctrl.cfg, check_delay_s=check))
-    nano = FTSensor("nano17", 1000.0, p.noise_scale, rng=rng, filter_span=p.filter_span)
-    probe_oct = ProbeOCT(sim, p.pattern, p.oct_offset_y_mm * 1e-3, p.oct_top_mm * 1e-3, rng)
+    nano = FTSensor("nano17", 1000.0, p.noise_scale, rng=streams["nano17"], filter_span=p.filter_span)
+    probe_oct = ProbeOCT(sim, p.pattern, p.oct_offset_y_mm * 1e-3, p.oct_top_mm * 1e-3, streams["oct"])
     voxel = (PATTERNS[p.pattern][1] * 1e-6,) * 2 + (probe_oct.scanner.config.axial_pixel,)
     est = OCTForceEstimator(X, y, voxel, spread, roi_size=probe_oct.roi)
-    src = OCTForceSource(sim, probe_oct, est, period, acq, compute, nano, rng, ctx, use=p.force_source == "oct")
+    src = OCTForceSource(sim, probe_oct, est, period, acq, compute, nano, streams["oct"], ctx,
+                         use=p.force_source == "oct")
     cfg = RunnerConfig(max_indentation=p.max_indentation_mm * 1e-3, force_limit=p.force_limit_N)
     duration = 60.0 if p.strategy == "static" else p.duration_s
     w0 = time.perf_counter()
     from ..konstantinova2017.trial import rerun_observer
 
-    log = run_controller(sim, ctrl, duration, {"nano17": nano}, arm_kinematics(), site_xy=site, rng=rng, config=cfg,
+    log = run_controller(sim, ctrl, duration, {"nano17": nano}, arm_kinematics(), site_xy=site,
+                         rng=streams["controller"], config=cfg,
                          force_source=src, on_step=rerun_observer(ctx, nano))
     wall = time.perf_counter() - w0
 

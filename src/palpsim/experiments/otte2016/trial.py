@@ -42,10 +42,17 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from ...campaign.trials import merge_case, TrialContext, TrialParams, TrialResult, register_trial_kind
+from ...rngs import spawn_streams
 from ...scenes.oct_indentation import APPROACH_CLEARANCE, MODULI_KPA  # the rig's numbers (one source)
 
 __all__ = ["OtteParams", "run_otte2016", "TRAJECTORIES", "MODULI_KPA", "SETS_PER_TRAJECTORY", "get_simulation", "clear_cache",
-           "collect", "load_design", "KIND"]
+           "collect", "load_design", "KIND", "RNG_STREAMS"]
+
+RNG_STREAMS = ("trajectory", "nano43", "oct", "p0_offset")
+"""The trial's random streams, spawned in this order from its generator
+(:func:`palpsim.rngs.spawn_streams`): the trajectory library's start location, the Nano43's
+noise, the OCT scanner (its speckle fields at construction, then each volume's noise), the P0
+placement error. A new consumer is appended at the end."""
 
 # trajectory name -> (kind, angle_deg) of palpsim.control.trajectories (Table I, seed 000: C;
 # left/right angle: the library's assumed lateral angle, NaN here = its default)
@@ -153,14 +160,15 @@ def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> 
     from ...sensors.oct.sim_adapter import scan_simulation
 
     kind, angle = TRAJECTORIES[p.trajectory]
-    tset = seed000_library(rng, step=p.step_mm * 1e-3, n_poses=p.n_poses, start_radius=p.start_radius_mm * 1e-3,
+    streams = spawn_streams(rng, RNG_STREAMS)  # one stream per component (issue 15)
+    tset = seed000_library(streams["trajectory"], step=p.step_mm * 1e-3, n_poses=p.n_poses, start_radius=p.start_radius_mm * 1e-3,
                            lateral_angle_deg=p.lateral_angle_deg, table=((kind, angle, 1),))[0]
     sim = get_simulation(p)
     scene, m, d = sim.scene, sim.model, sim.data
     rig = HexapodRig(scene)
-    ft = FTSensor("nano43", 1000.0, p.noise_scale, rng=rng)
+    ft = FTSensor("nano43", 1000.0, p.noise_scale, rng=streams["nano43"])
     cfg = _oct_config(p.oct, p.oct_offset_y_mm * 1e-3)
-    scanner = OCTScanner(cfg, rng=rng)
+    scanner = OCTScanner(cfg, rng=streams["oct"])  # speckle fields here, each volume's noise from the same stream
     dt = sim.dt
     n_move = max(1, int(round(p.move_ms * 1e-3 / dt)))
     n_settle = max(1, int(round(p.settle_ms * 1e-3 / dt)))
@@ -181,7 +189,7 @@ def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> 
     surface_z = float(sim.phantom_pose()[0][2])
     lift = hx.touch_lift(tset.poses[0], surface_z, APPROACH_CLEARANCE)
     # P0 placement error (tracking camera): + above the surface, - into it
-    p0_offset = float(rng.uniform(-1.0, 1.0)) * p.p0_error_mm * 1e-3 if p.p0_error_mm > 0 else 0.0
+    p0_offset = float(streams["p0_offset"].uniform(-1.0, 1.0)) * p.p0_error_mm * 1e-3 if p.p0_error_mm > 0 else 0.0
     poses = [shifted(q, lift + p0_offset) for q in tset.poses]
 
     n_rec = len(poses)
@@ -228,10 +236,10 @@ def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> 
         t_rec[i] = sim.time
         ctx.check_finite("ground_truth/force", F_true[i], step=i)
         ctx.check_finite("ft/nano43/force", F_ft[i], step=i)
-        vols.append(scan_simulation(sim, scanner, rng=rng))
+        vols.append(scan_simulation(sim, scanner, rng=streams["oct"]))
         if i == 0 and p.zero_sample:  # a second volume at P0 and its label: a zero-force sample
             zF, _ = label(hold(n_label))
-            zero = (zF, scan_simulation(sim, scanner, rng=rng).data)
+            zero = (zF, scan_simulation(sim, scanner, rng=streams["oct"]).data)
         if rec is not None:
             _log_pose(rec, sim, vols[-1], F_ft[i], F_true[i], tip[i], inst, last=i == len(poses) - 1)
 

@@ -1,0 +1,110 @@
+"""One random stream per trial component (issue 15): palpsim.rngs.spawn_streams and the
+trial kinds that use it. A component that draws more must not move another's stream."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from palpsim.errors import ConfigError
+from palpsim.rngs import spawn_streams
+
+
+def test_same_seed_same_streams_and_order_is_the_names():
+    a = spawn_streams(np.random.default_rng(7), ("x", "y", "z"))
+    b = spawn_streams(np.random.default_rng(7), ("x", "y", "z"))
+    assert list(a) == ["x", "y", "z"]
+    for k in a:
+        np.testing.assert_array_equal(a[k].standard_normal(5), b[k].standard_normal(5))
+    # the order of the names is the spawn order: child i of the parent
+    kids = np.random.default_rng(7).spawn(3)
+    c = spawn_streams(np.random.default_rng(7), ("x", "y", "z"))
+    for k, kid in zip(("x", "y", "z"), kids):
+        np.testing.assert_array_equal(c[k].random(4), kid.random(4))
+    # another seed: other numbers
+    d = spawn_streams(np.random.default_rng(8), ("x", "y", "z"))
+    assert not np.array_equal(d["x"].random(4), spawn_streams(np.random.default_rng(7), ("x",))["x"].random(4))
+
+
+def test_a_component_drawing_more_leaves_the_others_alone():
+    a = spawn_streams(np.random.default_rng(3), ("ft", "oct", "start"))
+    b = spawn_streams(np.random.default_rng(3), ("ft", "oct", "start"))
+    b["ft"].standard_normal(1000)  # one component draws more
+    for k in ("oct", "start"):
+        np.testing.assert_array_equal(a[k].random(8), b[k].random(8))
+    assert not np.array_equal(a["ft"].random(8), b["ft"].random(8))
+
+
+def test_bad_input_is_named():
+    with pytest.raises(ConfigError, match="rng"):
+        spawn_streams(0, ("a",))
+    with pytest.raises(ConfigError, match="streams"):
+        spawn_streams(np.random.default_rng(0), ("a", "a"))
+    with pytest.raises(ConfigError, match="streams"):
+        spawn_streams(np.random.default_rng(0), ())
+
+
+def test_trial_kinds_name_their_streams():
+    from palpsim.experiments.closed_loop import trial as cl
+    from palpsim.experiments.konstantinova2017 import trial as k17
+    from palpsim.experiments.oct_palpation import trial as op
+    from palpsim.experiments.otte2016 import trial as o16
+
+    assert k17.RNG_STREAMS == ("nano17", "controller")
+    assert o16.RNG_STREAMS == ("trajectory", "nano43", "oct", "p0_offset")
+    assert cl.RNG_STREAMS == ("spread_search", "nano43", "oct", "start")
+    assert op.TRAINING_RNG_STREAMS == ("oct", "nano17", "controller")
+    assert op.PALPATION_RNG_STREAMS == ("spread_search", "nano17", "oct", "controller")
+
+
+def test_otte2016_nano43_drawing_more_leaves_trajectory_p0_and_oct_unchanged(tmp_path, monkeypatch):
+    """Two seed 000 trials with the same seed whose only difference is extra draws from the
+    Nano43's stream: the start location, the P0 placement error, the OCT volumes (features)
+    and the physics are the same numbers; only the Nano43 labels move. (With one shared
+    generator, as before issue 15, the extra draws shifted the OCT speckle and noise.)"""
+    from palpsim.campaign.trials import TrialContext
+    from palpsim.experiments.otte2016 import trial as o16
+
+    p = o16.OtteParams(E_kpa=38.0, trajectory="downwards", n_poses=1, oct="fast64", mesh_size_mm=1.5,
+                       p0_error_mm=0.1, zero_sample=False)
+
+    def run():
+        return o16.run_otte2016(p, np.random.default_rng(11), TrialContext("t0", 0, 1, 0, None, None, tmp_path))
+
+    base = run()
+    real = o16.spawn_streams
+
+    def more_nano43(rng, names):
+        s = real(rng, names)
+        s["nano43"].standard_normal(12345)  # the F/T component draws more than before
+        return s
+
+    monkeypatch.setattr(o16, "spawn_streams", more_nano43)
+    other = run()
+    for k in ("start_x", "start_y", "p0_offset", "lift"):
+        assert base.attrs[k] == other.attrs[k], k
+    assert base.attrs["p0_offset"] != 0.0
+    for k in ("features/A", "features/B", "features/C", "ground_truth/force", "poses/tip/position"):
+        np.testing.assert_array_equal(base.arrays[k].data, other.arrays[k].data, err_msg=k)
+    assert not np.array_equal(base.arrays["ft/nano43/force"].data, other.arrays["ft/nano43/force"].data)
+
+
+def test_seed001_trial_draws_the_nano17_noise_from_its_own_stream(monkeypatch):
+    """The seed 001 trial builds its Nano17 on child "nano17" of the trial generator and hands
+    the controller child "controller" (not the trial generator itself)."""
+    from palpsim.experiments.konstantinova2017 import trial as k17
+
+    seen = {}
+
+    def spy_rig_sensors(p, rng):
+        seen["ft"] = rng
+        raise RuntimeError("stop")  # only the wiring is under test here
+
+    monkeypatch.setattr(k17, "rig_sensors", spy_rig_sensors)
+    monkeypatch.setattr(k17, "build_location", lambda p: (None, (0.0, 0.0)))
+    trial_rng = np.random.default_rng(5)
+    with pytest.raises(RuntimeError, match="stop"):
+        k17.run_konstantinova2017(k17.KonstantinovaParams(location="d9"), trial_rng, None)
+    expect = spawn_streams(np.random.default_rng(5), k17.RNG_STREAMS)["nano17"]
+    assert seen["ft"] is not trial_rng
+    np.testing.assert_array_equal(seen["ft"].standard_normal(6), expect.standard_normal(6))
