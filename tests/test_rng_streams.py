@@ -108,3 +108,39 @@ def test_seed001_trial_draws_the_nano17_noise_from_its_own_stream(monkeypatch):
     expect = spawn_streams(np.random.default_rng(5), k17.RNG_STREAMS)["nano17"]
     assert seen["ft"] is not trial_rng
     np.testing.assert_array_equal(seen["ft"].standard_normal(6), expect.standard_normal(6))
+
+
+def test_ft_and_oct_are_sensors_that_reset_onto_a_new_stream():
+    """FTSensor and OCTScanner are palpsim.sensors.Sensor components: reset(rng) puts each on
+    that stream, giving the numbers of a new sensor built on it."""
+    from palpsim.sensors import Sensor
+    from palpsim.sensors.ft import FTSensor
+    from palpsim.sensors.oct import OCTConfig, OCTScanner, TissueInput, plane_mesh, pose_matrix
+
+    ft = FTSensor("nano43", 1000.0, rng=np.random.default_rng(0))
+    ft.sample(0.0, np.ones(6))
+    ft.reset(np.random.default_rng(9))
+    fresh = FTSensor("nano43", 1000.0, rng=np.random.default_rng(9))
+    for k in range(5):
+        a, b = ft.sample(k * 1e-3, np.ones(6)), fresh.sample(k * 1e-3, np.ones(6))
+        np.testing.assert_array_equal(a[0].force, b[0].force)
+    with pytest.raises(ConfigError, match="ft.rng"):
+        ft.reset(3)
+
+    top = 0.7e-3  # scan top plane above the flat surface [m] (as tests/test_oct.py)
+    c = OCTConfig.fast64()
+    cfg = c.with_(n_x=16, n_y=16, focus_depth_um=(top + 0.2e-3) / c.axial_scale_index * 1e6)
+    v, t = plane_mesh(0.004, 32)
+    pose = pose_matrix((0.0, 0.0, top))
+    sc = OCTScanner(cfg, np.random.default_rng(1))
+    sc.scan(TissueInput(v, t), scan_pose=pose)
+    sc.reset(np.random.default_rng(2))
+    assert sc.n_scans == 0
+    a = sc.scan(TissueInput(v, t), scan_pose=pose).data
+    b = OCTScanner(cfg, np.random.default_rng(2)).scan(TissueInput(v, t), scan_pose=pose).data
+    np.testing.assert_array_equal(a, b)
+    other = OCTScanner(cfg, np.random.default_rng(1)).scan(TissueInput(v, t), scan_pose=pose).data
+    assert not np.array_equal(a, other)  # the stream is what sets the speckle and noise
+    with pytest.raises(ConfigError, match="oct.rng"):
+        sc.reset(True)
+    assert isinstance(ft, Sensor) and isinstance(sc, Sensor)

@@ -510,8 +510,14 @@ class FTSensor:
         """Sample period 1 / rate_hz [s]."""
         return 1.0 / self.rate_hz
 
-    def reset(self) -> None:
-        """Forget time, held wrench, tare, filter history and saturation count."""
+    def reset(self, rng: np.random.Generator | None = None) -> None:
+        """Forget time, held wrench, tare, filter history and saturation count (the
+        :class:`palpsim.sensors.Sensor` reset); with ``rng``, draw the noise from that
+        stream from now on (the sensor's own, spawned by the trial or environment core)."""
+        if rng is not None:
+            if not isinstance(rng, np.random.Generator):
+                raise ConfigError("ft.rng", rng, "a numpy.random.Generator")
+            self.rng = rng
         self._next_k: int | None = None
         self._held: NDArray[np.float64] | None = None
         self._t_last: float = -np.inf

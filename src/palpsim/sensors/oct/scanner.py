@@ -182,6 +182,18 @@ class OCTScanner:
         if avail is not None and need > avail:
             raise ConfigError("oct.n_x*n_y*n_z", (self.config.n_x, self.config.n_y, self.config.n_z),
                               f"a pattern whose {need / 2**20:.0f} MiB fit the {avail / 2**20:.0f} MiB of free memory")
+        self._draw(rng)
+        # wall time [s] of each stage of the last scan: surface (tissue ray cast, optics),
+        # rigid (MuJoCo ray casts), material (coordinates, displacement field), synthesis
+        # (kernel, uint8), truth (ground truth, metadata)
+        self.last_stage_s: dict[str, float] = {}
+        self._consts: dict | None = None
+        self._mesh_key: tuple | None = None
+        self._mesh: SurfaceMesh | None = None
+
+    def _draw(self, rng: np.random.Generator | int) -> None:
+        """Take ``rng`` as the scanner's stream and draw from it, in this order, the tissue
+        scatterer field, the rigid one (same table, its own hash seed) and the noise table."""
         self.rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
         c = self.config
         lat = c.lateral_resolution
@@ -190,13 +202,19 @@ class OCTScanner:
                                            table=self._tissue_field.table)
         self._noise_table = gaussian_table(self.rng)
         self.n_scans = 0
-        # wall time [s] of each stage of the last scan: surface (tissue ray cast, optics),
-        # rigid (MuJoCo ray casts), material (coordinates, displacement field), synthesis
-        # (kernel, uint8), truth (ground truth, metadata)
-        self.last_stage_s: dict[str, float] = {}
-        self._consts: dict | None = None
-        self._mesh_key: tuple | None = None
-        self._mesh: SurfaceMesh | None = None
+
+    def reset(self, rng: np.random.Generator | int | None = None) -> None:
+        """Start over (the :class:`palpsim.sensors.Sensor` reset): scan count 0 and, with
+        ``rng`` (a Generator or an int seed), that stream as the scanner's: new scatterer
+        fields (speckle) and noise table drawn from it exactly as the constructor does, so
+        the scanner then equals ``OCTScanner(config, rng)``. Without ``rng`` the fields stay."""
+        if rng is None:
+            self.n_scans = 0
+            return
+        if isinstance(rng, bool) or not isinstance(rng, (np.random.Generator, int, np.integer)):
+            raise ConfigError("oct.rng", rng, "a numpy.random.Generator or an int seed")
+        self._draw(rng)
+        self._consts = None  # the packed tables come from the fields
 
     def _constants(self) -> dict:
         """Per-scanner constants (depend on the config only), built on first use and
