@@ -88,7 +88,7 @@ def test_logged_tcp_is_the_forward_kinematics_of_the_current_joints(rig):
     rng = np.random.default_rng(5)
     log = run_controller(sim, PushDown(), 0.05, _ft(rng), kin, site_xy=site, rng=rng)
     m, d = sim.model, sim.data
-    q = np.array([d.qpos[m.joint(j).qposadr[0]] for j in sim.scene.extras["joints"]])
+    q = np.array([d.qpos[m.joint(j).qposadr[0]] for j in sim.scene.arm_rig.joints])
     p, r = kin.fk(q)
     np.testing.assert_allclose(log.poses["tcp"][-1], p, atol=1e-12)
     pp, rr = sim.probe_pose()  # the contact sees the same, current pose

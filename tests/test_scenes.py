@@ -9,7 +9,7 @@ import pytest
 from palpsim.cli import main
 from palpsim.robots.hexapod import HexapodPose
 from palpsim.scene import build_scene
-from palpsim.scene_cli import check_scene, exercise_ctrl, warning_count
+from palpsim.scene_cli import check_scene, exercise_ctrl, home_key, warning_count
 from palpsim.scenes.oct_indentation import HexapodRig
 from palpsim.tissue.types import CapsuleProbe, SphereProbe
 
@@ -103,7 +103,7 @@ def test_oct_scene_layout(scenes):
     mujoco.mj_forward(m, d)
     tip = d.site_xpos[m.site("instrument/tip").id]
     np.testing.assert_allclose(tip, d.xpos[m.body("phantom").id], atol=1e-12)  # tip on the surface centre
-    np.testing.assert_allclose(d.site_xpos[m.site("trocar").id], d.site_xpos[m.site(s.extras["pivot_site"]).id], atol=1e-12)
+    np.testing.assert_allclose(d.site_xpos[m.site("trocar").id], d.site_xpos[m.site(s.hexapod_rig.pivot_site).id], atol=1e-12)
     assert d.site_xmat[m.site("oct_frame").id].reshape(3, 3)[:, 2] @ [0, 0, 1] == pytest.approx(-1.0)
 
 
@@ -125,8 +125,8 @@ def test_scene_is_deterministic(scenes, name):
     out = []
     for _ in range(2):
         d = mujoco.MjData(s.model)
-        if "home_key" in s.extras:
-            mujoco.mj_resetDataKeyframe(s.model, d, s.model.key(s.extras["home_key"]).id)
+        if home_key(s) is not None:
+            mujoco.mj_resetDataKeyframe(s.model, d, s.model.key(home_key(s)).id)
         for _ in range(200):
             d.ctrl[:] = exercise_ctrl(s, d.time)
             mujoco.mj_step(s.model, d)
@@ -141,7 +141,63 @@ def test_arm_holds_home_in_scene(scenes):
     mujoco.mj_resetDataKeyframe(m, d, m.key("home").id)
     for _ in range(300):
         mujoco.mj_step(m, d)
-    top = np.array(s.extras["phantom_top"])
+    top = np.array(s.arm_rig.phantom_top)
     tcp = d.site_xpos[m.site(s.probe_site).id]
     np.testing.assert_allclose(tcp, top + [0, 0, 0.014], atol=1e-6)  # 10 mm hover + 4 mm radius
     assert warning_count(d) == 0
+
+
+def test_scenes_carry_typed_rigs(scenes):
+    """The builders return their rig as a typed description whose names are the compiled
+    model's (no string-keyed extras); the runtime rigs read it and refuse the wrong rig."""
+    from palpsim.errors import ConfigError
+    from palpsim.scene import ArmRigSpec, HexapodRigSpec, ProbeRigSpec
+    from types import SimpleNamespace
+
+    from palpsim.scenes import ArmRig, arm_kinematics
+
+    arm, hexa = scenes["robotic_palpation"], scenes["oct_indentation"]
+    assert isinstance(arm.rig, ArmRigSpec) and isinstance(hexa.rig, HexapodRigSpec)
+    assert arm.extras == {} and hexa.extras == {}  # nothing built in uses the escape hatch
+    m = arm.model
+    a = arm.arm_rig
+    assert [m.joint(j).id for j in a.joints] == [m.actuator(n).trnid[0] for n in a.actuators]
+    np.testing.assert_array_equal(m.key(a.home_key).qpos, a.home_q)
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, m.key(a.home_key).id)
+    mujoco.mj_forward(m, d)
+    r = d.site_xmat[m.site(a.tool0_site).id].reshape(3, 3)
+    tcp = d.site_xpos[m.site(a.tool0_site).id] + r @ np.array(a.tcp_in_tool0)
+    np.testing.assert_allclose(tcp, d.site_xpos[m.site(arm.probe_site).id], atol=1e-12)  # TCP = probe site
+    np.testing.assert_allclose(a.phantom_top, d.xpos[m.body(arm.phantom_body).id], atol=1e-12)
+    h = hexa.hexapod_rig
+    mh = hexa.model
+    for b in (h.base_body, h.platform_body, h.instrument_root_body, h.trocar_body):
+        mh.body(b)
+    for s_ in (h.pivot_site, h.trocar_site, h.tip_site, h.oct_frame):
+        mh.site(s_)
+    assert mh.geom(h.rod_geom).bodyid[0] == mh.body(hexa.probe_body).id
+    assert len(h.actuators) == 6 and all(mh.actuator(n).id >= 0 for n in h.actuators)
+    with pytest.raises(ConfigError, match="arm rig"):
+        hexa.arm_rig
+    with pytest.raises(ConfigError, match="hexapod rig"):
+        arm.hexapod_rig
+    with pytest.raises(ConfigError, match="hexapod rig"):
+        HexapodRig(arm)
+    minimal = build_scene("minimal_indentation")
+    assert isinstance(minimal.rig, ProbeRigSpec) and minimal.extras == {}
+    with pytest.raises(ConfigError, match="arm rig"):  # checked before anything is read from the model
+        ArmRig(SimpleNamespace(scene=minimal, model=minimal.model), arm_kinematics())
+
+
+def test_nothing_in_palpsim_reads_scene_extras():
+    """``Scene.extras`` is an escape hatch for user scenes: palpsim's own code reads the
+    typed rig (a source scan: a string-keyed read of it is a regression)."""
+    import re
+    from pathlib import Path
+
+    src = Path(__file__).resolve().parents[1] / "src" / "palpsim"
+    pat = re.compile(r"\bscene\.extras\b|\.extras\s*\[|\.extras\.get\(|\"extras\"\s*,\s*\{\}")
+    hits = [f"{p.relative_to(src)}:{i}" for p in sorted(src.rglob("*.py"))
+            for i, line in enumerate(p.read_text().splitlines(), 1) if pat.search(line)]
+    assert hits == []

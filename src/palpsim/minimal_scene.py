@@ -14,7 +14,7 @@ import mujoco
 import numpy as np
 
 from .errors import ConfigError
-from .scene import FTMount, Scene, register_scene
+from .scene import FTMount, ProbeRigSpec, Scene, register_scene
 from .scenes._common import add_mesh_body_geoms, add_surface_mesh, part_geom_size, part_site_position, phantom_footprint
 from .tissue.spec import PhantomSpec, otte2016_phantom
 from .tissue.types import ParaboloidProbe, SphereProbe
@@ -108,7 +108,7 @@ def build_minimal_indentation(phantom: PhantomSpec | None = None, probe_radius: 
         probe_body="probe", probe_site="probe_centre", probe=SphereProbe(probe_radius) if indenter == "sphere" else ParaboloidProbe(probe_radius),
         ft_sensors={"nano43": FTMount("nano43", "nano43_force", "nano43_torque", "nano43_sensing")},
         sites_of_interest=[(0.0, 0.0)],
-        extras={"actuators": ["probe_x", "probe_y", "probe_z"], "top_z": top_z},
+        rig=ProbeRigSpec(actuators=("probe_x", "probe_y", "probe_z"), top_z=top_z),
     )
 
 

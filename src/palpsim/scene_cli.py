@@ -12,9 +12,9 @@ import mujoco
 import numpy as np
 
 from .tables import emit, print_table
-from .scene import SCENES, Scene, _load_builtin_scenes, build_scene
+from .scene import SCENES, ArmRigSpec, HexapodRigSpec, Scene, _load_builtin_scenes, build_scene
 
-__all__ = ["add_arguments", "run", "check_scene", "exercise_ctrl", "warning_count"]
+__all__ = ["add_arguments", "run", "check_scene", "exercise_ctrl", "warning_count", "home_key"]
 
 CHECK_DURATION_S = 1.0  # simulated seconds per scene in `scene check`
 
@@ -37,6 +37,11 @@ def warning_count(data: mujoco.MjData) -> int:
     return int(sum(w.number for w in data.warning))
 
 
+def home_key(scene: Scene) -> str | None:
+    """The name of the scene rig's home keyframe (None: the rig has none)."""
+    return scene.rig.home_key if isinstance(scene.rig, ArmRigSpec) else None
+
+
 def exercise_ctrl(scene: Scene, t: float) -> np.ndarray:
     """Deterministic in-range commands at time ``t`` [s] for `scene check`.
 
@@ -46,8 +51,8 @@ def exercise_ctrl(scene: Scene, t: float) -> np.ndarray:
     """
     m = scene.model
     ctrl = np.zeros(m.nu)
-    rig = scene.extras.get("rig")
-    if rig == "hexapod":
+    rig = scene.rig
+    if isinstance(rig, HexapodRigSpec):
         from .robots.hexapod import HexapodPose
         from .scenes.oct_indentation import HexapodRig
 
@@ -56,9 +61,9 @@ def exercise_ctrl(scene: Scene, t: float) -> np.ndarray:
         pose = HexapodPose(1e-3 * s, 1e-3 * (c - 1), 0.0, math.radians(0.5) * s, math.radians(0.5) * s, 0.0)
         ctrl[hr.act_ids] = hr.ctrl_for(pose)
         return ctrl
-    if rig == "arm":
-        ids = [m.actuator(n).id for n in scene.extras["actuators"]]
-        ctrl[ids] = scene.extras["home_q"] + 0.02 * np.sin(2 * math.pi * 0.5 * t + np.arange(len(ids)))
+    if isinstance(rig, ArmRigSpec):
+        ids = [m.actuator(n).id for n in rig.actuators]
+        ctrl[ids] = np.asarray(rig.home_q) + 0.02 * np.sin(2 * math.pi * 0.5 * t + np.arange(len(ids)))
         return ctrl
     return 0.5 * (m.actuator_ctrlrange[:, 0] + m.actuator_ctrlrange[:, 1])
 
@@ -69,7 +74,7 @@ def check_scene(name: str, duration: float = CHECK_DURATION_S) -> dict:
     scene = build_scene(name)
     m = scene.model
     d = mujoco.MjData(m)
-    key = scene.extras.get("home_key")
+    key = home_key(scene)
     if key is not None:
         mujoco.mj_resetDataKeyframe(m, d, m.key(key).id)
     n = int(round(duration / m.opt.timestep))
@@ -114,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
         if getattr(args, "simulate", False):
             return _view_simulated(scene)
         d = mujoco.MjData(scene.model)
-        key = scene.extras.get("home_key")
+        key = home_key(scene)
         if key is not None:
             mujoco.mj_resetDataKeyframe(scene.model, d, scene.model.key(key).id)
         mujoco.viewer.launch(scene.model, d)
@@ -131,7 +136,7 @@ def _view_simulated(scene: Scene, frame_s: float = 1 / 30) -> int:
     from .sim import Simulation
 
     sim = Simulation(scene)
-    key = scene.extras.get("home_key")
+    key = home_key(scene)
     if key is not None:
         mujoco.mj_resetDataKeyframe(sim.model, sim.data, sim.model.key(key).id)
         mujoco.mj_forward(sim.model, sim.data)

@@ -1,7 +1,8 @@
 """The seed 001 arm rig as a typed object: joint servos, TCP, F/T sensors, phantom top.
 
-A ``robotic_palpation`` scene carries its rig's names in ``Scene.extras``; :class:`ArmRig`
-reads them once and owns what every arm experiment needs per physics step:
+A ``robotic_palpation`` scene describes its arm in ``Scene.rig``, a
+:class:`palpsim.scene.ArmRigSpec` (joints, actuators, home keyframe, TCP in tool0, phantom
+top); :class:`ArmRig` reads it once and owns what every arm experiment needs per physics step:
 
 - :class:`ArmServo`: joint targets for the position servos from a TCP setpoint (IK,
   joint-velocity limits, the servo feedforward);
@@ -92,7 +93,8 @@ class ArmRig:
     """The arm of a built ``robotic_palpation`` Simulation with its F/T sensor models.
 
     Args:
-        sim: a :class:`palpsim.sim.Simulation` of the ``robotic_palpation`` scene.
+        sim: a :class:`palpsim.sim.Simulation` of a scene with an arm rig
+            (``robotic_palpation``, ``kidney_palpation``: ``sim.scene.arm_rig``).
         kin: kinematics with the TCP at the indenter centre (``arm_kinematics()``).
         ft_sensors: scene sensor name -> :class:`FTSensor` (may be empty).
         feedforward: the servo feedforward (see :class:`palpsim.control.base.RunnerConfig`).
@@ -102,12 +104,10 @@ class ArmRig:
                  feedforward: bool = True) -> None:
         self.sim, self.kin = sim, kin
         m = sim.model
-        ex = sim.scene.extras
-        if ex.get("rig") != "arm":
-            raise ConfigError("scene", sim.scene.name, "a scene with the arm rig (robotic_palpation)")
-        self.joints, self.actuators = tuple(ex["joints"]), tuple(ex["actuators"])
-        self.home_key = m.key(ex["home_key"]).id
-        self.phantom_top = np.array(ex["phantom_top"], float)
+        self.rig_spec = rig = sim.scene.arm_rig  # ConfigError for a scene without the arm
+        self.joints, self.actuators = rig.joints, rig.actuators
+        self.home_key = m.key(rig.home_key).id
+        self.phantom_top = np.array(rig.phantom_top, float)
         self.feedforward = feedforward
         self.ft = dict(ft_sensors or {})
         mounts = sim.scene.ft_sensors

@@ -17,7 +17,7 @@ import numpy as np
 
 from ..robots.hexapod import HexapodGeometry, HexapodPose, ik, pose_from_transform
 from ..robots.hexapod_mjcf import hexapod_spec
-from ..scene import Scene, register_scene
+from ..scene import HexapodRigSpec, Scene, register_scene
 from ..tissue.spec import otte2016_phantom
 from ..tissue.types import CapsuleProbe
 from ._common import (add_ati, add_phantom, add_world, attach_at_site, load_part, part_geom_size, part_site_position,
@@ -133,21 +133,21 @@ def build_oct_indentation(E_kpa: float = 38.0, geometry: HexapodGeometry | None 
         name="oct_indentation", spec=spec, model=model, phantom=phantom,
         phantom_body="phantom", probe_body="instrument/tip", probe_site="instrument/probe",
         probe=probe, ft_sensors={"nano43": nano43}, sites_of_interest=[(0.0, 0.0)],
-        extras={
-            "rig": "hexapod",
-            "actuators": [f"hexapod/leg{i}" for i in range(6)],
-            "hexapod_geometry": g,
-            "hexapod_base_body": "hexapod/base",
-            "platform_body": "hexapod/platform",
-            "pivot_site": "hexapod/pivot",
-            "trocar_site": "trocar",
-            "tip_site": "instrument/tip",
-            "instrument_root_body": "instrument/instrument",
-            "instrument_length": INSTRUMENT_LENGTH,
-            "trocar_body": "trocar_sleeve",
-            "oct_frame": "oct_frame",
-            "oct_frame_axes": "+z along the optical axis (down), +x = world +x, +y = world -y",
-        },
+        rig=HexapodRigSpec(
+            actuators=tuple(f"hexapod/leg{i}" for i in range(6)),
+            geometry=g,
+            base_body="hexapod/base",
+            platform_body="hexapod/platform",
+            pivot_site="hexapod/pivot",
+            trocar_site="trocar",
+            tip_site="instrument/tip",
+            rod_geom="instrument/rod_tip",
+            instrument_root_body="instrument/instrument",
+            instrument_length=INSTRUMENT_LENGTH,
+            trocar_body="trocar_sleeve",
+            oct_frame="oct_frame",
+            oct_frame_axes="+z along the optical axis (down), +x = world +x, +y = world -y",
+        ),
     )
 
 
@@ -195,21 +195,25 @@ class HexapodRig:
     """Drives the hexapod of a built ``oct_indentation`` scene (stateless about MjData).
 
     Args:
-        scene: the scene returned by :func:`build_oct_indentation`.
+        scene: the scene returned by :func:`build_oct_indentation`; its
+            :class:`palpsim.scene.HexapodRigSpec` (``scene.hexapod_rig``: ConfigError for a
+            scene without the hexapod) names the struts, bodies and sites read here
+            (``rig_spec``).
     """
 
     def __init__(self, scene: Scene) -> None:
         m = scene.model
         self.scene = scene
-        self.geometry: HexapodGeometry = scene.extras["hexapod_geometry"]
-        self.act_ids = np.array([m.actuator(n).id for n in scene.extras["actuators"]])
-        self.platform_id = m.body(scene.extras["platform_body"]).id
-        self.base_id = m.body(scene.extras["hexapod_base_body"]).id
-        self.tip_id = m.site(scene.extras["tip_site"]).id
-        self.rod_id = m.geom("instrument/rod_tip").id  # the lowest part of the rod (45 deg tilt)
-        self.root_id = m.body(scene.extras["instrument_root_body"]).id
-        self.length = float(scene.extras["instrument_length"])
-        tb = m.body(scene.extras["trocar_body"]).id
+        self.rig_spec = rig = scene.hexapod_rig
+        self.geometry: HexapodGeometry = rig.geometry
+        self.act_ids = np.array([m.actuator(n).id for n in rig.actuators])
+        self.platform_id = m.body(rig.platform_body).id
+        self.base_id = m.body(rig.base_body).id
+        self.tip_id = m.site(rig.tip_site).id
+        self.rod_id = m.geom(rig.rod_geom).id  # the lowest part of the rod (45 deg tilt)
+        self.root_id = m.body(rig.instrument_root_body).id
+        self.length = float(rig.instrument_length)
+        tb = m.body(rig.trocar_body).id
         self.trocar_geoms = np.array([g for g in range(m.ngeom) if m.geom_bodyid[g] == tb])
         self.l0 = self.geometry.home_leg_length
 

@@ -12,7 +12,7 @@ import mujoco
 import numpy as np
 
 from ..robots.arm import ArmKinematics
-from ..scene import Scene, register_scene
+from ..scene import ArmRigSpec, Scene, register_scene
 from ..tissue.spec import PhantomSpec, konstantinova2017_phantom
 from ..tissue.types import SphereProbe
 from ._common import add_ati, add_phantom, add_world, attach_at_site, load_part, part_geom_size, part_site_position
@@ -121,17 +121,16 @@ def build_robotic_palpation(phantom: PhantomSpec | None = None, mini40: bool = T
         phantom_body="phantom", probe_body="probe/probe", probe_site="probe/tip_centre",
         probe=sphere_probe_from_model(model, "probe/sphere", "probe/stem", "probe/tip_centre"), ft_sensors=ft,
         sites_of_interest=list(sites) if sites else ([(n.x, n.y) for n in phantom.nodules] or [(0.0, 0.0)]),
-        extras={
-            "rig": "arm",
-            "actuators": [f"arm/{j}" for j in ARM_JOINTS],
-            "joints": [f"arm/{j}" for j in ARM_JOINTS],
-            "tool0_site": "arm/tool0",
-            "tcp_in_tool0": TCP_IN_TOOL0.copy(),
-            "arm_base_pos": (0.0, 0.0, 0.0),
-            "home_key": "home",
-            "home_q": q_home.copy(),
-            "phantom_top": (PHANTOM_XY[0], PHANTOM_XY[1], top),
-        },
+        rig=ArmRigSpec(
+            joints=tuple(f"arm/{j}" for j in ARM_JOINTS),
+            actuators=tuple(f"arm/{j}" for j in ARM_JOINTS),
+            home_key="home",
+            home_q=tuple(float(q) for q in q_home),
+            tool0_site="arm/tool0",
+            tcp_in_tool0=tuple(float(v) for v in TCP_IN_TOOL0),
+            base_position=(0.0, 0.0, 0.0),
+            phantom_top=(PHANTOM_XY[0], PHANTOM_XY[1], top),
+        ),
     )
 
 

@@ -99,7 +99,7 @@ class ProbeOCT:
         if self.sid < 0:
             raise ConfigError("scene.probe_site", sim.scene.probe_site, "a site of the model")
         self.offset_y = float(offset_y)
-        self.z_top = float(sim.scene.extras["phantom_top"][2]) + float(top_above)
+        self.z_top = float(sim.scene.arm_rig.phantom_top[2]) + float(top_above)
 
     def pose(self) -> np.ndarray:
         from ...sensors.oct import pose_matrix

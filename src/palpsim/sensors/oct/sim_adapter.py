@@ -39,8 +39,8 @@ def scan_simulation(sim, scanner: OCTScanner, *, scan_pose=None, matrix: Optical
                     rng: np.random.Generator | None = None) -> OCTVolume:
     """One volume of ``sim``'s current state, stamped with ``sim.time``.
 
-    The scan frame: ``scan_pose`` if given; for the "world" placement the scene's
-    ``extras["oct_frame"]`` site (the objective, if any) moved along the beam by
+    The scan frame: ``scan_pose`` if given; for the "world" placement the ``oct_frame`` site
+    of the scene's rig (``HexapodRigSpec.oct_frame``: the objective, if any) moved along the beam by
     ``working_distance - focus_opl`` to the image's top plane, times the configured
     offset; the ``tool`` placements read the site ``config.tool_site`` from ``sim.data``.
     Rays ignore the scene's ``phantom_body`` when ``config.exclude_body`` is not in the
@@ -50,7 +50,7 @@ def scan_simulation(sim, scanner: OCTScanner, *, scan_pose=None, matrix: Optical
 
     tissue = tissue_from_simulation(sim, matrix)
     c = scanner.config
-    site = getattr(sim.scene, "extras", {}).get("oct_frame")
+    site = getattr(getattr(sim.scene, "rig", None), "oct_frame", None)
     if scan_pose is None and c.placement == "world" and site:
         sid = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_SITE, site)
         if sid >= 0:
