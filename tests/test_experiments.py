@@ -37,11 +37,6 @@ def test_builtin_experiments_are_the_folders_and_complete():
     assert reports()["oct_ar_palpation"] == "palpsim.experiments.oct_palpation.report"
 
 
-# global_palpation's trial and report stay in palpsim.trials / palpsim.report for now (being
-# changed in another branch); every other experiment owns its code
-NOT_MOVED = {"global_palpation"}
-
-
 def test_each_experiment_owns_its_code():
     """An experiment's trial kinds, report and bench commands are modules of its own package
     (a new experiment touches one folder); the old paths are the same module objects."""
@@ -50,13 +45,13 @@ def test_each_experiment_owns_its_code():
     from palpsim.experiments import experiments
 
     for e in experiments().values():
-        if e.name in NOT_MOVED:
-            continue
         mods = [*e.trial_modules, e.report, *(m for m, _ in e.bench.values())]
         assert all(m.startswith(e.package + ".") for m in mods), (e.name, mods)
     for old, new in (("palpsim.trials.otte2016", "palpsim.experiments.otte2016.trial"),
                      ("palpsim.report.konstantinova2017", "palpsim.experiments.konstantinova2017.report"),
-                     ("palpsim.bench.palpation", "palpsim.experiments.konstantinova2017.bench")):
+                     ("palpsim.bench.palpation", "palpsim.experiments.konstantinova2017.bench"),
+                     ("palpsim.trials.global_palpation", "palpsim.experiments.global_palpation.trial"),
+                     ("palpsim.report.global_palpation", "palpsim.experiments.global_palpation.report")):
         assert importlib.import_module(old) is importlib.import_module(new)
     from palpsim.trials.konstantinova2017 import KonstantinovaParams
 

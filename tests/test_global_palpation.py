@@ -116,7 +116,7 @@ def test_raster_finds_one_large_shallow_nodule(tmp_path):
 def test_ar_palpation_as_the_local_measurement(tmp_path):
     """measurement = "ar": seed 001's AR palpation by the arm at each site (friction, relaxation); the
     site over the nodule reads stiffest, and a nodule-free site reads near the layer's reference."""
-    from palpsim.trials.global_palpation import reference_stiffness
+    from palpsim.experiments.global_palpation.trial import reference_stiffness
 
     kind = get_trial_kind("global_palpation")
     p = kind.params_model.model_validate(

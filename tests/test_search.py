@@ -155,7 +155,7 @@ def test_a_users_planner_plugs_in(root, monkeypatch):
 
     monkeypatch.syspath_prepend(str(root / "examples"))
     mod = importlib.import_module("custom_planner")
-    from palpsim.trials.global_palpation import GlobalPalpationParams
+    from palpsim.experiments.global_palpation.trial import GlobalPalpationParams
 
     assert GlobalPalpationParams(strategy="hill_climb").strategy == "hill_climb"
     with pytest.raises(ValueError, match="strategy"):

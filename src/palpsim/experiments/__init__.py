@@ -22,8 +22,7 @@ Each built-in experiment owns its code: ``palpsim/experiments/<name>/trial.py`` 
 model, trial kind), ``report.py``, ``bench.py`` where it has a bench command, ``demo.py``.
 The old module paths (``palpsim.trials.<name>``, ``palpsim.report.<name>``,
 ``palpsim.bench.grnn`` / ``palpsim.bench.palpation``) are the same module objects (thin
-aliases). ``global_palpation`` still has its trial and report in ``palpsim.trials`` /
-``palpsim.report`` (changed elsewhere at the time of the move).
+aliases).
 """
 
 from __future__ import annotations
