@@ -25,16 +25,14 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, TypeVar
+from typing import TypeVar
 
 import mujoco
 
 from .errors import ConfigError
+from .robots.hexapod import HexapodGeometry
 from .tissue.spec import PhantomSpec
 from .tissue.types import ProbeShape
-
-if TYPE_CHECKING:
-    from .robots.hexapod import HexapodGeometry
 
 __all__ = ["FTMount", "ArmRigSpec", "HexapodRigSpec", "ProbeRigSpec", "RigSpec", "Scene", "SCENES",
            "register_scene", "build_scene", "SURFACE_MESH"]
