@@ -147,70 +147,183 @@ def _spd_solve(M, r):
 
 
 @njit(cache=True)
-def _tresca(Ce, b, lim, t, active):
-    """Tangential forces for fixed normal forces (Tresca discs |t_i| <= lim_i).
+def _fwd(L, r, y, lo, hi):
+    """y[lo:hi] = L[lo:hi, lo:hi]^-1 (r[lo:hi] - L[lo:hi, :lo] y[:lo]) (lower triangular)."""
+    for i in range(lo, hi):
+        acc = r[i]
+        for k in range(i):
+            acc -= L[i, k] * y[k]
+        y[i] = acc / L[i, i]
 
-    Stick trial for every loaded node (exact solve), then radial return: nodes over
-    their disc slide with |t| = lim in the trial direction and the rest are re-solved
-    with them as loads. The sliding set only grows within a call, so it terminates in
-    at most n rounds (usually 1-3). Returns the number of linear solves.
-    """
-    n = lim.shape[0]
-    slide = np.zeros(n, dtype=np.bool_)
+
+@njit(cache=True)
+def _tresca_core(M, r0, lim, t):
+    """Tresca discs |t_a| <= lim_a (all lim_a > 0) for M t = r0, M (2m, 2m) SPD: stick
+    trial, then radial return of the nodes over their disc, re-solving the rest with them as
+    loads (the sliding set only grows, so at most m rounds; as ``phantom._tresca_numpy``).
+
+    One Cholesky factor serves every round. The callers order the nodes by how close to
+    sliding they came in the previous forces (:func:`_slide_order`), so the nodes that slide
+    are mostly at the end; a round whose first sliding node sits at position p reuses the
+    factor's leading 2p rows unchanged (a principal leading block's Cholesky factor is the
+    leading block of the factor) and factors only the Schur complement of the nodes kept
+    after p. The linear systems are those of the refactoring algorithm, so only round-off
+    differs. t (m, 2) out; returns the number of rounds (linear solves)."""
+    m = lim.shape[0]
+    if m == 0:
+        return 0
+    n2 = 2 * m
+    L = np.linalg.cholesky(M)
+    slide = np.zeros(m, dtype=np.bool_)
+    ts = np.zeros(n2)  # the sliding nodes' forces (positions in the order)
+    r = np.empty(n2)
+    y = np.empty(n2)
+    z = np.empty(n2)
     solves = 0
-    for i in range(n):
-        if not active[i] or lim[i] <= 0.0:
-            t[i, 0] = 0.0
-            t[i, 1] = 0.0
-    for _ in range(n + 1):
-        ns = 0
-        for i in range(n):
-            if active[i] and lim[i] > 0.0 and not slide[i]:
-                ns += 1
-        if ns == 0:
+    for _ in range(m + 1):
+        p0 = m
+        for a in range(m):
+            if slide[a]:
+                p0 = a
+                break
+        lead = 2 * p0
+        # kept positions after the first sliding node
+        nT = 0
+        for a in range(p0, m):
+            if not slide[a]:
+                nT += 2
+        if lead == 0 and nT == 0:
             break
-        S = np.empty(ns, dtype=np.int64)
+        # right-hand side of the kept rows: b minus the sliding nodes' loads
+        for q in range(n2):
+            acc = r0[q]
+            for a in range(p0, m):
+                if slide[a]:
+                    acc -= M[q, 2 * a] * ts[2 * a] + M[q, 2 * a + 1] * ts[2 * a + 1]
+            r[q] = acc
+        _fwd(L, r, y, 0, lead)
+        T = np.empty(nT, dtype=np.int64)
         k = 0
-        for i in range(n):
-            if active[i] and lim[i] > 0.0 and not slide[i]:
-                S[k] = i
-                k += 1
-        M = np.empty((2 * ns, 2 * ns))
-        r = np.empty(2 * ns)
-        # displacement of the sliding nodes' (known) forces, by rows of the symmetric Ce
-        vs = np.zeros(3 * n)
-        for j in range(n):
-            if slide[j]:
-                t0 = t[j, 0]
-                t1 = t[j, 1]
-                for q in range(3 * n):
-                    vs[q] += Ce[3 * j, q] * t0 + Ce[3 * j + 1, q] * t1
-        for a in range(ns):
-            i = S[a]
-            for c in range(2):
-                row = 3 * i + c
-                r[2 * a + c] = b[i, c] - vs[row]
-                for bb in range(ns):
-                    j = S[bb]
-                    M[2 * a + c, 2 * bb] = Ce[row, 3 * j]
-                    M[2 * a + c, 2 * bb + 1] = Ce[row, 3 * j + 1]
-        z = _spd_solve(M, r)
+        for a in range(p0, m):
+            if not slide[a]:
+                T[k] = 2 * a
+                T[k + 1] = 2 * a + 1
+                k += 2
+        if nT > 0:
+            S22 = np.empty((nT, nT))
+            rT = np.empty(nT)
+            for pq in range(nT):
+                u = T[pq]
+                acc = r[u]
+                for kk in range(lead):
+                    acc -= L[u, kk] * y[kk]
+                rT[pq] = acc
+                for qq in range(pq + 1):
+                    v = T[qq]
+                    s = M[u, v]
+                    for kk in range(lead):
+                        s -= L[u, kk] * L[v, kk]
+                    S22[pq, qq] = s
+                    S22[qq, pq] = s
+            L22 = np.linalg.cholesky(S22)
+            y2 = np.empty(nT)
+            for i in range(nT):
+                acc = rT[i]
+                for kk in range(i):
+                    acc -= L22[i, kk] * y2[kk]
+                y2[i] = acc / L22[i, i]
+            for i in range(nT - 1, -1, -1):
+                acc = y2[i]
+                for kk in range(i + 1, nT):
+                    acc -= L22[kk, i] * z[T[kk]]
+                z[T[i]] = acc / L22[i, i]
+        # lead block: L11^T z1 = y1 - L[T, :lead]^T z2
+        for i in range(lead - 1, -1, -1):
+            acc = y[i]
+            for kk in range(i + 1, lead):
+                acc -= L[kk, i] * z[kk]
+            for pq in range(nT):
+                acc -= L[T[pq], i] * z[T[pq]]
+            z[i] = acc / L[i, i]
         solves += 1
         over = False
-        for a in range(ns):
-            i = S[a]
+        for a in range(m):
+            if slide[a]:
+                continue
+            i = a
             x0 = z[2 * a]
             x1 = z[2 * a + 1]
             nn = np.sqrt(x0 * x0 + x1 * x1)
             if nn > lim[i] * (1.0 + 1e-9):
                 over = True
-                slide[i] = True
+                slide[a] = True
                 x0 *= lim[i] / nn
                 x1 *= lim[i] / nn
+                ts[2 * a] = x0
+                ts[2 * a + 1] = x1
             t[i, 0] = x0
             t[i, 1] = x1
         if not over:
             break
+    return solves
+
+
+@njit(cache=True)
+def _slide_order(t, lim, idx):
+    """The nodes idx ordered by |t| / lim ascending (t: the previous forces), stable."""
+    m = idx.shape[0]
+    key = np.empty(m)
+    for a in range(m):
+        i = idx[a]
+        key[a] = np.sqrt(t[i, 0] ** 2 + t[i, 1] ** 2) / lim[i]
+        if key[a] == 0.0:
+            key[a] = 2.0  # no previous force (newly in contact, at the edge): likely to slide
+    return idx[np.argsort(key, kind="mergesort")]
+
+
+@njit(cache=True)
+def _tresca(Ce, b, lim, t, active):
+    """Tangential forces for fixed normal forces (Tresca discs |t_i| <= lim_i).
+
+    Stick trial for every loaded node (exact solve), then radial return: nodes over
+    their disc slide with |t| = lim in the trial direction and the rest are re-solved
+    with them as loads (:func:`_tresca_core`, one factorisation). The sliding set only
+    grows within a call, so it terminates in at most n rounds (usually 1-3). ``t`` on entry
+    holds the previous forces (they order the nodes); returns the number of linear solves.
+    """
+    n = lim.shape[0]
+    m = 0
+    for i in range(n):
+        if active[i] and lim[i] > 0.0:
+            m += 1
+        else:
+            t[i, 0] = 0.0
+            t[i, 1] = 0.0
+    idx = np.empty(m, dtype=np.int64)
+    k = 0
+    for i in range(n):
+        if active[i] and lim[i] > 0.0:
+            idx[k] = i
+            k += 1
+    S = _slide_order(t, lim, idx)
+    M = np.empty((2 * m, 2 * m))
+    r0 = np.empty(2 * m)
+    lo = np.empty(m)
+    for a in range(m):
+        i = S[a]
+        lo[a] = lim[i]
+        for c in range(2):
+            row = 3 * i + c
+            r0[2 * a + c] = b[i, c]
+            for bb in range(m):
+                j = S[bb]
+                M[2 * a + c, 2 * bb] = Ce[row, 3 * j]
+                M[2 * a + c, 2 * bb + 1] = Ce[row, 3 * j + 1]
+    to = np.empty((m, 2))
+    solves = _tresca_core(M, r0, lo, to)
+    for a in range(m):
+        t[S[a], 0] = to[a, 0]
+        t[S[a], 1] = to[a, 1]
     return solves
 
 
@@ -550,58 +663,40 @@ def _basis(nv, T):
 @njit(cache=True)
 def _tresca_w(W, b, lim, t):
     """Tresca discs |t_a| <= lim_a for W t = b (W: 2m x 2m SPD): stick trial, radial return
-    (as ``phantom._tresca_numpy``). t (m, 2) in/out; returns the number of solves."""
+    (:func:`_tresca_core`; as ``phantom._tresca_numpy``). t (m, 2) in (the previous forces,
+    which order the nodes) and out; returns the number of solves."""
     m = lim.shape[0]
-    slide = np.zeros(m, dtype=np.bool_)
-    solves = 0
+    ml = 0
     for i in range(m):
-        if lim[i] <= 0.0:
+        if lim[i] > 0.0:
+            ml += 1
+        else:
             t[i, 0] = 0.0
             t[i, 1] = 0.0
-    for _ in range(m + 1):
-        ns = 0
-        for i in range(m):
-            if lim[i] > 0.0 and not slide[i]:
-                ns += 1
-        if ns == 0:
-            break
-        S = np.empty(ns, dtype=np.int64)
-        k = 0
-        for i in range(m):
-            if lim[i] > 0.0 and not slide[i]:
-                S[k] = i
-                k += 1
-        M = np.empty((2 * ns, 2 * ns))
-        r = np.empty(2 * ns)
-        for a in range(ns):
-            i = S[a]
-            for c in range(2):
-                acc = b[2 * i + c]
-                for j in range(m):
-                    if slide[j]:
-                        acc -= W[2 * i + c, 2 * j] * t[j, 0] + W[2 * i + c, 2 * j + 1] * t[j, 1]
-                r[2 * a + c] = acc
-                for bb in range(ns):
-                    j = S[bb]
-                    M[2 * a + c, 2 * bb] = W[2 * i + c, 2 * j]
-                    M[2 * a + c, 2 * bb + 1] = W[2 * i + c, 2 * j + 1]
-        z = _spd_solve(M, r)
-        solves += 1
-        over = False
-        for a in range(ns):
-            i = S[a]
-            x0 = z[2 * a]
-            x1 = z[2 * a + 1]
-            nn = np.sqrt(x0 * x0 + x1 * x1)
-            if nn > lim[i] * (1.0 + 1e-9):
-                over = True
-                slide[i] = True
-                x0 *= lim[i] / nn
-                x1 *= lim[i] / nn
-            t[i, 0] = x0
-            t[i, 1] = x1
-        if not over:
-            break
+    idx = np.empty(ml, dtype=np.int64)
+    k = 0
+    for i in range(m):
+        if lim[i] > 0.0:
+            idx[k] = i
+            k += 1
+    S = _slide_order(t, lim, idx)
+    M = np.empty((2 * ml, 2 * ml))
+    r0 = np.empty(2 * ml)
+    lo = np.empty(ml)
+    for a in range(ml):
+        i = S[a]
+        lo[a] = lim[i]
+        for c in range(2):
+            r0[2 * a + c] = b[2 * i + c]
+            for bb in range(ml):
+                j = S[bb]
+                M[2 * a + c, 2 * bb] = W[2 * i + c, 2 * j]
+                M[2 * a + c, 2 * bb + 1] = W[2 * i + c, 2 * j + 1]
+    to = np.empty((ml, 2))
+    solves = _tresca_core(M, r0, lo, to)
+    for a in range(ml):
+        t[S[a], 0] = to[a, 0]
+        t[S[a], 1] = to[a, 1]
     return solves
 
 
