@@ -132,18 +132,22 @@ def _spd_solve(M, r):
     L = np.linalg.cholesky(M)
     m = r.shape[0]
     y = np.empty(m)
-    for i in range(m):
-        acc = r[i]
-        for k in range(i):
-            acc -= L[i, k] * y[k]
-        y[i] = acc / L[i, i]
+    _fwd(L, r, y, 0, m)
     z = np.empty(m)
-    for i in range(m - 1, -1, -1):
-        acc = y[i]
-        for k in range(i + 1, m):
-            acc -= L[k, i] * z[k]
-        z[i] = acc / L[i, i]
+    _bwd_t(L, y, z, m)
     return z
+
+
+@njit(cache=True)
+def _bwd_t(L, y, z, m):
+    """z[:m] = L[:m, :m]^-T y[:m] (L lower triangular), by sweeps over L's contiguous rows:
+    a column-wise back substitution would touch one cache line per element."""
+    w = y[:m].copy()
+    for i in range(m - 1, -1, -1):
+        zi = w[i] / L[i, i]
+        z[i] = zi
+        for k in range(i):
+            w[k] -= L[i, k] * zi
 
 
 @njit(cache=True)
@@ -210,21 +214,22 @@ def _tresca_core(M, r0, lim, t):
                 T[k + 1] = 2 * a + 1
                 k += 2
         if nT > 0:
-            S22 = np.empty((nT, nT))
+            # Schur complement of the kept trailing rows: M_TT - L_T1 L_T1^T (BLAS product)
+            LT = np.empty((nT, lead))
             rT = np.empty(nT)
             for pq in range(nT):
                 u = T[pq]
                 acc = r[u]
                 for kk in range(lead):
+                    LT[pq, kk] = L[u, kk]
                     acc -= L[u, kk] * y[kk]
                 rT[pq] = acc
-                for qq in range(pq + 1):
-                    v = T[qq]
-                    s = M[u, v]
-                    for kk in range(lead):
-                        s -= L[u, kk] * L[v, kk]
-                    S22[pq, qq] = s
-                    S22[qq, pq] = s
+            S22 = np.empty((nT, nT))
+            for pq in range(nT):
+                for qq in range(nT):
+                    S22[pq, qq] = M[T[pq], T[qq]]
+            if lead > 0:
+                S22 -= np.dot(LT, LT.T)
             L22 = np.linalg.cholesky(S22)
             y2 = np.empty(nT)
             for i in range(nT):
@@ -232,19 +237,17 @@ def _tresca_core(M, r0, lim, t):
                 for kk in range(i):
                     acc -= L22[i, kk] * y2[kk]
                 y2[i] = acc / L22[i, i]
-            for i in range(nT - 1, -1, -1):
-                acc = y2[i]
-                for kk in range(i + 1, nT):
-                    acc -= L22[kk, i] * z[T[kk]]
-                z[T[i]] = acc / L22[i, i]
-        # lead block: L11^T z1 = y1 - L[T, :lead]^T z2
-        for i in range(lead - 1, -1, -1):
-            acc = y[i]
-            for kk in range(i + 1, lead):
-                acc -= L[kk, i] * z[kk]
+            z2 = np.empty(nT)
+            _bwd_t(L22, y2, z2, nT)
             for pq in range(nT):
-                acc -= L[T[pq], i] * z[T[pq]]
-            z[i] = acc / L[i, i]
+                z[T[pq]] = z2[pq]
+                # lead block's right-hand side: y1 - L[T, :lead]^T z2 (rows of L)
+                u = T[pq]
+                zu = z2[pq]
+                for kk in range(lead):
+                    y[kk] -= L[u, kk] * zu
+        # lead block: L11^T z1 = y1 - L[T, :lead]^T z2
+        _bwd_t(L, y, z, lead)
         solves += 1
         over = False
         for a in range(m):
