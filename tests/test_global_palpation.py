@@ -94,17 +94,19 @@ def test_raster_finds_one_large_shallow_nodule(tmp_path):
     kind = get_trial_kind("global_palpation")
     p = kind.params_model.model_validate(
         {"nodules": [{"x_mm": 5.0, "y_mm": -4.0, "depth_mm": 3.0, "diameter_mm": 12.0}], "strategy": "raster",
-         "budget": 9, "size_mm": 40.0, "thickness_mm": 20.0, "mesh_size_mm": 2.0})
+         "budget": 16, "size_mm": 40.0, "thickness_mm": 20.0, "mesh_size_mm": 2.0})
     res = kind.run_fn(p, np.random.default_rng(0), TrialContext("t0", 0, 1, 0, None, None, tmp_path))
     s = {k: v[0] for k, v in res.scalars.items()}
-    # measured with the 'reference' rule (session 5): found, 0.84 mm from its centre, cell sensitivity 1.0,
-    # specificity 0.81 (the 'median' rule: 2.2 mm, 0.76, 0.95; 9 probes 13 mm apart cannot delimit a 12 mm
-    # disc sharply, and the lower threshold trades specificity for sensitivity)
+    # "found by the raster at a fine budget" (issue 16): a 4 x 4 raster, probes ~10 mm apart, closer than
+    # the 12 mm disc is wide, so the map can delimit it. Measured (session 6, 'reference' rule): found,
+    # 0.95 mm from its centre, cell sensitivity 0.964, specificity 0.963. At 9 probes (13 mm apart, wider
+    # than the disc) the same rule gave sensitivity 1.0 but specificity 0.81: a coarse raster cannot
+    # delimit the disc, which is why the test runs at the fine budget rather than with a looser bound.
     assert s["n_found"] == 1 and s["n_nodules"] == 1 and s["n_false"] == 0
-    assert s["localisation_error_mm"] < 4.0 and s["sensitivity"] > 0.5 and s["specificity"] > 0.75
+    assert s["localisation_error_mm"] < 2.0 and s["sensitivity"] > 0.85 and s["specificity"] > 0.85
     E = res.arrays["estimator/probes/E"].data
     F, Ft = res.arrays["estimator/probes/force"].data, res.arrays["ground_truth/probes/force"].data
-    assert len(E) == 9 and np.all(np.abs(F - Ft) < 0.02)  # Nano17 reads the FE force within its noise
+    assert len(E) == 16 and np.all(np.abs(F - Ft) < 0.02)  # Nano17 reads the FE force within its noise
     # the probe nearest the nodule reads stiffer than the median (RTV615 under 3 mm of RTV6166)
     x, y = res.arrays["estimator/probes/x"].data, res.arrays["estimator/probes/y"].data
     near = int(np.argmin(np.hypot(x - 0.005, y + 0.004)))
