@@ -285,19 +285,15 @@ def _slide_order(t, lim, idx):
 
 
 @njit(cache=True)
-def _tresca(Ce, b, lim, t, active):
-    """Tangential forces for fixed normal forces (Tresca discs |t_i| <= lim_i).
-
-    Stick trial for every loaded node (exact solve), then radial return: nodes over
-    their disc slide with |t| = lim in the trial direction and the rest are re-solved
-    with them as loads (:func:`_tresca_core`, one factorisation). The sliding set only
-    grows within a call, so it terminates in at most n rounds (usually 1-3). ``t`` on entry
-    holds the previous forces (they order the nodes); returns the number of linear solves.
-    """
+def _tresca_on(A, s, b, lim, loaded, t):
+    """Tresca discs for the loaded nodes of a compliance A whose node i has its two tangential
+    rows/columns at s i and s i + 1 (s = 3: the working-set Ce; s = 2: a tangential W): order
+    them (:func:`_slide_order`), gather the stick matrix once, solve (:func:`_tresca_core`),
+    scatter. b (n, 2), t (n, 2) in (previous forces) / out; unloaded nodes get t = 0."""
     n = lim.shape[0]
     m = 0
     for i in range(n):
-        if active[i] and lim[i] > 0.0:
+        if loaded[i]:
             m += 1
         else:
             t[i, 0] = 0.0
@@ -305,7 +301,7 @@ def _tresca(Ce, b, lim, t, active):
     idx = np.empty(m, dtype=np.int64)
     k = 0
     for i in range(n):
-        if active[i] and lim[i] > 0.0:
+        if loaded[i]:
             idx[k] = i
             k += 1
     S = _slide_order(t, lim, idx)
@@ -316,18 +312,34 @@ def _tresca(Ce, b, lim, t, active):
         i = S[a]
         lo[a] = lim[i]
         for c in range(2):
-            row = 3 * i + c
+            row = s * i + c
             r0[2 * a + c] = b[i, c]
             for bb in range(m):
                 j = S[bb]
-                M[2 * a + c, 2 * bb] = Ce[row, 3 * j]
-                M[2 * a + c, 2 * bb + 1] = Ce[row, 3 * j + 1]
+                M[2 * a + c, 2 * bb] = A[row, s * j]
+                M[2 * a + c, 2 * bb + 1] = A[row, s * j + 1]
     to = np.empty((m, 2))
     solves = _tresca_core(M, r0, lo, to)
     for a in range(m):
         t[S[a], 0] = to[a, 0]
         t[S[a], 1] = to[a, 1]
     return solves
+
+
+@njit(cache=True)
+def _tresca(Ce, b, lim, t, active):
+    """Tangential forces for fixed normal forces (Tresca discs |t_i| <= lim_i).
+
+    Stick trial for every loaded node (exact solve), then radial return: nodes over
+    their disc slide with |t| = lim in the trial direction and the rest are re-solved
+    with them as loads (:func:`_tresca_core`, one factorisation). The sliding set only
+    grows within a call, so it terminates in at most n rounds (usually 1-3). ``t`` on entry
+    holds the previous forces (they order the nodes); returns the number of linear solves.
+    """
+    loaded = np.empty(lim.shape[0], dtype=np.bool_)
+    for i in range(lim.shape[0]):
+        loaded[i] = active[i] and lim[i] > 0.0
+    return _tresca_on(Ce, 3, b, lim, loaded, t)
 
 
 @njit(cache=True)
@@ -666,41 +678,14 @@ def _basis(nv, T):
 @njit(cache=True)
 def _tresca_w(W, b, lim, t):
     """Tresca discs |t_a| <= lim_a for W t = b (W: 2m x 2m SPD): stick trial, radial return
-    (:func:`_tresca_core`; as ``phantom._tresca_numpy``). t (m, 2) in (the previous forces,
+    (:func:`_tresca_on`; as ``phantom._tresca_numpy``). t (m, 2) in (the previous forces,
     which order the nodes) and out; returns the number of solves."""
     m = lim.shape[0]
-    ml = 0
+    b2 = np.empty((m, 2))
     for i in range(m):
-        if lim[i] > 0.0:
-            ml += 1
-        else:
-            t[i, 0] = 0.0
-            t[i, 1] = 0.0
-    idx = np.empty(ml, dtype=np.int64)
-    k = 0
-    for i in range(m):
-        if lim[i] > 0.0:
-            idx[k] = i
-            k += 1
-    S = _slide_order(t, lim, idx)
-    M = np.empty((2 * ml, 2 * ml))
-    r0 = np.empty(2 * ml)
-    lo = np.empty(ml)
-    for a in range(ml):
-        i = S[a]
-        lo[a] = lim[i]
-        for c in range(2):
-            r0[2 * a + c] = b[2 * i + c]
-            for bb in range(ml):
-                j = S[bb]
-                M[2 * a + c, 2 * bb] = W[2 * i + c, 2 * j]
-                M[2 * a + c, 2 * bb + 1] = W[2 * i + c, 2 * j + 1]
-    to = np.empty((ml, 2))
-    solves = _tresca_core(M, r0, lo, to)
-    for a in range(ml):
-        t[S[a], 0] = to[a, 0]
-        t[S[a], 1] = to[a, 1]
-    return solves
+        b2[i, 0] = b[2 * i]
+        b2[i, 1] = b[2 * i + 1]
+    return _tresca_on(W, 2, b2, lim, lim > 0.0, t)
 
 
 @njit(cache=True)
