@@ -165,3 +165,18 @@ def test_bench_timing_warms_up_repeats_and_reports_load():
     json.loads(jsonio.dumps(f), parse_constant=_strict)
     with pytest.raises(ValueError):
         repeat(lambda: None, runs=0)
+
+
+def test_bench_steal_share_from_proc_stat(monkeypatch):
+    """Host steal is the steal ticks' share of all ticks between two /proc/stat readings."""
+    import io
+
+    import palpsim.bench._timing as tmod
+
+    lines = iter(["cpu  100 0 50 800 0 0 0 50 0 0\n",     # total 1000, steal 50
+                  "cpu  200 0 100 1300 0 0 0 400 7 0\n"])  # +1000 ticks, +350 steal (guest not added)
+    monkeypatch.setattr("builtins.open", lambda *a, **k: io.StringIO(next(lines)))
+    a, b = tmod.cpu_counters(), tmod.cpu_counters()
+    assert a == (50, 1000) and b == (400, 2000)
+    assert tmod.steal_pct(a, b) == pytest.approx(35.0)
+    assert tmod.steal_pct(None, b) is None and tmod.steal_pct(b, b) is None

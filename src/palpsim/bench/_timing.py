@@ -3,7 +3,9 @@
 Every timing bench reports the median of its repeats as its headline number (the field
 the JSON has always had), the best run (what the code can do when the machine leaves it
 alone), the spread, and the machine's load average before and after, so a reader can tell
-a slow kernel from a busy machine.
+a slow kernel from a busy machine. On a virtual machine the host can also take CPU time from
+it (*steal*, which the load average does not show): the share of the timed interval's CPU
+time the host took is reported too (``steal_pct``, from ``/proc/stat``).
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Timing", "repeat", "loadavg"]
+__all__ = ["Timing", "repeat", "loadavg", "cpu_counters", "steal_pct"]
 
 
 def loadavg() -> list[float] | None:
@@ -26,6 +28,29 @@ def loadavg() -> list[float] | None:
         return None
 
 
+def cpu_counters() -> tuple[int, int] | None:
+    """(steal, total) CPU time of all CPUs since boot [clock ticks], from the first line of
+    ``/proc/stat`` (None where it is missing): two readings give :func:`steal_pct`."""
+    try:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()
+    except OSError:
+        return None
+    if not fields or fields[0] != "cpu" or len(fields) < 9:
+        return None
+    # user nice system idle iowait irq softirq steal [guest guest_nice: inside user/nice]
+    ticks = [int(x) for x in fields[1:9]]
+    return ticks[7], sum(ticks)
+
+
+def steal_pct(before: tuple[int, int] | None, after: tuple[int, int] | None) -> float | None:
+    """Percentage of the CPU time between two :func:`cpu_counters` readings that the host
+    took from this (virtual) machine; None without readings or without elapsed ticks."""
+    if before is None or after is None or after[1] <= before[1]:
+        return None
+    return 100.0 * (after[0] - before[0]) / (after[1] - before[1])
+
+
 @dataclass(frozen=True)
 class Timing:
     """Wall and CPU seconds of ``runs`` timed calls after ``warmup`` untimed ones."""
@@ -35,6 +60,7 @@ class Timing:
     warmup: int
     load_before: list[float] | None
     load_after: list[float] | None
+    steal_pct: float | None = None  # host steal over the timed runs [%] (:func:`steal_pct`)
 
     @property
     def runs(self) -> int:
@@ -58,11 +84,12 @@ class Timing:
         return float((np.max(self.wall_s) - np.min(self.wall_s)) / self.median_s) if self.median_s > 0 else 0.0
 
     def fields(self, prefix: str = "") -> dict:
-        """JSON fields: median, best, spread, runs, warm-up, load before/after."""
+        """JSON fields: median, best, spread, runs, warm-up, load before/after, host steal."""
         return {f"{prefix}median_s": self.median_s, f"{prefix}best_s": self.best_s,
                 f"{prefix}cpu_median_s": self.cpu_median_s, f"{prefix}spread": self.spread,
                 f"{prefix}runs": self.runs, f"{prefix}warmup": self.warmup,
-                f"{prefix}load_before": self.load_before, f"{prefix}load_after": self.load_after}
+                f"{prefix}load_before": self.load_before, f"{prefix}load_after": self.load_after,
+                f"{prefix}steal_pct": self.steal_pct}
 
 
 def repeat(fn: Callable[[], object], runs: int, warmup: int = 1) -> tuple[object, Timing]:
@@ -73,11 +100,11 @@ def repeat(fn: Callable[[], object], runs: int, warmup: int = 1) -> tuple[object
     out = None
     for _ in range(max(0, warmup)):
         out = fn()
-    before = loadavg()
+    before, ticks = loadavg(), cpu_counters()
     wall, cpu = [], []
     for _ in range(runs):
         t0, c0 = time.perf_counter(), time.process_time()
         out = fn()
         wall.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
-    return out, Timing(tuple(wall), tuple(cpu), warmup, before, loadavg())
+    return out, Timing(tuple(wall), tuple(cpu), warmup, before, loadavg(), steal_pct(ticks, cpu_counters()))

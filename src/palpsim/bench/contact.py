@@ -55,8 +55,10 @@ def run(args) -> int:
         sim.data.ctrl[zi] = -d * (k + 1) / 200
         sim.step()
     sim.step(50)
+    from ._timing import cpu_counters, steal_pct
+
     times, cpu, nact, passes, fx = [], [], [], [], []
-    t0 = sim.time
+    t0, ticks = sim.time, cpu_counters()
     for _ in range(n):
         sim.data.ctrl[xi] = A * np.sin(2 * np.pi * fr * (sim.time - t0))
         s, c = time.perf_counter(), time.thread_time()
@@ -66,6 +68,7 @@ def run(args) -> int:
         nact.append(r.n_active)
         passes.append(r.iterations)
         fx.append(r.force_on_probe[0])
+    steal = steal_pct(ticks, cpu_counters())
     t = np.array(times)
     out = {
         "median_step_s": float(np.median(t)), "p90_step_s": float(np.percentile(t, 90)),
@@ -74,13 +77,14 @@ def run(args) -> int:
         "mesh_size_m": h, "n_contact_nodes": int(sim.phantom.nc), "mean_active_nodes": float(np.mean(nact)),
         "mean_passes": float(np.mean(passes)), "depth_m": d, "friction": mu,
         "lateral_force_range_N": [float(min(fx)), float(max(fx))], "fe_build_s": t_build,
-        "geometry": args.geometry,
+        "geometry": args.geometry, "steal_pct": steal,
     }
 
     def table(o):
         print_table(["quantity", "value"], [
             ["median step ms (wall)", o["median_step_s"] * 1e3], ["p90 step ms (wall)", o["p90_step_s"] * 1e3],
             ["median step ms (thread CPU)", o["median_step_cpu_s"] * 1e3], ["load average 1 min", o["load_avg_1min"]],
+            ["host steal % (timed steps)", "n/a" if o["steal_pct"] is None else round(o["steal_pct"], 1)],
             ["real-time factor", o["realtime_factor"]], ["mesh size mm", o["mesh_size_m"] * 1e3],
             ["contact nodes", o["n_contact_nodes"]], ["mean active nodes", o["mean_active_nodes"]],
             ["mean solver passes", o["mean_passes"]], ["held depth mm", o["depth_m"] * 1e3],

@@ -67,7 +67,7 @@ def run(args) -> int:
     import contextlib
 
     from ...bench._breakdown import Breakdown
-    from ...bench._timing import loadavg
+    from ...bench._timing import cpu_counters, loadavg, steal_pct
 
     def trial(q, timers=None):
         t0 = time.perf_counter()
@@ -86,9 +86,9 @@ def run(args) -> int:
     for _ in range(getattr(args, "warmup", 1)):
         trial(p.model_copy(update={"duration_s": 0.2}))
     timers = Breakdown() if getattr(args, "breakdown", False) else None
-    before = loadavg()
+    before, ticks = loadavg(), cpu_counters()
     runs = [trial(p, timers) for _ in range(getattr(args, "repeats", 1))]
-    after = loadavg()
+    after, steal = loadavg(), steal_pct(ticks, cpu_counters())
     walls = np.array([r[3] for r in runs])
     k = int(np.argsort(walls)[len(walls) // 2])  # the median run (the upper one of an even count)
     sim, ctrl, log, wall, cpu, build_s = runs[k]
@@ -119,6 +119,7 @@ def run(args) -> int:
         "trial_cpu_s": cpu,
         "load_before": before,
         "load_after": after,
+        "steal_pct": steal,
     }
     if timers is not None:
         data["breakdown_ms_per_step"] = timers.per_step_ms(steps * len(runs))
