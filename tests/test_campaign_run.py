@@ -77,8 +77,12 @@ def test_reference_dataset_layout(reference):
     assert [r["status"] for r in rows] == ["ok"] * 8
     m = read_manifest(reference)
     assert m["config_sha256"] and m["packages"]["numpy"] and m["platform"]["python"]
-    assert m["runs"][-1]["status"] == "finished"
+    run = m["runs"][-1]
+    assert run["status"] == "finished"
+    # the trials' CPU time (summed in the workers) and the host's steal are recorded
+    assert 0.0 < run["trials_cpu_s"] and (run["host_steal_pct"] is None or 0.0 <= run["host_steal_pct"] <= 100.0)
     td = read_trial(reference / rows[0]["file"])
+    assert 0.0 < td.attrs["cpu_s"] <= 2.0 * td.attrs["wall_s"] + 1.0
     f = td.arrays["ft/probe/force"]
     assert f.shape == (600, 3) and td.units["ft/probe/force"] == "N"
     # noise is there, and it is noise on the true force

@@ -133,6 +133,9 @@ def _run(args) -> int:
     line = (f"{c.spec.name}: {r.n_ok} ok, {r.n_failed} failed, {r.n_skipped} already done, "
             f"{r.n_not_run} not run, in {_fmt_s(r.wall_s)} -> {r.out_dir}")
     print(line)
+    if r.n_run:
+        steal = "" if r.host_steal_pct is None else f"; the host took {r.host_steal_pct:.0f} % of the machine's CPU"
+        print(f"  trials' CPU time {_fmt_s(r.trials_cpu_s)} in their workers{steal}")
     for f in r.failures[:10]:
         print(f"  failed {f['trial_id']} (#{f['index']}): {f['reason']}", file=sys.stderr)
     if len(r.failures) > 10:

@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError, SimulationDiverged, make_output_dir
+from ..machine import cpu_counters, steal_pct
 from . import store
 from .spec import Campaign, RecordSpec, describe_value
 from .trials import TrialContext, TrialResult, get_trial_kind, load_kind_modules
@@ -76,7 +77,10 @@ class TrialTask:
 
 @dataclass
 class RunReport:
-    """What a run did. ``trials_wall_s``: from the first trial submitted (workers started) to the last done."""
+    """What a run did. ``trials_wall_s``: from the first trial submitted (workers started) to the last done;
+    ``trials_cpu_s``: the CPU seconds its trials took in their workers (summed); ``host_steal_pct``: the
+    share of the machine's CPU time the host took over the run (a virtual machine's steal, None where
+    ``/proc/stat`` is missing)."""
 
     out_dir: str
     n_trials: int
@@ -89,6 +93,8 @@ class RunReport:
     trials_wall_s: float = 0.0
     n_run: int = 0
     failures: list[dict] = field(default_factory=list)
+    trials_cpu_s: float = 0.0
+    host_steal_pct: float | None = None
 
 
 def _worker_init() -> None:
@@ -116,7 +122,7 @@ def execute_trial(task: TrialTask) -> dict[str, Any]:
     """Run one trial and write its file (runs in a worker; exceptions become a failure record)."""
     from ..viz.rerun import NullRecorder, parse_rerun_arg
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     started = store.utc_now()
     record = RecordSpec.model_validate(task.record)
     status, reason, failure_type, tb, result = "ok", "", "", "", None
@@ -143,18 +149,18 @@ def execute_trial(task: TrialTask) -> dict[str, Any]:
             rec.close()
         except Exception:  # a viewer that went away must not lose the trial's data
             pass
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     from .. import __version__
 
     meta = {
         "trial_id": task.trial_id, "index": task.index, "campaign": task.campaign, "kind": task.kind,
         "seed": task.seed, "repetition": task.repetition, "status": status, "reason": reason,
         "failure_type": failure_type, "traceback": tb, "params": task.params, "point": task.point,
-        "identity": task.identity, "wall_s": wall, "started_utc": started, "finished_utc": store.utc_now(),
-        "palpsim_version": __version__, "pid": os.getpid(),
+        "identity": task.identity, "wall_s": wall, "cpu_s": cpu, "started_utc": started,
+        "finished_utc": store.utc_now(), "palpsim_version": __version__, "pid": os.getpid(),
     }
     store.write_trial(task.out_file, meta, result, record)
-    return {"trial_id": task.trial_id, "status": status, "reason": reason, "wall_s": wall}
+    return {"trial_id": task.trial_id, "status": status, "reason": reason, "wall_s": wall, "cpu_s": cpu}
 
 
 class _Interrupt:
@@ -285,12 +291,14 @@ def run_campaign(
         store.write_index(out, [rows[t.trial_id] for t in campaign.trials], axes)
 
         state = {"last_index": time.monotonic()}
+        ticks = cpu_counters()
 
         def on_done(task: TrialTask, outcome: dict) -> None:
             row = rows[task.trial_id]
             row.update(status=outcome["status"], reason=outcome.get("reason", ""),
                        wall_s=f"{float(outcome.get('wall_s', 0.0)):.4f}")
             report.n_run += 1
+            report.trials_cpu_s += float(outcome.get("cpu_s", 0.0))
             if outcome["status"] == "ok":
                 report.n_ok += 1
             else:
@@ -330,9 +338,12 @@ def run_campaign(
                 bar.close()
             report.n_not_run = sum(1 for r in rows.values() if r["status"] == "pending")
             report.wall_s = time.perf_counter() - t_start
+            report.host_steal_pct = steal_pct(ticks, cpu_counters())
             store.write_index(out, [rows[t.trial_id] for t in campaign.trials], axes)
             counts = {s: sum(1 for r in rows.values() if r["status"] == s) for s in ("ok", "failed", "pending")}
             run_entry.update(finished_utc=store.utc_now(), wall_s=round(report.wall_s, 3),
+                             trials_cpu_s=round(report.trials_cpu_s, 3),
+                             host_steal_pct=None if report.host_steal_pct is None else round(report.host_steal_pct, 2),
                              status="interrupted" if report.interrupted else "finished",
                              n_ok=report.n_ok, n_failed=report.n_failed, n_not_run=report.n_not_run)
             manifest["status"] = counts
