@@ -165,3 +165,22 @@ def test_a_users_planner_plugs_in(root, monkeypatch):
     best = max(h, key=lambda p: p.value)
     assert len(h) == 24 and math.hypot(best.x - nod.x, best.y - nod.y) < 2e-3  # climbed onto the nodule
     assert isinstance(mod.HillClimbPlanner(), mod.HillClimbPlanner)
+
+
+def test_report_counts_found_nodules_by_size_and_depth():
+    """The report's found-by-size table uses the trials' one-to-one matching: two detections
+    on one small nodule find it once; a large deep nodule without a detection is missed."""
+    from palpsim.experiments.global_palpation.report import _found_by_size
+
+    nod = np.array([[0.0, 0.0, 0.003, 0.004],      # x, y, top depth, diameter [m]: small, shallow
+                    [0.015, 0.0, 0.006, 0.013]])   # large, deep
+    det = np.array([[0.0005, 0.0, 0.004], [-0.0005, 0.0, 0.004],  # both within r + 2 mm of the first
+                    [0.0, 0.012, 0.004]])                         # 12 mm off: matches nothing
+    rows = [{"strategy": "gp", "budget": 10, "a": {"ground_truth/nodules": nod, "estimator/detections": det}},
+            {"strategy": "gp", "budget": 10, "a": {"ground_truth/nodules": nod[1:], "estimator/detections": det[:0]}}]
+    (t,) = _found_by_size(rows)
+    f = t["found"]
+    assert (t["strategy"], t["budget"]) == ("gp", 10)
+    assert f["< 6 mm"] == {"found": 1, "present": 1} and f[">= 12 mm"] == {"found": 0, "present": 2}
+    assert f["top < 5 mm deep"] == {"found": 1, "present": 1} and f["top >= 5 mm deep"] == {"found": 0, "present": 2}
+    assert f["6-9 mm"] == {"found": 0, "present": 0}

@@ -28,7 +28,7 @@ import numpy as np
 
 from .planners import Probe, Region, fit_gp
 
-__all__ = ["Detection", "stiffness_map", "detect", "reference_mask", "truth_mask", "evaluate"]
+__all__ = ["Detection", "stiffness_map", "detect", "reference_mask", "truth_mask", "match", "evaluate"]
 
 
 @dataclass(frozen=True)
@@ -105,6 +105,22 @@ def truth_mask(nodules, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
     return m
 
 
+def match(detections, nodules, tolerance: float = 2e-3) -> list[tuple[int, int, float]]:
+    """Detections paired one-to-one with nodules, nearest pairs first: (detection index,
+    nodule index, centre distance [m]) for each pair closer than the nodule's radius +
+    ``tolerance`` [m]. Anything with ``x``, ``y`` (and ``diameter`` for nodules) [m]."""
+    pairs = sorted(((math.hypot(d.x - n.x, d.y - n.y), i, j) for i, d in enumerate(detections)
+                    for j, n in enumerate(nodules)), key=lambda t: t[0])
+    used_d, used_n, out = set(), set(), []
+    for dist, i, j in pairs:
+        if i in used_d or j in used_n or dist > 0.5 * nodules[j].diameter + tolerance:
+            continue
+        used_d.add(i)
+        used_n.add(j)
+        out.append((i, j, dist))
+    return out
+
+
 def evaluate(detections: list[Detection], nodules, predicted: np.ndarray, truth: np.ndarray,
              tolerance: float = 2e-3) -> dict:
     """Cell and nodule metrics (see the module docstring). Missing rates are None."""
@@ -113,15 +129,8 @@ def evaluate(detections: list[Detection], nodules, predicted: np.ndarray, truth:
     fn = int((~predicted & truth).sum())
     tn = int((~predicted & ~truth).sum())
     fp = int((predicted & ~truth).sum())
-    pairs = sorted(((math.hypot(d.x - n.x, d.y - n.y), i, j) for i, d in enumerate(detections)
-                    for j, n in enumerate(nodules)), key=lambda t: t[0])
-    used_d, used_n, errs = set(), set(), []
-    for dist, i, j in pairs:
-        if i in used_d or j in used_n or dist > 0.5 * nodules[j].diameter + tolerance:
-            continue
-        used_d.add(i)
-        used_n.add(j)
-        errs.append(dist)
+    pairs = match(detections, nodules, tolerance)
+    used_d, used_n, errs = {i for i, _, _ in pairs}, {j for _, j, _ in pairs}, [d for _, _, d in pairs]
     return {
         "sensitivity": tp / (tp + fn) if tp + fn else None,
         "specificity": tn / (tn + fp) if tn + fp else None,

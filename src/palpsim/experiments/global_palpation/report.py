@@ -5,7 +5,9 @@
   error of the found nodules [mm], probes, wall time; beside it the published figures the
   issue quotes (other phantoms, sensors and protocols: context, not a target);
 - per strategy and budget, the map of the first layout next to its ground truth;
-- ``summary.json`` with the same table (strict JSON: null where a rate is undefined).
+- which nodules are found, by diameter and by depth of the top (found / present, the trials'
+  own matching rule :func:`palpsim.search.metrics.match`);
+- ``summary.json`` with the same tables (strict JSON: null where a rate is undefined).
 """
 
 from __future__ import annotations
@@ -66,6 +68,40 @@ def _table(rows) -> list[dict]:
     return out
 
 
+# bins of the found-by-size / -depth table [m]: (label, low, high)
+_DIAMETER_BINS = (("< 6 mm", 0.0, 6e-3), ("6-9 mm", 6e-3, 9e-3), ("9-12 mm", 9e-3, 12e-3), (">= 12 mm", 12e-3, math.inf))
+_DEPTH_BINS = (("top < 5 mm deep", 0.0, 5e-3), ("top >= 5 mm deep", 5e-3, math.inf))
+
+
+class _Point:
+    def __init__(self, x, y, diameter):
+        self.x, self.y, self.diameter = float(x), float(y), float(diameter)
+
+
+def _found_by_size(rows) -> list[dict]:
+    """Per (strategy, budget): found / present per diameter bin and per depth bin, pooled over
+    the trials (the trials' matching: a detection within the nodule's radius + 2 mm, one each)."""
+    from ...search.metrics import match
+
+    out = []
+    for strat, budget in sorted({(r["strategy"], r["budget"]) for r in rows}):
+        bins = {lab: [0, 0] for lab, _, _ in _DIAMETER_BINS + _DEPTH_BINS}
+        for r in rows:
+            if r["strategy"] != strat or r["budget"] != budget:
+                continue
+            nod = np.asarray(r["a"]["ground_truth/nodules"]).reshape(-1, 4)  # x, y, depth, diameter
+            det = np.asarray(r["a"]["estimator/detections"]).reshape(-1, 3)  # x, y, diameter
+            found = {j for _, j, _ in match([_Point(*d) for d in det], [_Point(n[0], n[1], n[3]) for n in nod])}
+            for j, n in enumerate(nod):
+                for (lab, lo, hi), v in [(b, n[3]) for b in _DIAMETER_BINS] + [(b, n[2]) for b in _DEPTH_BINS]:
+                    if lo <= v < hi:
+                        bins[lab][0] += j in found
+                        bins[lab][1] += 1
+        out.append({"strategy": strat, "budget": budget,
+                    "found": {lab: {"found": int(f), "present": int(n)} for lab, (f, n) in bins.items()}})
+    return out
+
+
 # where a trial's wall time goes (summary fields; absent in trials of earlier versions)
 _TIME_KEYS = ("setup_s", "site_prepare_s_total", "site_prepare_s_median", "probe_s_total", "plan_s_total", "map_s")
 
@@ -113,6 +149,7 @@ def write_report(campaign_dir: str | Path, out_dir: str | Path | None = None) ->
     out.mkdir(parents=True, exist_ok=True)
     rows = collect(campaign_dir)
     table = _table(rows)
+    by_size = _found_by_size(rows)
     figs = []
     for strat, budget in sorted({(r["strategy"], r["budget"]) for r in rows}):
         first = next(r for r in rows if r["strategy"] == strat and r["budget"] == budget)
@@ -121,7 +158,8 @@ def write_report(campaign_dir: str | Path, out_dir: str | Path | None = None) ->
     rules = sorted({r["detection"] for r in rows})
     meas = sorted({r["measurement"] for r in rows})
     refs = sorted({round(float(r["summary"]["reference_Pa"]), 1) for r in rows if "reference_Pa" in r["summary"]})
-    summary = {"strategies": table, "n_trials_ok": len(rows), "layouts": layouts, "detection": rules,
+    summary = {"strategies": table, "found_by_size": by_size, "n_trials_ok": len(rows), "layouts": layouts,
+               "detection": rules,
                "measurement": meas, "reference_Pa": refs,
                "published": [{"source": a, "method": b, "reported": c} for a, b, c in PUBLISHED]}
     jsonio.write_json(out / "summary.json", summary)
@@ -138,6 +176,12 @@ def write_report(campaign_dir: str | Path, out_dir: str | Path | None = None) ->
         md.append(f"| {t['strategy']} | {t['budget']} | {t['n_trials']} | {_fmt(t['sensitivity'])} | "
                   f"{_fmt(t['specificity'])} | {t['nodules_found']} / {t['nodules_present']} | {t['false_detections']} | "
                   f"{_fmt(t['localisation_error_mm'])} | {_fmt(t['wall_s'], '{:.0f}')} |")
+    labels = [lab for lab, _, _ in _DIAMETER_BINS + _DEPTH_BINS]
+    md += ["", "Which nodules are found (found / present over the trials; by diameter, then by depth of the top):", "",
+           "| strategy | budget | " + " | ".join(labels) + " |", "|---|---|" + "---|" * len(labels)]
+    for t in by_size:
+        md.append(f"| {t['strategy']} | {t['budget']} | "
+                  + " | ".join(f"{t['found'][k]['found']} / {t['found'][k]['present']}" for k in labels) + " |")
     md += ["", "Where the wall time goes (means per trial, seconds): setup = phantom, mesh and assembly (or their "
            "disk cache) and the factorisation (0 when the worker's previous trial had the same layout); sites = "
            "the per-site condensation (PARDISO solves); probes = contact solves and the Nano17 model; "
