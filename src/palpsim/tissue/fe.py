@@ -74,13 +74,16 @@ def _p2_nodes(mesh):
 
 
 def assemble_stiffness(tm: TetMesh, phantom: PhantomSpec):
-    """Assemble the P2 stiffness matrix [N/m]; returns (K csr, skfem mesh, basis)."""
+    """Assemble the P2 stiffness matrix [N/m]; returns (K csr, skfem mesh).
+
+    One skfem ``Basis`` per material region (its element subset) does the assembly; no basis
+    over the whole mesh is built: at the 60 mm global-palpation mesh (22 927 P2 tets) it held
+    ~0.9 GB of basis values that nothing read, and made the assembling process peak at 2.24 GB."""
     from skfem import Basis, ElementTetP2, ElementVector, MeshTet, asm
     from skfem.models.elasticity import lame_parameters, linear_elasticity
 
     mesh = MeshTet(tm.points.T.copy(), tm.tets.T.copy())
     elem = ElementVector(ElementTetP2())
-    basis = Basis(mesh, elem)
     mats = [get_material(phantom.material)] + [get_material(n.material) for n in phantom.nodules]
     K = None
     for reg, mat in enumerate(mats):
@@ -91,7 +94,7 @@ def assemble_stiffness(tm: TetMesh, phantom: PhantomSpec):
         b = Basis(mesh, elem, elements=idx)
         Kr = asm(linear_elasticity(lam, mu), b)
         K = Kr if K is None else K + Kr
-    return K.tocsr(), mesh, basis
+    return K.tocsr(), mesh
 
 
 def _factor_solve(A, B):
@@ -120,7 +123,7 @@ def build_condensed_fe(phantom: PhantomSpec, mesh_spec: MeshSpec, use_cache: boo
         )
     t0 = time.perf_counter()
     tm = build_mesh(phantom, mesh_spec, use_cache=use_cache)
-    K, mesh, basis = assemble_stiffness(tm, phantom)
+    K, mesh = assemble_stiffness(tm, phantom)
     nodes = _p2_nodes(mesh)
     if phantom.shape == "mesh":
         top, bottom, fixed, free, pos_in_free, surf_tris, surf_area = surface_dof_layout(mesh, nodes, phantom)

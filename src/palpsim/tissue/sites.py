@@ -101,7 +101,7 @@ def _assembled(phantom: PhantomSpec, mesh: MeshSpec, use_cache: bool):
         Kdf = sp.csr_matrix((hit["Kdf_data"], hit["Kdf_indices"], hit["Kdf_indptr"]), shape=(int(hit["n_fixed"]), n))
         return Kup, Kdf, hit["nodes"], hit["tris"], hit["area"], int(hit["n_dofs"]), int(hit["n_tets"])
     tm = build_mesh(phantom, mesh, use_cache=use_cache)
-    K, skmesh, _ = assemble_stiffness(tm, phantom)
+    K, skmesh = assemble_stiffness(tm, phantom)
     nodes = _p2_nodes(skmesh)
     top, _, fixed, free, _ = dof_layout(nodes, phantom.thickness)
     tris, area = _top_surface(skmesh, nodes, top)
