@@ -184,3 +184,20 @@ def test_report_counts_found_nodules_by_size_and_depth():
     assert f["< 6 mm"] == {"found": 1, "present": 1} and f[">= 12 mm"] == {"found": 0, "present": 2}
     assert f["top < 5 mm deep"] == {"found": 1, "present": 1} and f["top >= 5 mm deep"] == {"found": 0, "present": 2}
     assert f["6-9 mm"] == {"found": 0, "present": 0}
+
+
+def test_map_surface_mesh_covers_the_grid_with_a_colour_ramp():
+    """The Rerun map over the top surface: one vertex per cell at z = lift, two triangles per
+    grid square (all inside the grid, none degenerate), min blue -> max yellow."""
+    from palpsim.experiments.global_palpation.trial import map_surface_mesh
+
+    xs, ys = np.linspace(-0.01, 0.01, 5), np.linspace(-0.02, 0.02, 4)
+    v = np.add.outer(ys, xs)  # (4, 5), increasing in x and y
+    verts, tris, col = map_surface_mesh(xs, ys, v, lift=2e-4)
+    assert verts.shape == (20, 3) and np.all(verts[:, 2] == 2e-4)
+    assert tris.shape == (2 * 3 * 4, 3) and tris.min() == 0 and tris.max() == 19
+    area = 0.5 * np.cross(verts[tris[:, 1]] - verts[tris[:, 0]], verts[tris[:, 2]] - verts[tris[:, 0]])[:, 2]
+    assert np.allclose(area, 0.5 * 0.005 * (0.04 / 3))  # every triangle half a grid square, same orientation
+    assert tuple(col[0]) == (40, 30, 120) and tuple(col[-1]) == (250, 230, 30) and col.dtype == np.uint8
+    with pytest.raises(ConfigError):
+        map_surface_mesh(xs, ys, v.T)

@@ -37,6 +37,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 from ...campaign.trials import TrialContext, TrialParams, TrialResult, merge_case, register_trial_kind
 from ...contact_theory import hertz_stiffness_konstantinova
+from ...errors import ConfigError
 
 __all__ = ["GlobalPalpationParams", "NoduleParams", "run_global_palpation", "measure_site", "reference_stiffness",
            "REFERENCE_UNCERTAINTY"]
@@ -246,6 +247,25 @@ def _condenser(spec, mesh):
     return sc, False
 
 
+def map_surface_mesh(xs: np.ndarray, ys: np.ndarray, values: np.ndarray, lift: float = 0.0):
+    """A map on the grid ``xs`` (nx,), ``ys`` (ny,) [m] as a coloured triangle mesh over the top
+    surface: (vertices (ny nx, 3) [m] at z = ``lift``, triangles (2 (ny-1)(nx-1), 3), per-vertex
+    RGB uint8 on a blue (min) -> yellow (max) ramp of ``values`` (ny, nx))."""
+    xs, ys, v = np.asarray(xs, float), np.asarray(ys, float), np.asarray(values, float)
+    nx, ny = len(xs), len(ys)
+    if v.shape != (ny, nx):
+        raise ConfigError("values", v.shape, f"shape (len(ys), len(xs)) = ({ny}, {nx})")
+    gx, gy = np.meshgrid(xs, ys)
+    verts = np.column_stack([gx.ravel(), gy.ravel(), np.full(nx * ny, float(lift))])
+    k = (np.arange(ny - 1)[:, None] * nx + np.arange(nx - 1)[None, :]).ravel()  # lower-left corners
+    tris = np.concatenate([np.column_stack([k, k + 1, k + nx + 1]), np.column_stack([k, k + nx + 1, k + nx])])
+    lo, hi = float(v.min()), float(v.max())
+    t = ((v - lo) / max(hi - lo, 1e-30)).ravel()
+    lo_rgb, hi_rgb = np.array([40.0, 30.0, 120.0]), np.array([250.0, 230.0, 30.0])
+    colors = np.round(lo_rgb + t[:, None] * (hi_rgb - lo_rgb)).astype(np.uint8)
+    return verts, tris, colors
+
+
 def run_global_palpation(p: GlobalPalpationParams, rng: np.random.Generator, ctx: TrialContext) -> TrialResult:
     from ...search import Probe, Region, detect, evaluate, make_planner, reference_mask, stiffness_map, truth_mask
     from ...sensors.ft import FTSensor
@@ -310,6 +330,8 @@ def run_global_palpation(p: GlobalPalpationParams, rng: np.random.Generator, ctx
         lo, hi = float(mu.min()), float(mu.max())
         rec.log_image("map/E_mean", (255 * (mu - lo) / max(hi - lo, 1e-9)).astype(np.uint8)[::-1], static=True)
         rec.log_text("map/range", f"E {lo / 1e3:.1f} .. {hi / 1e3:.1f} kPa; level {level / 1e3:.1f} kPa")
+        # and over the phantom's top surface in the 3-D view (phantom frame, 0.2 mm above z = 0)
+        rec.log_mesh("world/map", *map_surface_mesh(xs, ys, mu, lift=0.2e-3), static=True)
     m = evaluate(dets, list(spec.nodules), mask, truth_mask(spec.nodules, xs, ys))
     map_s = time.perf_counter() - tm
     res = TrialResult()
