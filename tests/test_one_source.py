@@ -85,11 +85,13 @@ def test_limits_reach_every_model_and_dataclass():
     from palpsim.trials.mesh_palpation import MeshPalpationParams
     from palpsim.trials.oct_palpation import ArmOCTTrainingParams, OCTPalpationParams
 
+    from palpsim.control.limits import PalpationLimits
+
     for P in (KonstantinovaParams, OCTPalpationParams, MeshPalpationParams):
         f = P.model_fields
-        for name in ("first_indentation_mm", "max_depth_mm", "fixed_depth_mm", "static_depth_mm",
-                     "max_indentation_mm", "force_limit_N"):
+        for name, lf in PalpationLimits.model_fields.items():  # every limit, its default, bounds and text
             assert f[name].default == getattr(L, name), (P.__name__, name)
+            assert (f[name].metadata, f[name].description) == (lf.metadata, lf.description), (P.__name__, name)
     assert ArmOCTTrainingParams.model_fields["max_depth_mm"].default == L.max_depth_mm
     a, r, s, e = ARPalpationConfig(), RunnerConfig(), StaticIndentationConfig(), PalpationEnvConfig()
     assert (a.first_indentation, a.max_depth, a.fixed_depth, a.static_depth) == (

@@ -2,7 +2,8 @@
 
 :class:`PalpationLimits` is the one place the seed 001 palpation numbers are written: the
 trial kinds' params models (``konstantinova2017_palpation``, ``oct_ar_palpation``,
-``mesh_palpation``, ``arm_oct_training``) take their fields from it (:func:`limit_field`),
+``mesh_palpation``, ``arm_oct_training``) take their fields from it (:func:`with_limits`: every
+field, in its order, as a base class; :func:`limit_field`: one field),
 and the controller and runner dataclasses (:class:`palpsim.control.ar_palpation.ARPalpationConfig`,
 :class:`palpsim.control.static_indentation.StaticIndentationConfig`,
 :class:`palpsim.control.base.RunnerConfig`, hence the Gymnasium ``Palpation-v0`` core) take
@@ -19,11 +20,14 @@ palpation).
 from __future__ import annotations
 
 import copy
+from typing import TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, create_model
 from pydantic.fields import FieldInfo
 
-__all__ = ["PalpationLimits", "SEED001_LIMITS", "limit_field"]
+__all__ = ["PalpationLimits", "SEED001_LIMITS", "limit_field", "with_limits"]
+
+_M = TypeVar("_M", bound=BaseModel)
 
 
 class PalpationLimits(BaseModel):
@@ -52,3 +56,12 @@ def limit_field(name: str, **changes) -> FieldInfo:
     for k, v in changes.items():
         setattr(f, k, v)
     return f
+
+
+def with_limits(base: type[_M], name: str, module: str) -> type[_M]:
+    """``base`` plus every field of :class:`PalpationLimits` (its list and order, each a
+    :func:`limit_field` copy): the base class of a params model that takes all the seed 001
+    depths and limits, so the list of fields is written once, here. ``name``, ``module``:
+    the new class's name and module (bind it to that module attribute, so it pickles)."""
+    fields = {n: (f.annotation, limit_field(n)) for n, f in PalpationLimits.model_fields.items()}
+    return create_model(name, __base__=base, __module__=module, **fields)

@@ -92,6 +92,17 @@ def _fk_jac(place_R, place_p, axis, tip_R, tip_p, q, R, p, J, work):
 
 
 @njit(cache=True)
+def _add_half_skew(M, v):
+    """M += 0.5 [v]_x (the skew-symmetric cross-product matrix of v, 3 x 3), in place."""
+    M[0, 1] -= 0.5 * v[2]
+    M[0, 2] += 0.5 * v[1]
+    M[1, 0] += 0.5 * v[2]
+    M[1, 2] -= 0.5 * v[0]
+    M[2, 0] -= 0.5 * v[1]
+    M[2, 1] += 0.5 * v[0]
+
+
+@njit(cache=True)
 def _log3(R):
     """(w (3,), theta): the rotation vector of R, theta in [0, pi]."""
     a = np.array([0.5 * (R[2, 1] - R[1, 2]), 0.5 * (R[0, 2] - R[2, 0]), 0.5 * (R[1, 0] - R[0, 1])])
@@ -121,12 +132,7 @@ def _jlog3(th, w, A):
         for j in range(3):
             A[i, j] = alpha * w[i] * w[j]
         A[i, i] += diag
-    A[0, 1] -= 0.5 * w[2]
-    A[0, 2] += 0.5 * w[1]
-    A[1, 0] += 0.5 * w[2]
-    A[1, 2] -= 0.5 * w[0]
-    A[2, 0] -= 0.5 * w[1]
-    A[2, 1] += 0.5 * w[0]
+    _add_half_skew(A, w)
 
 
 @njit(cache=True)
@@ -176,12 +182,7 @@ def _jlog6(R, p, Jl):
         for j in range(3):
             C[i, j] = v * w[j] + beta * w[i] * p[j]
         C[i, i] += wp * beta
-    C[0, 1] -= 0.5 * p[2]
-    C[0, 2] += 0.5 * p[1]
-    C[1, 0] += 0.5 * p[2]
-    C[1, 2] -= 0.5 * p[0]
-    C[2, 0] -= 0.5 * p[1]
-    C[2, 1] += 0.5 * p[0]
+    _add_half_skew(C, p)
     B = C @ A
     for i in range(6):
         for j in range(6):

@@ -212,6 +212,10 @@ class HexapodPose:
         """(6,) [m, m, m, rad, rad, rad]."""
         return np.array([self.x, self.y, self.z, self.u, self.v, self.w])
 
+    def shifted(self, dz: float) -> "HexapodPose":
+        """The same pose moved ``dz`` [m] along the platform z (up: + in the PI convention)."""
+        return HexapodPose(self.x, self.y, self.z + dz, self.u, self.v, self.w)
+
 
 def rotation_uvw(u: float, v: float, w: float) -> np.ndarray:
     """Rotation matrix of PI angles composed U -> V -> W: ``Rx(u) @ Ry(v) @ Rz(w)`` [rad]."""

@@ -276,13 +276,13 @@ class HexapodRig:
         n = lambda s: max(1, int(round(s / m.opt.timestep)))  # noqa: E731
         if free is None:
             free = lambda: mujoco.mj_step(m, data)  # noqa: E731
-        up = _shifted(pose, clearance)
+        up = pose.shifted(clearance)
         self.ramp(data, up, n(0.2), free)
         self.ramp(data, up, n(0.1), free)
         lift = clearance + surface_z - self.instrument_lowest_z(data)
         for _ in range(max_passes):
-            self.ramp(data, _shifted(pose, lift), n(0.1), free)
-            self.ramp(data, _shifted(pose, lift), n(0.1), free)  # hold: rod and sleeve at rest
+            self.ramp(data, pose.shifted(lift), n(0.1), free)
+            self.ramp(data, pose.shifted(lift), n(0.1), free)  # hold: rod and sleeve at rest
             err = surface_z - self.instrument_lowest_z(data)
             lift += err
             if abs(err) < tol:
@@ -321,10 +321,6 @@ class HexapodRig:
                 mujoco.mj_contactForce(self.scene.model, data, i, c6)
                 f += c.frame.reshape(3, 3).T @ c6[:3] * (1.0 if c.geom[1] in self.trocar_geoms else -1.0)
         return float(np.linalg.norm(f))
-
-
-def _shifted(pose: HexapodPose, dz: float) -> HexapodPose:
-    return HexapodPose(pose.x, pose.y, pose.z + dz, pose.u, pose.v, pose.w)
 
 
 # (E_kpa, E_true, mesh_size_mm, refined_radius_mm, friction) -> (scene, phantom): one FE

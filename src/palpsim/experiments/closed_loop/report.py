@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 from ... import jsonio
+from ..common import save_figure
 
 __all__ = ["write_report", "collect"]
 
@@ -60,11 +61,7 @@ def write_report(campaign_dir: str | Path, out_dir: str | Path | None = None) ->
         ax2.step(r["t"], 1e3 * r["depth"], where="post")
         ax2.set_ylabel("depth [mm]")
         ax2.set_xlabel("time since P0 [s]")
-        fig.tight_layout()
-        name = f"closed_loop_{k}.png"
-        fig.savefig(out / name, dpi=110)
-        plt.close(fig)
-        figs.append(name)
+        figs.append(save_figure(fig, out, f"closed_loop_{k}.png", dpi=110))
         trials.append({"trial_id": r["trial_id"], "stop_reason": r["stop_reason"], "target_mN": 1e3 * tgt,
                        "rmse_oct_vs_nano43_mN": 1e3 * s["rmse_oct_vs_nano43"], "rmse_oct_vs_true_mN": 1e3 * s["rmse_oct_vs_true"],
                        "hold_mean_true_mN": 1e3 * s["hold_mean_true_force"], "hold_error_true_mN": 1e3 * s["hold_error_true"],

@@ -33,7 +33,7 @@ from pydantic import Field
 from ...campaign.spec import ExistingFile
 from ...campaign.trials import TrialContext, TrialParams, TrialResult, register_trial_kind
 from ...errors import ConfigError
-from ...rngs import spawn_streams
+from ..common import estimator_streams, hexapod_rig, spread_field, window_steps
 from ...estimation.force import ESTIMATOR_FEATURES as FEATURES, OCTForceEstimator  # the estimator (re-exported)
 
 __all__ = ["ClosedLoopParams", "run_closed_loop", "OCTForceEstimator", "load_training", "closed_loop_features", "FEATURES",
@@ -63,7 +63,7 @@ class ClosedLoopParams(TrialParams):
     max_step_mm: float = Field(0.1, gt=0, le=0.5, description="largest step per period [mm] (seed 000 pose spacing)")
     max_depth_mm: float = Field(1.0, gt=0, le=3, description="deepest commanded depth below P0 [mm] (training range)")
     safety_force_mN: float = Field(40.0, gt=0, le=500, description="true-force limit that ends the trial [mN]")
-    spread: float = Field(0.0, ge=0, le=10, description="GRNN spread [z units]; 0 = RRSV search on the training data")
+    spread: float = spread_field()
     features: Literal["C", "A_depth"] = Field("C", description=(
         "OCT features of the estimator: C (the paper's 108 block features) or A_depth (one scalar, the deepest "
         "ΔS block: the report's scalar-depth diagnostic)"))
@@ -122,16 +122,8 @@ def closed_loop_features(ds: dict, features: str) -> np.ndarray:
 
 def run_closed_loop(p: ClosedLoopParams, rng: np.random.Generator, ctx: TrialContext) -> TrialResult:
     from ...control.trajectories import seed000_library
-    from ...estimation import spread_search
-    from ...robots.hexapod import HexapodPose
-    from ...scenes.oct_indentation import HexapodRig
-    from ...env.hexapod import HexapodCore
-    from ...sensors.ft import FTSensor
-    from ...sensors.oct import OCTScanner
     from ...sensors.oct.sim_adapter import scan_simulation
     from ..otte2016.trial import APPROACH_CLEARANCE, MODULI_KPA, OtteParams, _oct_config, get_simulation
-
-    streams = spawn_streams(rng, RNG_STREAMS)  # one stream per component (issue 15)
 
     if float(p.E_kpa) not in MODULI_KPA:
         raise ConfigError("E_kpa", p.E_kpa, f"one of {list(MODULI_KPA)} (seed 000 phantoms)")
@@ -139,24 +131,18 @@ def run_closed_loop(p: ClosedLoopParams, rng: np.random.Generator, ctx: TrialCon
     tr = load_training(ctx.resolve_path(p.training).parent, zero_samples=p.zero_samples, label=p.label)
     keep = np.isin(tr["trajectory"], list(p.training_trajectories))
     X, y, d = closed_loop_features(tr, p.features)[keep], tr["y"][keep], tr["depth"][keep]
-    if len(y) < 4:
-        raise ConfigError("training", p.training, "a campaign with >= 4 labelled poses")
-    spread = p.spread
-    if spread == 0.0:
-        spread = float(spread_search(X, y, streams["spread_search"], n_repeats=50).best_spread)
+    # one stream per component (issue 15); spread 0: the RRSV search on the training data
+    streams, spread = estimator_streams(rng, RNG_STREAMS, p.spread, X, y, p.training)
     k_est = float(np.dot(d, y) / np.dot(d, d))  # N/m, least squares through the origin
 
     op = OtteParams(E_kpa=p.E_kpa, trajectory="downwards", mesh_size_mm=p.mesh_size_mm,
                     refined_radius_mm=p.refined_radius_mm, friction=0.0, oct="fast64")
     sim = get_simulation(op)
-    rig = HexapodRig(sim.scene)
-    ft = FTSensor("nano43", 1000.0, p.noise_scale, rng=streams["nano43"])
-    scanner = OCTScanner(_oct_config("fast64", p.oct_offset_y_mm * 1e-3), rng=streams["oct"])
     dt = sim.dt
-    n_move = max(1, int(round(p.move_ms * 1e-3 / dt)))
+    n_move = window_steps(p.move_ms * 1e-3, dt)
     n_period = max(n_move + 1, int(round(p.period_ms * 1e-3 / dt)))
-    n_avg = min(n_period - n_move, max(1, int(round(p.ft_average_ms * 1e-3 / dt))))
-    n_tare = max(1, int(round(p.tare_ms * 1e-3 / dt)))
+    n_avg = min(n_period - n_move, window_steps(p.ft_average_ms * 1e-3, dt))
+    n_tare = window_steps(p.tare_ms * 1e-3, dt)
     n_iter = max(1, int(math.floor(p.duration_s / (n_period * dt))))
 
     ft_t, ft_F, gt_t, gt_F = [], [], [], []
@@ -170,19 +156,18 @@ def run_closed_loop(p: ClosedLoopParams, rng: np.random.Generator, ctx: TrialCon
             ft_t.append(float(x.t))
             ft_F.append(np.asarray(x.force, float))
 
-    # the step path (coupled / tissue-free steps, each sampling the Nano43), recording both
-    hx = HexapodCore(sim, rig, ft, on_coupled=ground_truth, on_samples=samples)
+    # the rig, the Nano43, the OCT (speckle fields here) and the step path (coupled /
+    # tissue-free steps, each sampling the Nano43), recording both
+    _, ft, scanner, hx = hexapod_rig(sim, streams, p.noise_scale, _oct_config("fast64", p.oct_offset_y_mm * 1e-3),
+                                     on_coupled=ground_truth, on_samples=samples)
     ramp, hold = hx.ramp, hx.hold
-
-    def shifted(pose, dz):
-        return HexapodPose(pose.x, pose.y, pose.z + dz, pose.u, pose.v, pose.w)
 
     p0 = seed000_library(streams["start"], step=1e-4, n_poses=1, start_radius=p.start_radius_mm * 1e-3,
                          table=(("downwards", 0.0, 1),))[0].poses[0]
     surface_z = float(sim.phantom_pose()[0][2])
     lift = hx.touch_lift(p0, surface_z, APPROACH_CLEARANCE)
     ft_t.clear(), ft_F.clear()
-    P0 = shifted(p0, lift)
+    P0 = p0.shifted(lift)
     t_start = sim.time
     ramp(P0, n_move)
     hold(n_period)
@@ -198,7 +183,7 @@ def run_closed_loop(p: ClosedLoopParams, rng: np.random.Generator, ctx: TrialCon
     it_t, it_est, it_ft, it_true, it_depth, it_fn = [], [], [], [], [], []
     reason = "complete"
     for i in range(n_iter):
-        s = ramp(shifted(P0, -depth), n_move) + hold(n_period - n_move)
+        s = ramp(P0.shifted(-depth), n_move) + hold(n_period - n_move)
         w = np.array([x.force for x in s[-n_avg:]], float)
         F_ft = float(np.linalg.norm(w.mean(axis=0)))
         it_fn.append(float(-w.mean(axis=0)[2]))

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ... import jsonio
+from ..common import save_figure
 
 __all__ = ["write_report", "collect", "PUBLISHED"]
 
@@ -100,12 +101,8 @@ def _figure(r: dict, out: Path) -> str:
     for ax in axs:
         ax.set_xlabel("x [mm]")
         ax.set_ylabel("y [mm]")
-    fig.suptitle(f"{r['trial_id']}: {r['strategy']}, budget {r['budget']}")
-    fig.tight_layout()
-    name = f"map_{r['strategy']}_{r['budget']}.png"
-    fig.savefig(out / name, dpi=90)
-    plt.close(fig)
-    return name
+    return save_figure(fig, out, f"map_{r['strategy']}_{r['budget']}.png",
+                       title=f"{r['trial_id']}: {r['strategy']}, budget {r['budget']}")
 
 
 def write_report(campaign_dir: str | Path, out_dir: str | Path | None = None) -> dict:

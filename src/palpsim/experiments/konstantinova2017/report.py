@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from ... import jsonio
+from ..common import save_figure
 
 __all__ = ["write_report", "collect", "classify_loo", "CLAIMS", "PAPER", "reading_name", "trial_stats"]
 
@@ -370,12 +371,8 @@ def _figures(rows, base, readings: dict[str, list[dict]], out: Path) -> list[str
             ax.set_title(loc)
             ax.set_ylabel("E [kPa]")
             ax.set_xlabel("time [s]")
-        fig.suptitle(f"Fig 11 ({name}): AR palpation stiffness vs indentation baseline (red dotted)")
-        fig.tight_layout()
-        f = f"fig11_stiffness_traces_{name}.png"
-        fig.savefig(out / f, dpi=90)
-        plt.close(fig)
-        names.append(f)
+        names.append(save_figure(fig, out, f"fig11_stiffness_traces_{name}.png",
+                                 title=f"Fig 11 ({name}): AR palpation stiffness vs indentation baseline (red dotted)"))
 
         # E vs depth scatter, every iteration of every AR trial of the reading
         fig, ax = plt.subplots(figsize=(6, 4.5))
@@ -391,11 +388,7 @@ def _figures(rows, base, readings: dict[str, list[dict]], out: Path) -> list[str
         ax.set_ylabel("E (eq. 2) [kPa]")
         ax.legend(markerscale=5)
         ax.set_title(f"E vs depth ({name})")
-        fig.tight_layout()
-        f = f"e_vs_depth_{name}.png"
-        fig.savefig(out / f, dpi=90)
-        plt.close(fig)
-        names.append(f)
+        names.append(save_figure(fig, out, f"e_vs_depth_{name}.png"))
 
     for fname, title, strategies, locs in (
         ("fig12_variance_difference.png", "Fig 12: combined AR palpation", ("combined",), ORDER),
@@ -418,11 +411,7 @@ def _figures(rows, base, readings: dict[str, list[dict]], out: Path) -> list[str
             ax.axhline(0, color="k", lw=0.5)
         axs[0].set_yscale("symlog", linthresh=0.1)
         axs[0].legend(fontsize=7)
-        fig.suptitle(title + " (error bars: std over trials)")
-        fig.tight_layout()
-        fig.savefig(out / fname, dpi=90)
-        plt.close(fig)
-        names.append(fname)
+        names.append(save_figure(fig, out, fname, title=title + " (error bars: std over trials)"))
 
     fig, ax = plt.subplots(figsize=(6, 5))
     for n, pts in readings.items():
@@ -437,10 +426,7 @@ def _figures(rows, base, readings: dict[str, list[dict]], out: Path) -> list[str
     ax.set_ylabel("difference [kPa]")
     ax.legend(fontsize=7)
     ax.set_title("Fig 15: variance vs difference by reading and strategy")
-    fig.tight_layout()
-    fig.savefig(out / "fig15_scatter.png", dpi=90)
-    plt.close(fig)
-    names.append("fig15_scatter.png")
+    names.append(save_figure(fig, out, "fig15_scatter.png"))
     return names
 
 

@@ -18,7 +18,7 @@ from typing import Literal
 import numpy as np
 from pydantic import Field, model_validator
 
-from ...control.limits import limit_field
+from ...control.limits import with_limits
 from ...campaign.trials import merge_case, TrialContext, TrialParams, TrialResult, register_trial_kind
 from ...errors import SimulationDiverged
 from ...rngs import spawn_streams
@@ -68,20 +68,18 @@ class PalpationRigParams(TrialParams):
     noise_scale: float = Field(1.5, ge=0, le=20, description="Nano17 noise sigma / resolution [-]")
 
 
-class KonstantinovaParams(PalpationRigParams):
-    """Parameters (paper defaults; mm / kPa / N at the edge, SI inside)."""
+_RigLimitParams = with_limits(PalpationRigParams, "_RigLimitParams", __name__)
+"""The rig's fields plus the seed 001 depths and limits (one source: palpsim.control.limits)."""
+
+
+class KonstantinovaParams(_RigLimitParams):
+    """Parameters (paper defaults; mm / kPa / N at the edge, SI inside); the depths and limits
+    (``first_indentation_mm`` ... ``force_limit_N``) are :class:`palpsim.control.limits.PalpationLimits`'."""
 
     strategy: Literal["combined", "lateral_only", "normal_only", "static"] = Field(
         "combined", description="AR palpation mode, or the static 5 mm indentation baseline")
     duration_s: float = Field(55.0, gt=0, le=600, description="palpation time after touch [s] (paper: 55 s)")
     filter_span: int = Field(21, ge=1, le=201, description="moving-average span [samples] (human study: 21)")
-    # the seed 001 depths and limits: one source, palpsim.control.limits
-    first_indentation_mm: float = limit_field("first_indentation_mm")
-    max_depth_mm: float = limit_field("max_depth_mm")
-    fixed_depth_mm: float = limit_field("fixed_depth_mm")
-    static_depth_mm: float = limit_field("static_depth_mm")
-    max_indentation_mm: float = limit_field("max_indentation_mm")
-    force_limit_N: float = limit_field("force_limit_N")
     ar_mean: Literal["zero", "initial", "running"] = Field(
         "zero", description="AR mean: 'zero' (paper's c = 0, literal), 'initial' (force at the end of "
                             "initialisation), 'running' (mean of the last ar_mean_window AR inputs)")
@@ -126,7 +124,8 @@ def rig_sensors(p, rng: np.random.Generator):
     """The arm rig's Nano17 model ({"nano17": FTSensor}, drawing from ``rng``: the sensor's own
     stream, ``spawn_streams(trial_rng, RNG_STREAMS)["nano17"]``) and the runner's limits
     (RunnerConfig) of a seed 001-style trial's params (``noise_scale``, ``filter_span``,
-    ``max_indentation_mm``, ``force_limit_N``): one place for the trial, its bench and the mesh trial."""
+    ``max_indentation_mm``, ``force_limit_N``): one place for the trial, its bench, the mesh trial and
+    ``oct_ar_palpation``."""
     from ...control.base import RunnerConfig
     from ...sensors.ft import FTSensor
 

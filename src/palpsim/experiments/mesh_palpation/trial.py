@@ -17,7 +17,7 @@ from typing import Literal
 import numpy as np
 from pydantic import Field, model_validator
 
-from ...control.limits import limit_field
+from ...control.limits import with_limits
 from ...campaign.trials import TrialContext, TrialParams, TrialResult, merge_case, register_trial_kind
 from ...errors import SimulationDiverged
 from ...rngs import spawn_streams
@@ -27,8 +27,13 @@ from ..konstantinova2017.trial import (RNG_STREAMS, add_palpation_outputs, conta
 __all__ = ["MeshPalpationParams", "run_mesh_palpation", "build_mesh_site"]
 
 
-class MeshPalpationParams(TrialParams):
-    """Parameters (mm / N at the edge, SI inside); controller fields as konstantinova2017_palpation."""
+_LimitParams = with_limits(TrialParams, "_LimitParams", __name__)
+"""The seed 001 depths and limits (one source: palpsim.control.limits, as konstantinova2017_palpation's)."""
+
+
+class MeshPalpationParams(_LimitParams):
+    """Parameters (mm / N at the edge, SI inside); controller fields as konstantinova2017_palpation,
+    the depths and limits (``first_indentation_mm`` ... ``force_limit_N``) :class:`palpsim.control.limits.PalpationLimits`'."""
 
     nodule: Literal["lobulated", "sphere", "none"] = Field(
         "lobulated", description="the kidney's nodule (x = +15 mm): the lobulated mesh, an 8 mm sphere, or none")
@@ -42,13 +47,6 @@ class MeshPalpationParams(TrialParams):
     viscoelastic: bool = Field(True, description="RTV6166 Prony relaxation on")
     noise_scale: float = Field(1.5, ge=0, le=20, description="Nano17 noise sigma / resolution [-]")
     filter_span: int = Field(21, ge=1, le=201, description="moving-average span [samples]")
-    # the seed 001 depths and limits: one source, palpsim.control.limits
-    first_indentation_mm: float = limit_field("first_indentation_mm")
-    max_depth_mm: float = limit_field("max_depth_mm")
-    fixed_depth_mm: float = limit_field("fixed_depth_mm")
-    static_depth_mm: float = limit_field("static_depth_mm")
-    max_indentation_mm: float = limit_field("max_indentation_mm")
-    force_limit_N: float = limit_field("force_limit_N")
     ar_mean: Literal["zero", "initial", "running"] = Field("zero", description="see konstantinova2017")
     init: Literal["project", "paper"] = Field("project", description="see konstantinova2017")
     ar_mean_window: int = Field(50, ge=2, le=100_000, description="iterations of the 'running' AR mean [-]")

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 from ... import jsonio
+from ..common import save_figure
 
 __all__ = ["write_report", "collect", "detection", "NODULE_FACTOR"]
 
@@ -136,11 +137,8 @@ def _figure(r: dict, out: Path) -> str:
                  fontsize=9)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    name = f"force_{r['location']}_{r['strategy']}_{r['force_source']}_{r['trial_id']}.png"
-    fig.tight_layout()
-    fig.savefig(out / name, dpi=120)
-    plt.close(fig)
-    return name
+    return save_figure(fig, out, f"force_{r['location']}_{r['strategy']}_{r['force_source']}_{r['trial_id']}.png",
+                       dpi=120)
 
 
 def _fmt(x, k=3):

@@ -51,7 +51,9 @@ from ...campaign.trials import TrialContext, TrialResult, merge_case, register_t
 from ...control.limits import SEED001_LIMITS
 from ...errors import ConfigError
 from ...rngs import spawn_streams
-from ..konstantinova2017.trial import LOCATIONS, KonstantinovaParams, PalpationRigParams, build_location, make_controller
+from ..common import estimator_streams, spread_field
+from ..konstantinova2017.trial import (LOCATIONS, KonstantinovaParams, PalpationRigParams, build_location, make_controller,
+                                       rig_sensors)
 
 __all__ = [
     "PATTERNS", "ProbeOCT", "ArmOCTTrainingParams", "OCTPalpationParams", "OCTForceSource",
@@ -131,6 +133,18 @@ def _normal_true(sim) -> float:
     return 0.0 if r is None else float(abs(r.force_on_probe[2]))
 
 
+def _oct_offset_y_field():
+    """The OCT placement of both kinds (the palpation must match its training campaign's)."""
+    return Field(6.0, ge=2, le=12, description="field centre beside the probe axis along +y [mm] (assumed: the surface "
+                                               "beside the 4 mm sphere, not occluded, docs/oct_palpation.md)")
+
+
+def _oct_top_field():
+    return Field(0.3, ge=0, le=3, description="image top plane above the undeformed phantom top [mm] (assumed; fixed "
+                                              "over the phantom: the surface beside the probe leaves the 3.5 mm depth "
+                                              "range beyond ~4.5 mm of indentation)")
+
+
 # ============================================================================ training
 class ArmOCTTrainingParams(PalpationRigParams):
     """Parameters (mm / ms at the edge, SI inside); the rig fields are konstantinova2017's."""
@@ -150,8 +164,8 @@ class ArmOCTTrainingParams(PalpationRigParams):
     lateral_frequency_hz: float = Field(22.3, ge=0, le=100, description="x sinusoid [Hz] (AR: 22.3 Hz)")
     lateral_from_mm: float = Field(4.0, ge=0, le=10, description="the sinusoid runs at depths >= this [mm] (AR loop range)")
     pattern: Literal["oct32", "fast64"] = Field("oct32", description="OCT scan pattern (module docstring)")
-    oct_offset_y_mm: float = Field(6.0, ge=2, le=12, description="field centre beside the probe axis along +y [mm] (assumed: the surface beside the 4 mm sphere, not occluded, docs/oct_palpation.md)")
-    oct_top_mm: float = Field(0.3, ge=0, le=3, description="image top plane above the undeformed phantom top [mm] (assumed; fixed over the phantom: the surface beside the probe leaves the 3.5 mm depth range beyond ~4.5 mm of indentation)")
+    oct_offset_y_mm: float = _oct_offset_y_field()
+    oct_top_mm: float = _oct_top_field()
 
 
 class _TrainingController:
@@ -357,9 +371,9 @@ class OCTPalpationParams(KonstantinovaParams):
         "AR wait after an increment before the force is compared [ms]; 0 = the OCT's worst-case age "
         "(period + acquisition / 2 + compute) for force_source = 'oct', the seed 001 settle through the moving "
         "average (filter_span / 1 kHz, 21 ms) for 'ft'"))
-    spread: float = Field(0.0, ge=0, le=10, description="GRNN spread [z units]; 0 = RRSV search on the training data")
-    oct_offset_y_mm: float = Field(6.0, ge=2, le=12, description="field centre beside the probe axis along +y [mm] (assumed: the surface beside the 4 mm sphere, not occluded, docs/oct_palpation.md)")
-    oct_top_mm: float = Field(0.3, ge=0, le=3, description="image top plane above the undeformed phantom top [mm] (assumed; fixed over the phantom: the surface beside the probe leaves the 3.5 mm depth range beyond ~4.5 mm of indentation)")
+    spread: float = spread_field()
+    oct_offset_y_mm: float = _oct_offset_y_field()
+    oct_top_mm: float = _oct_top_field()
 
     @model_validator(mode="before")
     @classmethod
@@ -434,20 +448,15 @@ def _add_k2017_outputs(res: TrialResult, p, log, ctrl, sim=None, ft=None) -> Non
 
 def run_oct_ar_palpation(p: OCTPalpationParams, rng: np.random.Generator, ctx: TrialContext) -> TrialResult:
     from ...control.ar_palpation import ARPalpationController
-    from ...control.base import RunnerConfig
     from ...env.runner import run_controller
-    from ...estimation import spread_search
     from ...scenes.robotic_palpation import arm_kinematics
-    from ...sensors.ft import FTSensor
     from ...estimation.force import OCTForceEstimator
 
     tr = load_arm_training(ctx.resolve_path(p.training), tuple(p.training_locations) or None)
     _check_training_match(p, tr["params"])
     X, y = tr["X"], tr["y"]
-    if len(y) < 4:
-        raise ConfigError("training", p.training, "a campaign with >= 4 labelled samples")
-    streams = spawn_streams(rng, PALPATION_RNG_STREAMS)  # one stream per component (issue 15)
-    spread = p.spread if p.spread > 0 else float(spread_search(X, y, streams["spread_search"], n_repeats=50).best_spread)
+    # one stream per component (issue 15); spread 0: the RRSV search on the training data
+    streams, spread = estimator_streams(rng, PALPATION_RNG_STREAMS, p.spread, X, y, p.training)
 
     sim, site = build_location(p)
     acq = acquisition_s(p.pattern)
@@ -460,18 +469,18 @@ def run_oct_ar_palpation(p: OCTPalpationParams, rng: np.random.Generator, ctx: T
             ctrl.cfg.settle_s if isinstance(ctrl, ARPalpationController) else 0.0)
     if isinstance(ctrl, ARPalpationController):
         ctrl = ARPalpationController(replace(ctrl.cfg, check_delay_s=check))
-    nano = FTSensor("nano17", 1000.0, p.noise_scale, rng=streams["nano17"], filter_span=p.filter_span)
+    ft, cfg = rig_sensors(p, streams["nano17"])  # the seed 001 trial's Nano17 and runner limits
+    nano = ft["nano17"]
     probe_oct = ProbeOCT(sim, p.pattern, p.oct_offset_y_mm * 1e-3, p.oct_top_mm * 1e-3, streams["oct"])
     voxel = (PATTERNS[p.pattern][1] * 1e-6,) * 2 + (probe_oct.scanner.config.axial_pixel,)
     est = OCTForceEstimator(X, y, voxel, spread, roi_size=probe_oct.roi)
     src = OCTForceSource(sim, probe_oct, est, period, acq, compute, nano, streams["oct"], ctx,
                          use=p.force_source == "oct")
-    cfg = RunnerConfig(max_indentation=p.max_indentation_mm * 1e-3, force_limit=p.force_limit_N)
     duration = 60.0 if p.strategy == "static" else p.duration_s
     w0 = time.perf_counter()
     from ..konstantinova2017.trial import rerun_observer
 
-    log = run_controller(sim, ctrl, duration, {"nano17": nano}, arm_kinematics(), site_xy=site,
+    log = run_controller(sim, ctrl, duration, ft, arm_kinematics(), site_xy=site,
                          rng=streams["controller"], config=cfg,
                          force_source=src, on_step=rerun_observer(ctx, nano))
     wall = time.perf_counter() - w0

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 from ... import jsonio
+from ..common import save_figure
 from .trial import collect  # the one seed 000 design-matrix loader (re-exported)
 
 __all__ = ["write_report", "collect", "analyse", "PAPER", "FINDINGS"]
@@ -163,11 +164,7 @@ def _figures(ds: dict, a: dict, out: Path) -> list[str]:
 
 
 def _save(fig, path: Path) -> str:
-    fig.savefig(path, dpi=110)
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
-    return path.name
+    return save_figure(fig, path.parent, path.name, dpi=110, tight=False)
 
 
 def _findings(summary: dict) -> dict:

@@ -43,6 +43,7 @@ from pydantic import Field, model_validator
 
 from ...campaign.trials import merge_case, TrialContext, TrialParams, TrialResult, register_trial_kind
 from ...rngs import spawn_streams
+from ..common import hexapod_rig, window_steps
 from ...scenes.oct_indentation import APPROACH_CLEARANCE, MODULI_KPA  # the rig's numbers (one source)
 
 __all__ = ["OtteParams", "run_otte2016", "TRAJECTORIES", "MODULI_KPA", "SETS_PER_TRAJECTORY", "get_simulation", "clear_cache",
@@ -152,11 +153,6 @@ def _oct_config(name: str, offset_y: float):
 def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> TrialResult:
     from ...control.trajectories import seed000_library
     from ...estimation import process_sequences
-    from ...robots.hexapod import HexapodPose
-    from ...scenes.oct_indentation import HexapodRig
-    from ...env.hexapod import HexapodCore
-    from ...sensors.ft import FTSensor
-    from ...sensors.oct import OCTScanner
     from ...sensors.oct.sim_adapter import scan_simulation
 
     kind, angle = TRAJECTORIES[p.trajectory]
@@ -165,24 +161,19 @@ def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> 
                            lateral_angle_deg=p.lateral_angle_deg, table=((kind, angle, 1),))[0]
     sim = get_simulation(p)
     scene, m, d = sim.scene, sim.model, sim.data
-    rig = HexapodRig(scene)
-    ft = FTSensor("nano43", 1000.0, p.noise_scale, rng=streams["nano43"])
     cfg = _oct_config(p.oct, p.oct_offset_y_mm * 1e-3)
-    scanner = OCTScanner(cfg, rng=streams["oct"])  # speckle fields here, each volume's noise from the same stream
-    dt = sim.dt
-    n_move = max(1, int(round(p.move_ms * 1e-3 / dt)))
-    n_settle = max(1, int(round(p.settle_ms * 1e-3 / dt)))
-    n_avg = max(1, int(round(p.ft_average_ms * 1e-3 / dt)))
-    n_tare = max(1, int(round(p.tare_ms * 1e-3 / dt)))
-    # label window: the OCT volume's acquisition (telesto 128 x 128 / 76 kHz = 216 ms) after the settle
-    n_acq = max(1, int(round(cfg.acquisition_time / dt)))
-    n_label = n_acq if p.label_window == "acquisition" else n_avg
-
-    hx = HexapodCore(sim, rig, ft)  # the step path: coupled / tissue-free steps, each sampling the Nano43
+    # the rig, the Nano43, the OCT (speckle fields here, each volume's noise from the same
+    # stream) and the step path: coupled / tissue-free steps, each sampling the Nano43
+    rig, ft, scanner, hx = hexapod_rig(sim, streams, p.noise_scale, cfg)
     ramp, hold = hx.ramp, hx.hold
-
-    def shifted(pose: HexapodPose, dz: float) -> HexapodPose:
-        return HexapodPose(pose.x, pose.y, pose.z + dz, pose.u, pose.v, pose.w)
+    dt = sim.dt
+    n_move = window_steps(p.move_ms * 1e-3, dt)
+    n_settle = window_steps(p.settle_ms * 1e-3, dt)
+    n_avg = window_steps(p.ft_average_ms * 1e-3, dt)
+    n_tare = window_steps(p.tare_ms * 1e-3, dt)
+    # label window: the OCT volume's acquisition (telesto 128 x 128 / 76 kHz = 216 ms) after the settle
+    n_acq = window_steps(cfg.acquisition_time, dt)
+    n_label = n_acq if p.label_window == "acquisition" else n_avg
 
     # tissue-free approach, then the lift that puts the capsule's lowest point on the
     # undeformed surface (the phantom origin is on its top)
@@ -190,7 +181,7 @@ def run_otte2016(p: OtteParams, rng: np.random.Generator, ctx: TrialContext) -> 
     lift = hx.touch_lift(tset.poses[0], surface_z, APPROACH_CLEARANCE)
     # P0 placement error (tracking camera): + above the surface, - into it
     p0_offset = float(streams["p0_offset"].uniform(-1.0, 1.0)) * p.p0_error_mm * 1e-3 if p.p0_error_mm > 0 else 0.0
-    poses = [shifted(q, lift + p0_offset) for q in tset.poses]
+    poses = [q.shifted(lift + p0_offset) for q in tset.poses]
 
     n_rec = len(poses)
     F_ft = np.zeros((n_rec, 3))
