@@ -144,3 +144,36 @@ def test_ft_and_oct_are_sensors_that_reset_onto_a_new_stream():
     with pytest.raises(ConfigError, match="oct.rng"):
         sc.reset(True)
     assert isinstance(ft, Sensor) and isinstance(sc, Sensor)
+
+
+def test_estimator_streams_spread_search_draws_from_its_own_stream():
+    """experiments.common.estimator_streams (closed_loop_indentation, oct_ar_palpation): the
+    trial's streams, and with spread 0 the RRSV best spread on child "spread_search" (the
+    same number as spread_search on that child); a given spread is returned as given; too
+    few samples or no "spread_search" stream are named errors."""
+    from palpsim.estimation import spread_search
+    from palpsim.experiments.common import SPREAD_SEARCH_REPEATS, estimator_streams
+
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(40, 3))
+    y = X[:, 0] + 0.1 * rng.normal(size=40)
+    names = ("spread_search", "nano43", "oct")
+    streams, s = estimator_streams(np.random.default_rng(9), names, 0.0, X, y, "train.json")
+    ref = spawn_streams(np.random.default_rng(9), names)
+    assert s == float(spread_search(X, y, ref["spread_search"], n_repeats=SPREAD_SEARCH_REPEATS).best_spread)
+    assert s > 0 and list(streams) == list(names)
+    np.testing.assert_array_equal(streams["oct"].random(4), ref["oct"].random(4))
+    assert estimator_streams(np.random.default_rng(9), names, 0.7, X, y, "train.json")[1] == 0.7
+    with pytest.raises(ConfigError, match="training.*>= 4"):
+        estimator_streams(np.random.default_rng(9), names, 0.0, X[:3], y[:3], "train.json")
+    with pytest.raises(ConfigError, match="spread_search"):
+        estimator_streams(np.random.default_rng(9), ("nano43",), 0.0, X, y, "train.json")
+
+
+def test_window_steps_and_shifted_pose():
+    from palpsim.experiments.common import window_steps
+    from palpsim.robots.hexapod import HexapodPose
+
+    assert window_steps(20e-3, 1e-3) == 20 and window_steps(1e-5, 1e-3) == 1 and window_steps(2.6e-3, 1e-3) == 3
+    p = HexapodPose(1e-3, 2e-3, 3e-3, 0.1, 0.2, 0.3)
+    assert p.shifted(-1e-3) == HexapodPose(1e-3, 2e-3, 3e-3 - 1e-3, 0.1, 0.2, 0.3)
