@@ -929,19 +929,25 @@ class Phantom:
     def displacement(self, points_ref: np.ndarray) -> np.ndarray:
         """Displacement [m] at reference points (n, 3), phantom frame: the top-surface
         field interpolated linearly over the surface triangulation at each point's
-        (x, y) (points outside the top surface get zero). See Simulation.displacement."""
-        from scipy.interpolate import LinearNDInterpolator
+        (x, y) (points outside the top surface get zero). See Simulation.displacement.
 
+        The values, triangles and weights of ``scipy.interpolate.LinearNDInterpolator`` on
+        the Delaunay triangulation of the top nodes' (x, y) (``fill_value=0``, NaN -> 0),
+        evaluated by the compiled :class:`~palpsim.tissue.tri_interp.TriangleInterpolator`
+        (bucket grid built once per phantom; issue 19)."""
         pts = np.asarray(points_ref, dtype=float).reshape(-1, 3)
-        if getattr(self, "_tri", None) is None:
+        if getattr(self, "_tri_interp", None) is None:
             from scipy.spatial import Delaunay
 
+            from .tri_interp import TriangleInterpolator
+
             self._tri = Delaunay(self.fe.top_nodes[:, :2])
+            self._tri_interp = TriangleInterpolator(self._tri)
         if getattr(self, "_interp_version", None) != self._version:  # one per state
             s = self.surface()
-            self._interp = LinearNDInterpolator(self._tri, s.vertices - s.reference, fill_value=0.0)
+            self._interp_values = np.ascontiguousarray(s.vertices - s.reference, dtype=float)
             self._interp_version = self._version
-        return np.nan_to_num(self._interp(pts[:, :2]))
+        return self._tri_interp(self._interp_values, pts)
 
     def surface(self) -> SurfaceState:
         """Deformed top surface (phantom frame) at the current state (cached per state;
