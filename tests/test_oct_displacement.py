@@ -55,8 +55,9 @@ def _check(tri, vals, rng):
     ref = _scipy(tri, vals, q)
     got = TriangleInterpolator(tri)(vals, q)
     scale = np.abs(vals).max()
-    # strictly inside one triangle: the same triangle and weights, bit for bit
-    assert np.array_equal(got[strict], ref[strict])
+    # strictly inside one triangle: the same triangle and weights (bit for bit on x86-64;
+    # a compiler that fuses multiply-adds in either code moves the last bit)
+    assert np.abs(got[strict] - ref[strict]).max() <= 1e-14 * scale
     # on edges and vertices (another triangle holding the point may be picked): rounding
     assert np.abs(got - ref).max() <= 1e-12 * scale, np.abs(got - ref).max()
     outside = np.isnan(q[:, :2]).any(axis=1) | (q[:, 0] < tri.min_bound[0]) | (q[:, 0] > tri.max_bound[0])
@@ -90,7 +91,7 @@ def test_phantom_displacement_equals_linearnd_on_a_deformed_state():
     q, strict = _queries(tri, rng)
     got = ph.displacement(q)
     ref = _scipy(tri, u, q)
-    assert np.array_equal(got[strict], ref[strict])
+    assert np.abs(got[strict] - ref[strict]).max() <= 1e-14 * np.abs(u).max()
     assert np.abs(got - ref).max() <= 1e-12 * np.abs(u).max()
     # the next state is evaluated with its own values (one value set per state)
     ph.step([0.3e-3, 0.0, R - 0.5e-3])

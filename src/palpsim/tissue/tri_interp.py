@@ -95,11 +95,29 @@ def _finite(v):
     return v
 
 
+@njit(cache=True, inline="always")
+def _weights(T, s, x, y, eps):
+    """Barycentric weights (c0, c1, c2) of (x, y) in triangle s and whether all lie in
+    [-eps, 1 + eps] (qhull._barycentric_coordinate_single: c_i = 0 + T[i,0](x - r0) +
+    T[i,1](y - r1), c2 = 1 - c0 - c1; degenerate triangles have NaN T: never inside)."""
+    dx = x - T[s, 2, 0]
+    dy = y - T[s, 2, 1]
+    c0 = T[s, 0, 0] * dx + T[s, 0, 1] * dy
+    c1 = T[s, 1, 0] * dx + T[s, 1, 1] * dy
+    c2 = 1.0 - c0 - c1
+    top = 1.0 + eps
+    ok = c0 >= -eps and c0 <= top and c1 >= -eps and c1 <= top and c2 >= -eps and c2 <= top
+    return c0, c1, c2, ok
+
+
 @njit(cache=True)
 def _evaluate(pts, vals, out, start, items, T, simp, x0, y0, inv_h, nbx, nby, lo0, lo1, hi0, hi1, eps):
-    """out[n] = the linear interpolant of vals (nv, m) at (pts[n, 0], pts[n, 1]) (0 outside)."""
+    """out[n] = the linear interpolant of vals (nv, m) at (pts[n, 0], pts[n, 1]) (0 outside).
+
+    The previous point's triangle is tried first (the scanner's points come in runs down
+    one A-scan: mostly the same triangle), then the bucket's candidates in order."""
     m = vals.shape[1]
-    top = 1.0 + eps
+    last = -1
     for n in range(pts.shape[0]):
         x = pts[n, 0]
         y = pts[n, 1]
@@ -108,27 +126,27 @@ def _evaluate(pts, vals, out, start, items, T, simp, x0, y0, inv_h, nbx, nby, lo
         # scipy's _is_point_fully_outside (NaN fails every comparison: 0 too)
         if not (x >= lo0 - eps and x <= hi0 + eps and y >= lo1 - eps and y <= hi1 + eps):
             continue
-        i = min(nbx - 1, max(0, int((x - x0) * inv_h)))
-        j = min(nby - 1, max(0, int((y - y0) * inv_h)))
-        b = j * nbx + i
-        for p in range(start[b], start[b + 1]):
-            s = items[p]
-            # qhull._barycentric_coordinate_single: c_i = 0 + T[i,0](x - r0) + T[i,1](y - r1)
-            dx = x - T[s, 2, 0]
-            dy = y - T[s, 2, 1]
-            c0 = T[s, 0, 0] * dx + T[s, 0, 1] * dy
-            if c0 < -eps or c0 > top:
-                continue
-            c1 = T[s, 1, 0] * dx + T[s, 1, 1] * dy
-            if c1 < -eps or c1 > top:
-                continue
-            c2 = 1.0 - c0 - c1
-            if c2 < -eps or c2 > top:
-                continue
-            v0, v1, v2 = simp[s, 0], simp[s, 1], simp[s, 2]
-            for k in range(m):
-                out[n, k] = _finite(((0.0 + c0 * vals[v0, k]) + c1 * vals[v1, k]) + c2 * vals[v2, k])
-            break
+        found = -1
+        if last >= 0:
+            c0, c1, c2, ok = _weights(T, last, x, y, eps)
+            if ok:
+                found = last
+        if found < 0:
+            i = min(nbx - 1, max(0, int((x - x0) * inv_h)))
+            j = min(nby - 1, max(0, int((y - y0) * inv_h)))
+            b = j * nbx + i
+            for p in range(start[b], start[b + 1]):
+                s = items[p]
+                c0, c1, c2, ok = _weights(T, s, x, y, eps)
+                if ok:
+                    found = s
+                    break
+        if found < 0:
+            continue
+        last = found
+        v0, v1, v2 = simp[found, 0], simp[found, 1], simp[found, 2]
+        for k in range(m):
+            out[n, k] = _finite(((0.0 + c0 * vals[v0, k]) + c1 * vals[v1, k]) + c2 * vals[v2, k])
 
 
 class TriangleInterpolator:
