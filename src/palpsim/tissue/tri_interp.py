@@ -6,10 +6,11 @@ the same triangles, the same barycentric weights from the triangulation's own
 ``transform`` (c_i = T_i . (x - r), c_2 = 1 - c_0 - c_1), the same summation order
 (0 + c_0 v_0 + c_1 v_1 + c_2 v_2) and the same tolerances (a point belongs to a
 triangle where every c_i lies in [-eps, 1 + eps], eps = 100 DBL_EPSILON; a point
-outside the bounding box by more than eps, or NaN, gets 0). Point location is a
-uniform lateral bucket grid built once per triangulation (each bucket lists the
-triangles whose bounding box, slightly widened, touches it) instead of scipy's walk
-from the previous point, and the loop over the points is numba code.
+outside the bounding box by more than eps, or NaN, gets 0). Point location: the
+previous point's triangle first, else the candidates of a uniform lateral bucket grid
+built once per triangulation (each bucket lists the triangles whose bounding box,
+slightly widened, touches it), instead of scipy's walk from the previous point; the
+loop over the points is numba code.
 
 Where the two can differ (measured by tests/test_oct_displacement.py): a point within
 eps of an edge, or a vertex, may be given a different one of the triangles that hold it;
