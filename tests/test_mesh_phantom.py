@@ -255,6 +255,12 @@ def test_kidney_indentation_along_the_normal_balances_and_shows_the_real_surface
     assert np.isfinite(m.mesh_vert[a:a + m.mesh_vertnum[mid]]).all()
     ref = sp.displacement(v[near])
     assert (ref @ n).min() < -1e-3  # pushed in along -n by more than 1 mm
+    # the compiled evaluation is scipy's linear interpolation on the same triangulation
+    from scipy.interpolate import LinearNDInterpolator
+
+    st = sp.surface()
+    want = np.nan_to_num(LinearNDInterpolator(sp._tri, st.vertices - st.reference, fill_value=0.0)(v[:, :2]))
+    np.testing.assert_allclose(sp.displacement(v), want, rtol=0.0, atol=1e-12)
     # what Rerun logs: the FE top surface, curved (not a flat grid), outward normals
     srf = sim.surface(world=False)
     assert np.ptp(srf.reference[:, 2]) > 0.019 and len(srf.triangles) > 1000

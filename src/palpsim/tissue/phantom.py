@@ -935,19 +935,9 @@ class Phantom:
         the Delaunay triangulation of the top nodes' (x, y) (``fill_value=0``, NaN -> 0),
         evaluated by the compiled :class:`~palpsim.tissue.tri_interp.TriangleInterpolator`
         (bucket grid built once per phantom; issue 19)."""
-        pts = np.asarray(points_ref, dtype=float).reshape(-1, 3)
-        if getattr(self, "_tri_interp", None) is None:
-            from scipy.spatial import Delaunay
+        from .tri_interp import top_surface_displacement
 
-            from .tri_interp import TriangleInterpolator
-
-            self._tri = Delaunay(self.fe.top_nodes[:, :2])
-            self._tri_interp = TriangleInterpolator(self._tri)
-        if getattr(self, "_interp_version", None) != self._version:  # one per state
-            s = self.surface()
-            self._interp_values = np.ascontiguousarray(s.vertices - s.reference, dtype=float)
-            self._interp_version = self._version
-        return self._tri_interp(self._interp_values, pts)
+        return top_surface_displacement(self, points_ref)
 
     def surface(self) -> SurfaceState:
         """Deformed top surface (phantom frame) at the current state (cached per state;

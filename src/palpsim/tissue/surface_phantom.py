@@ -187,15 +187,9 @@ class SurfacePhantom:
     def displacement(self, points_ref: np.ndarray) -> np.ndarray:
         """Displacement [m] at reference points (n, 3) of the top surface (phantom frame),
         interpolated linearly over the surface triangulation at each point's (x, y): the
-        top surface of a body on a flat base seen from above (points elsewhere get 0)."""
-        from scipy.interpolate import LinearNDInterpolator
-        from scipy.spatial import Delaunay
+        top surface of a body on a flat base seen from above (points elsewhere get 0); the
+        compiled evaluation :func:`~palpsim.tissue.tri_interp.top_surface_displacement`, as
+        :meth:`Phantom.displacement`."""
+        from .tri_interp import top_surface_displacement
 
-        pts = np.asarray(points_ref, dtype=float).reshape(-1, 3)
-        if getattr(self, "_tri", None) is None:
-            self._tri = Delaunay(self.fe.top_nodes[:, :2])
-        if self._interp_version != self._version:
-            s = self.surface()
-            self._interp = LinearNDInterpolator(self._tri, s.vertices - s.reference, fill_value=0.0)
-            self._interp_version = self._version
-        return np.nan_to_num(self._interp(pts[:, :2]))
+        return top_surface_displacement(self, points_ref)

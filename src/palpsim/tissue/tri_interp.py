@@ -29,7 +29,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["TriangleInterpolator", "EPS"]
+__all__ = ["TriangleInterpolator", "EPS", "top_surface_displacement"]
 
 EPS = 100.0 * np.finfo(np.float64).eps  # scipy's inside tolerance (qhull._find_simplex, eps)
 _MAX_CELLS = 1 << 21  # bucket grid size limit (cells)
@@ -208,3 +208,25 @@ class TriangleInterpolator:
         _evaluate(p, v, out, self._start, self._items, self.transform, self.simplices, self.lo[0], self.lo[1],
                   1.0 / self.cell, nbx, nby, self.lo[0], self.lo[1], self.hi[0], self.hi[1], EPS)
         return out
+
+
+def top_surface_displacement(owner, points_ref: np.ndarray) -> np.ndarray:
+    """Displacement [m] at reference points (n, 3) of a phantom's top surface (phantom frame):
+    the surface field interpolated linearly over the Delaunay triangulation of the top nodes'
+    (x, y) (points outside get 0), as ``LinearNDInterpolator`` would (:class:`TriangleInterpolator`).
+
+    ``owner``: a phantom with ``fe.top_nodes`` (m, 3), ``surface()`` (vertices, reference) and a
+    state counter ``_version``; the triangulation and interpolator are built once and kept on
+    it (``_tri``, ``_tri_interp``), the values once per state (``_interp_values``,
+    ``_interp_version``). :meth:`Phantom.displacement` and :meth:`SurfacePhantom.displacement`."""
+    pts = np.asarray(points_ref, dtype=float).reshape(-1, 3)
+    if getattr(owner, "_tri_interp", None) is None:
+        from scipy.spatial import Delaunay
+
+        owner._tri = Delaunay(owner.fe.top_nodes[:, :2])
+        owner._tri_interp = TriangleInterpolator(owner._tri)
+    if getattr(owner, "_interp_version", None) != owner._version:  # one per state
+        s = owner.surface()
+        owner._interp_values = np.ascontiguousarray(s.vertices - s.reference, dtype=float)
+        owner._interp_version = owner._version
+    return owner._tri_interp(owner._interp_values, pts)
