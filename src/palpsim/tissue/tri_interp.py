@@ -38,16 +38,23 @@ SMALL_QUANTILE = 0.1  # the "small" triangles: this quantile of the bounding-box
 CELL_PER_TRIANGLE = 0.5  # bucket cell / small triangle bounding box [-]
 
 
+@njit(cache=True, inline="always")
+def _cells(bb, s, x0, y0, inv_h, nbx, nby):
+    """Bucket columns i0..i1 and rows j0..j1 (clipped to the grid) of triangle s's box bb[s]."""
+    i0 = min(nbx - 1, max(0, int(math.floor((bb[s, 0] - x0) * inv_h))))
+    i1 = min(nbx - 1, max(0, int(math.floor((bb[s, 2] - x0) * inv_h))))
+    j0 = min(nby - 1, max(0, int(math.floor((bb[s, 1] - y0) * inv_h))))
+    j1 = min(nby - 1, max(0, int(math.floor((bb[s, 3] - y0) * inv_h))))
+    return i0, i1, j0, j1
+
+
 @njit(cache=True)
 def _count_entries(bb, ok, x0, y0, inv_h, nbx, nby):
     n = 0
     for s in range(bb.shape[0]):
         if not ok[s]:
             continue
-        i0 = min(nbx - 1, max(0, int(math.floor((bb[s, 0] - x0) * inv_h))))
-        i1 = min(nbx - 1, max(0, int(math.floor((bb[s, 2] - x0) * inv_h))))
-        j0 = min(nby - 1, max(0, int(math.floor((bb[s, 1] - y0) * inv_h))))
-        j1 = min(nby - 1, max(0, int(math.floor((bb[s, 3] - y0) * inv_h))))
+        i0, i1, j0, j1 = _cells(bb, s, x0, y0, inv_h, nbx, nby)
         n += (i1 - i0 + 1) * (j1 - j0 + 1)
     return n
 
@@ -61,10 +68,7 @@ def _build(bb, ok, x0, y0, inv_h, nbx, nby):
     for s in range(nt):
         if not ok[s]:
             continue
-        i0 = min(nbx - 1, max(0, int(math.floor((bb[s, 0] - x0) * inv_h))))
-        i1 = min(nbx - 1, max(0, int(math.floor((bb[s, 2] - x0) * inv_h))))
-        j0 = min(nby - 1, max(0, int(math.floor((bb[s, 1] - y0) * inv_h))))
-        j1 = min(nby - 1, max(0, int(math.floor((bb[s, 3] - y0) * inv_h))))
+        i0, i1, j0, j1 = _cells(bb, s, x0, y0, inv_h, nbx, nby)
         lo[s, 0], lo[s, 1], lo[s, 2], lo[s, 3] = i0, i1, j0, j1
         for j in range(j0, j1 + 1):
             for i in range(i0, i1 + 1):
