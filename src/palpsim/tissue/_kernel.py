@@ -7,11 +7,47 @@ that both give the same forces. See phantom.py for the formulation.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, types
 
 __all__ = ["contact_step", "contact_step_current", "wrench"]
 
 INF = np.inf
+
+# LAPACK dgesv (LU with partial pivoting, then the solve) through numba's own binding, the
+# one its np.linalg.solve calls (scipy.linalg.cython_lapack underneath, so the same
+# arithmetic): called on a matrix built in column order, it skips np.linalg.solve's finite
+# check and Fortran-order copy (~6 % of the contact step: perf on 600 recorded lateral-only
+# steps, session 8). numba.np.linalg._LAPACK is numba's internal binding; where it is
+# missing (another numba), np.linalg.solve itself runs (the same values).
+try:
+    from numba.np.linalg import _LAPACK, ensure_lapack
+
+    ensure_lapack()
+    _xgesv = _LAPACK().numba_xgesv(types.float64)
+except Exception:  # pragma: no cover - depends on the numba version
+    _xgesv = None
+
+if _xgesv is not None:
+
+    @njit(cache=True)
+    def _solve_cols(MF, r):
+        """Solve M x = r in place (r becomes x; MF is overwritten by the LU factors), where MF
+        holds M by columns (MF[b, a] = M[a, b]). Non-finite entries give non-finite x (the
+        callers' finiteness checks report them); a singular M raises like np.linalg.solve."""
+        n = r.shape[0]
+        ipiv = np.empty(n, dtype=np.int32)
+        info = _xgesv(100, n, 1, MF.ctypes, n, ipiv.ctypes, r.ctypes, n)  # 100: ord("d")
+        if info > 0:
+            raise np.linalg.LinAlgError("Matrix is singular to machine precision.")
+        if info < 0:
+            raise ValueError("dgesv: illegal argument")
+
+else:  # pragma: no cover
+
+    @njit(cache=True)
+    def _solve_cols(MF, r):
+        x = np.linalg.solve(MF.T, r)
+        r[:] = x
 
 
 @njit(cache=True)
@@ -91,11 +127,17 @@ def _disp(Ce, u0, f, u):
 
 
 @njit(cache=True)
-def _disp_z(Ce, u0, f, u):
-    """Only the vertical column of :func:`_disp` (all the gap test needs): a third of the work."""
+def _disp_z(Cz, u0, f, u):
+    """Only the vertical column of :func:`_disp` (all the gap test needs): a third of the work.
+
+    Cz = Ce[:, 2::3] stored contiguous (:func:`z_columns`): row c holds Ce[c, 3i+2] for all
+    nodes i, so each loaded node adds three contiguous rows (vectorised). The same products
+    in the same order over the loaded nodes as before (Ce[c, 3i+2] read through a stride of
+    3), so the values are bit-identical."""
     n = f.shape[0]
+    uz = np.empty(n)
     for i in range(n):
-        u[i, 2] = u0[3 * i + 2]
+        uz[i] = u0[3 * i + 2]
     for j in range(n):
         f0 = f[j, 0]
         f1 = f[j, 1]
@@ -103,9 +145,18 @@ def _disp_z(Ce, u0, f, u):
         if f0 == 0.0 and f1 == 0.0 and f2 == 0.0:
             continue
         c0 = 3 * j
+        r0 = Cz[c0]
+        r1 = Cz[c0 + 1]
+        r2 = Cz[c0 + 2]
         for i in range(n):
-            r = 3 * i + 2
-            u[i, 2] += Ce[c0, r] * f0 + Ce[c0 + 1, r] * f1 + Ce[c0 + 2, r] * f2
+            uz[i] += r0[i] * f0 + r1[i] * f1 + r2[i] * f2
+    for i in range(n):
+        u[i, 2] = uz[i]
+
+
+def z_columns(Ce):
+    """The (3n, n) contiguous copy of Ce[:, 2::3] that :func:`_disp_z` reads (one per working set)."""
+    return np.ascontiguousarray(Ce[:, 2::3])
 
 
 @njit(cache=True)
@@ -343,7 +394,7 @@ def _tresca(Ce, b, lim, t, active):
 
 
 @njit(cache=True)
-def contact_step(kind, radius, half, p, Rm, X, Ce, u0, active, xi, f, mu, tol, max_pen,
+def contact_step(kind, radius, half, p, Rm, X, Ce, Cz, u0, active, xi, f, mu, tol, max_pen,
                  max_it, friction_passes, force_tol):
     """One quasi-static contact solve on the working set (arrays modified in place).
 
@@ -366,7 +417,7 @@ def contact_step(kind, radius, half, p, Rm, X, Ce, u0, active, xi, f, mu, tol, m
             f[i, 0] = 0.0
             f[i, 1] = 0.0
             f[i, 2] = 0.0
-    _disp_z(Ce, u0, f, u)
+    _disp_z(Cz, u0, f, u)
     fd[:, :] = f  # the forces the current u belongs to
     for i in range(n):
         x[i, 2] = X[i, 2] + u[i, 2]
@@ -383,7 +434,7 @@ def contact_step(kind, radius, half, p, Rm, X, Ce, u0, active, xi, f, mu, tol, m
             f[i, 2] = 0.0
             nmiss += 1
     if nmiss > 0:
-        _disp_z(Ce, u0, f, u)
+        _disp_z(Cz, u0, f, u)
         fd[:, :] = f
         for i in range(n):
             x[i, 2] = X[i, 2] + u[i, 2]
@@ -439,7 +490,7 @@ def contact_step(kind, radius, half, p, Rm, X, Ce, u0, active, xi, f, mu, tol, m
                 if active[i]:
                     A[k] = i
                     k += 1
-            M = np.empty((na, na))
+            MF = np.empty((na, na))  # the normal system by columns: MF[b, a] = M[a, b]
             rhs = np.empty(na)
             for a in range(na):
                 i = A[a]
@@ -453,9 +504,10 @@ def contact_step(kind, radius, half, p, Rm, X, Ce, u0, active, xi, f, mu, tol, m
                     val = -Ce[zi, 3 * j + 2]
                     if slide[j]:
                         val += mu * (Ce[zi, 3 * j] * tau[j, 0] + Ce[zi, 3 * j + 1] * tau[j, 1])
-                    M[a, b] = val
+                    MF[b, a] = val
                 rhs[a] = acc
-            lam = np.linalg.solve(M, rhs)
+            _solve_cols(MF, rhs)
+            lam = rhs
             for i in range(n):
                 f[i, 2] = 0.0
             lmax = 1.0
@@ -468,7 +520,7 @@ def contact_step(kind, radius, half, p, Rm, X, Ce, u0, active, xi, f, mu, tol, m
                     lim = mu * max(lam[a], 0.0)
                     f[i, 0] = lim * tau[i, 0]
                     f[i, 1] = lim * tau[i, 1]
-            _disp_z(Ce, u0, f, u)
+            _disp_z(Cz, u0, f, u)
             fd[:, :] = f  # the forces the current u belongs to
             for i in range(n):
                 x[i, 2] = X[i, 2] + u[i, 2]
@@ -530,7 +582,7 @@ def contact_step(kind, radius, half, p, Rm, X, Ce, u0, active, xi, f, mu, tol, m
             fmax = max(fmax, abs(f[i, 2]))
             f[i, 0] = t[i, 0]
             f[i, 1] = t[i, 1]
-        _disp_z(Ce, u0, f, u)
+        _disp_z(Cz, u0, f, u)
         fd[:, :] = f  # the forces the current u belongs to
         for i in range(n):
             x[i, 2] = X[i, 2] + u[i, 2]
@@ -1152,7 +1204,7 @@ def lowest_z(parts, p, Rm):
 
 
 @njit(cache=True)
-def step_reference(kind, radius, half, parts, p, Rm, Xxy, work_margin, work_mask, widx, Xw, Cw, Rbw, rim,
+def step_reference(kind, radius, half, parts, p, Rm, Xxy, work_margin, work_mask, widx, Xw, Cw, Czw, Rbw, rim,
                    active, xi, f, touched, h, f_el, ge, ggam, e, gam, alpha, memY, memZ,
                    mu, tol, max_pen, max_it, friction_passes, force_tol):
     """One phantom step on the kept working set ``widx`` (all state arrays in place).
@@ -1191,7 +1243,7 @@ def step_reference(kind, radius, half, parts, p, Rm, Xxy, work_margin, work_mask
         for c in range(3):
             xi_w[a, c] = xi[i, c]
             f_w[a, c] = f[i, c]
-    status, it, res, rounds, u, phi, nmiss = contact_step(kind, radius, half, p, Rm, Xw, Cw, u0w, act_w, xi_w, f_w,
+    status, it, res, rounds, u, phi, nmiss = contact_step(kind, radius, half, p, Rm, Xw, Cw, Czw, u0w, act_w, xi_w, f_w,
                                                           mu, tol, max_pen, max_it, friction_passes, force_tol)
     if status != 0:
         return status, it, res, rounds, False, 0, np.zeros(3), np.zeros(3), np.zeros(6), u, u0w, nmiss

@@ -194,7 +194,7 @@ class Phantom:
         self._version = getattr(self, "_version", 0) + 1  # state counter for output caches
         self._touched = np.zeros(nc, dtype=bool)  # nodes carrying viscoelastic memory
         self._blocks: dict = {}
-        self._cw_key = self._cw_alpha = self._cw = None
+        self._cw_key = self._cw_alpha = self._cw = self._czw = None
         self._kernel = getattr(self, "_kernel", None)
         self._mem_key = None
         self._work = None
@@ -237,6 +237,7 @@ class Phantom:
         widx = self._working_set(p, Rm)
         if self._cw_key is not widx or self._cw_alpha != alpha:
             self._cw = self._block(widx, None, 1.0 / alpha)
+            self._czw = self._block(widx, None, 1.0 / alpha, z_columns=True)
             self._cw_key, self._cw_alpha = widx, alpha
         Cw = self._cw
         u0w = self._memory_displacement(widx, b, alpha) if b is not None else np.zeros(3 * len(widx))
@@ -280,7 +281,7 @@ class Phantom:
             alpha, e, gam, ge, ggam, Y, Z = 1.0, _EMPTY, _EMPTY, _EMPTY, 0.0, _EMPTY2, _EMPTY
         status, it, res, rounds, rim_hit, n_active, F, T, base, u, u0w, nmiss = self._kernel.step_reference(
             self._kind, float(self.probe.radius), self._half, self._parts, p, np.ascontiguousarray(Rm), self._Xxy, float(opt.work_margin),
-            self._work, w, self._Xw, self._cw, self._R_w, self._rim, self.active, self.xi, self.f, self._touched,
+            self._work, w, self._Xw, self._cw, self._czw, self._R_w, self._rim, self.active, self.xi, self.f, self._touched,
             self.h, self.f_el, ge, ggam, e, gam, alpha, Y, Z, float(opt.friction), float(opt.gap_tol),
             float(opt.max_penetration), int(opt.max_iterations), int(opt.friction_passes), float(opt.force_tol),
         )
@@ -392,12 +393,19 @@ class Phantom:
         b = self._vc_ge @ self.h - self._vc_ggam * self.f_el
         return alpha, b
 
-    def _block(self, rows: np.ndarray, cols: np.ndarray | None, scale: float = 1.0) -> np.ndarray:
+    def _block(self, rows: np.ndarray, cols: np.ndarray | None, scale: float = 1.0,
+               z_columns: bool = False) -> np.ndarray:
         """C[rows, cols] on node index sets (3 DOFs each), from a small LRU cache: a
         periodic motion revisits the same working sets, and extraction costs more than
-        the contact solve itself."""
-        key = (rows.tobytes(), None if cols is None else cols.tobytes(), scale)
+        the contact solve itself. ``z_columns``: the block's vertical columns
+        C[rows, cols][:, 2::3], contiguous (what the kernel's u_z update reads)."""
+        key = (rows.tobytes(), None if cols is None else cols.tobytes(), scale, z_columns)
         hit = self._blocks.get(key)
+        if z_columns and hit is None:
+            hit = np.ascontiguousarray(self._block(rows, cols, scale)[:, 2::3])
+            if len(self._blocks) >= 64:
+                self._blocks.pop(next(iter(self._blocks)))
+            self._blocks[key] = hit
         if hit is None:
             rd = (3 * rows[:, None] + np.arange(3)).ravel()
             cd = rd if cols is None else (3 * cols[:, None] + np.arange(3)).ravel()
@@ -499,9 +507,11 @@ class Phantom:
         f = np.ascontiguousarray(self.f[widx])
         kind = 0 if isinstance(self.probe, SphereProbe) else (2 if isinstance(self.probe, ParaboloidProbe) else 1)
         half = getattr(self.probe, "half_length", 0.0)
+        Ce = np.ascontiguousarray(Ce)
+        Cz = self._czw if Ce is self._cw else np.ascontiguousarray(Ce[:, 2::3])
         status, it, res, rounds, u, phi, nmiss = contact_step(
             kind, float(self.probe.radius), float(half), p, np.ascontiguousarray(Rm), X,
-            np.ascontiguousarray(Ce), np.ascontiguousarray(u0w), active, xi, f, float(opt.friction),
+            Ce, Cz, np.ascontiguousarray(u0w), active, xi, f, float(opt.friction),
             float(opt.gap_tol), float(opt.max_penetration), int(opt.max_iterations),
             int(opt.friction_passes), float(opt.force_tol),
         )
