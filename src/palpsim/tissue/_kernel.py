@@ -212,6 +212,45 @@ def _fwd(L, r, y, lo, hi):
 
 
 @njit(cache=True)
+def _minus_loads(M, r0, slide, ts, p0, r):
+    """r = r0 - M[:, S] ts[S] over the sliding positions S (>= p0, ascending): each row's sum
+    in the same order with the same products as a row at a time, four rows at a time."""
+    m = slide.shape[0]
+    n2 = r0.shape[0]
+    S = np.empty(m - p0, dtype=np.int64)
+    ns = 0
+    for a in range(p0, m):
+        if slide[a]:
+            S[ns] = 2 * a
+            ns += 1
+    q = 0
+    while q + 4 <= n2:
+        a0 = r0[q]
+        a1 = r0[q + 1]
+        a2 = r0[q + 2]
+        a3 = r0[q + 3]
+        for k in range(ns):
+            c = S[k]
+            s0 = ts[c]
+            s1 = ts[c + 1]
+            a0 -= M[q, c] * s0 + M[q, c + 1] * s1
+            a1 -= M[q + 1, c] * s0 + M[q + 1, c + 1] * s1
+            a2 -= M[q + 2, c] * s0 + M[q + 2, c + 1] * s1
+            a3 -= M[q + 3, c] * s0 + M[q + 3, c + 1] * s1
+        r[q] = a0
+        r[q + 1] = a1
+        r[q + 2] = a2
+        r[q + 3] = a3
+        q += 4
+    for qq in range(q, n2):
+        acc = r0[qq]
+        for k in range(ns):
+            c = S[k]
+            acc -= M[qq, c] * ts[c] + M[qq, c + 1] * ts[c + 1]
+        r[qq] = acc
+
+
+@njit(cache=True)
 def _tresca_core(M, r0, lim, t):
     """Tresca discs |t_a| <= lim_a (all lim_a > 0) for M t = r0, M (2m, 2m) SPD: stick
     trial, then radial return of the nodes over their disc, re-solving the rest with them as
@@ -250,12 +289,7 @@ def _tresca_core(M, r0, lim, t):
         if lead == 0 and nT == 0:
             break
         # right-hand side of the kept rows: b minus the sliding nodes' loads
-        for q in range(n2):
-            acc = r0[q]
-            for a in range(p0, m):
-                if slide[a]:
-                    acc -= M[q, 2 * a] * ts[2 * a] + M[q, 2 * a + 1] * ts[2 * a + 1]
-            r[q] = acc
+        _minus_loads(M, r0, slide, ts, p0, r)
         _fwd(L, r, y, 0, lead)
         T = np.empty(nT, dtype=np.int64)
         k = 0
@@ -394,6 +428,67 @@ def _tresca(Ce, b, lim, t, active):
 
 
 @njit(cache=True)
+def _normal_system(Ce, A, slide, f, tau, mu, cpz, X, u0, MF, rhs):
+    """The normal contact system on the active nodes A, by columns: M[a, b] = -C_zz(a, b)
+    (plus mu C_zt(a, b) tau_b for a sliding node b), rhs[a] = the gap at zero force minus the
+    held tangential forces' displacement (sticking nodes).
+
+    Rows four at a time: each row's sum runs over b in the same order with the same products
+    as one row at a time (bit-identical), but four independent sums hide the add latency."""
+    na = A.shape[0]
+    a = 0
+    while a + 4 <= na:
+        z0 = 3 * A[a] + 2
+        z1 = 3 * A[a + 1] + 2
+        z2 = 3 * A[a + 2] + 2
+        z3 = 3 * A[a + 3] + 2
+        acc0 = cpz[A[a]] - X[A[a], 2] - u0[z0]
+        acc1 = cpz[A[a + 1]] - X[A[a + 1], 2] - u0[z1]
+        acc2 = cpz[A[a + 2]] - X[A[a + 2], 2] - u0[z2]
+        acc3 = cpz[A[a + 3]] - X[A[a + 3], 2] - u0[z3]
+        for b in range(na):
+            j = A[b]
+            c = 3 * j
+            if not slide[j]:
+                g0 = f[j, 0]
+                g1 = f[j, 1]
+                acc0 -= Ce[z0, c] * g0 + Ce[z0, c + 1] * g1
+                acc1 -= Ce[z1, c] * g0 + Ce[z1, c + 1] * g1
+                acc2 -= Ce[z2, c] * g0 + Ce[z2, c + 1] * g1
+                acc3 -= Ce[z3, c] * g0 + Ce[z3, c + 1] * g1
+                MF[b, a] = -Ce[z0, c + 2]
+                MF[b, a + 1] = -Ce[z1, c + 2]
+                MF[b, a + 2] = -Ce[z2, c + 2]
+                MF[b, a + 3] = -Ce[z3, c + 2]
+            else:
+                t0 = tau[j, 0]
+                t1 = tau[j, 1]
+                MF[b, a] = -Ce[z0, c + 2] + mu * (Ce[z0, c] * t0 + Ce[z0, c + 1] * t1)
+                MF[b, a + 1] = -Ce[z1, c + 2] + mu * (Ce[z1, c] * t0 + Ce[z1, c + 1] * t1)
+                MF[b, a + 2] = -Ce[z2, c + 2] + mu * (Ce[z2, c] * t0 + Ce[z2, c + 1] * t1)
+                MF[b, a + 3] = -Ce[z3, c + 2] + mu * (Ce[z3, c] * t0 + Ce[z3, c + 1] * t1)
+        rhs[a] = acc0
+        rhs[a + 1] = acc1
+        rhs[a + 2] = acc2
+        rhs[a + 3] = acc3
+        a += 4
+    for aa in range(a, na):
+        i = A[aa]
+        zi = 3 * i + 2
+        acc = cpz[i] - X[i, 2] - u0[zi]
+        # held tangential forces of sticking nodes (all active, non-sliding)
+        for b in range(na):
+            j = A[b]
+            if not slide[j]:
+                acc -= Ce[zi, 3 * j] * f[j, 0] + Ce[zi, 3 * j + 1] * f[j, 1]
+            val = -Ce[zi, 3 * j + 2]
+            if slide[j]:
+                val += mu * (Ce[zi, 3 * j] * tau[j, 0] + Ce[zi, 3 * j + 1] * tau[j, 1])
+            MF[b, aa] = val
+        rhs[aa] = acc
+
+
+@njit(cache=True)
 def contact_step(kind, radius, half, p, Rm, X, Ce, Cz, u0, active, xi, f, mu, tol, max_pen,
                  max_it, friction_passes, force_tol):
     """One quasi-static contact solve on the working set (arrays modified in place).
@@ -492,20 +587,7 @@ def contact_step(kind, radius, half, p, Rm, X, Ce, Cz, u0, active, xi, f, mu, to
                     k += 1
             MF = np.empty((na, na))  # the normal system by columns: MF[b, a] = M[a, b]
             rhs = np.empty(na)
-            for a in range(na):
-                i = A[a]
-                zi = 3 * i + 2
-                acc = cpz[i] - X[i, 2] - u0[zi]
-                # held tangential forces of sticking nodes (all active, non-sliding)
-                for b in range(na):
-                    j = A[b]
-                    if not slide[j]:
-                        acc -= Ce[zi, 3 * j] * f[j, 0] + Ce[zi, 3 * j + 1] * f[j, 1]
-                    val = -Ce[zi, 3 * j + 2]
-                    if slide[j]:
-                        val += mu * (Ce[zi, 3 * j] * tau[j, 0] + Ce[zi, 3 * j + 1] * tau[j, 1])
-                    MF[b, a] = val
-                rhs[a] = acc
+            _normal_system(Ce, A, slide, f, tau, mu, cpz, X, u0, MF, rhs)
             _solve_cols(MF, rhs)
             lam = rhs
             for i in range(n):
