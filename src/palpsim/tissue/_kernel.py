@@ -393,16 +393,20 @@ def _tresca_on(A, s, b, lim, loaded, t):
     M = np.empty((2 * m, 2 * m))
     r0 = np.empty(2 * m)
     lo = np.empty(m)
+    col = np.empty(m, dtype=np.int64)
+    for bb in range(m):
+        col[bb] = s * S[bb]
     for a in range(m):
         i = S[a]
         lo[a] = lim[i]
         for c in range(2):
-            row = s * i + c
+            src = A[s * i + c]
+            dst = M[2 * a + c]
             r0[2 * a + c] = b[i, c]
             for bb in range(m):
-                j = S[bb]
-                M[2 * a + c, 2 * bb] = A[row, s * j]
-                M[2 * a + c, 2 * bb + 1] = A[row, s * j + 1]
+                q = col[bb]
+                dst[2 * bb] = src[q]
+                dst[2 * bb + 1] = src[q + 1]
     to = np.empty((m, 2))
     solves = _tresca_core(M, r0, lo, to)
     for a in range(m):

@@ -195,6 +195,7 @@ class Phantom:
         self._touched = np.zeros(nc, dtype=bool)  # nodes carrying viscoelastic memory
         self._blocks: dict = {}
         self._cw_key = self._cw_alpha = self._cw = self._czw = None
+        self._fast_consts = None  # (options, then the compiled step's scalar arguments)
         self._kernel = getattr(self, "_kernel", None)
         self._mem_key = None
         self._work = None
@@ -273,17 +274,22 @@ class Phantom:
         """The default path's step in one compiled call (the same arithmetic as the Python
         path below it, which runs when the working set must be rebuilt: returns None)."""
         opt = self.options
+        c = self._fast_consts
+        if c is None or c[0] is not opt:
+            c = self._fast_consts = (opt, self._kind, float(self.probe.radius), self._half, float(opt.work_margin),
+                                     float(opt.friction), float(opt.gap_tol), float(opt.max_penetration),
+                                     int(opt.max_iterations), int(opt.friction_passes), float(opt.force_tol))
+        _, kind, radius, half, margin, mu, tol, max_pen, max_it, passes, force_tol = c
         w = self._work_idx
         if self.prony:
-            alpha, e, gam, _ = self._visco_constants(dt)
+            alpha, e, gam, _ = self._vc  # _fast_ready checked that they are dt's
             ge, ggam, Y, Z = self._vc_ge, self._vc_ggam, self._mem_Y, self._mem_Z
         else:
             alpha, e, gam, ge, ggam, Y, Z = 1.0, _EMPTY, _EMPTY, _EMPTY, 0.0, _EMPTY2, _EMPTY
         status, it, res, rounds, rim_hit, n_active, F, T, base, u, u0w, nmiss = self._kernel.step_reference(
-            self._kind, float(self.probe.radius), self._half, self._parts, p, np.ascontiguousarray(Rm), self._Xxy, float(opt.work_margin),
+            kind, radius, half, self._parts, p, Rm if Rm.flags.c_contiguous else np.ascontiguousarray(Rm), self._Xxy, margin,
             self._work, w, self._Xw, self._cw, self._czw, self._R_w, self._rim, self.active, self.xi, self.f, self._touched,
-            self.h, self.f_el, ge, ggam, e, gam, alpha, Y, Z, float(opt.friction), float(opt.gap_tol),
-            float(opt.max_penetration), int(opt.max_iterations), int(opt.friction_passes), float(opt.force_tol),
+            self.h, self.f_el, ge, ggam, e, gam, alpha, Y, Z, mu, tol, max_pen, max_it, passes, force_tol,
         )
         if status == 3:
             return None
