@@ -5,7 +5,19 @@ speed change cannot move any result."""
 import numpy as np
 import pytest
 
+from numba import njit
+
 from palpsim.tissue import _kernel as K
+
+
+@njit(cache=True)
+def _numba_solve(M, r):
+    return np.linalg.solve(M, r)
+
+
+@njit(cache=True)
+def _numba_cholesky(S):
+    return np.linalg.cholesky(S)
 
 
 def _sym(rng, n):
@@ -71,10 +83,11 @@ def test_normal_system_equals_the_row_loop(na):
         r_ref[a] = acc
     assert np.array_equal(MF.T, M_ref)
     assert np.array_equal(rhs, r_ref)
-    # and the column-order LAPACK solve equals np.linalg.solve on the row-order matrix
+    # and the column-order LAPACK solve equals np.linalg.solve on the row-order matrix, as
+    # compiled code calls it (numba's binding; numpy's own LAPACK may round differently)
     x = rhs.copy()
     K._solve_cols(MF.copy(), x)
-    assert np.array_equal(x, np.linalg.solve(M_ref, r_ref))
+    assert np.array_equal(x, _numba_solve(M_ref, r_ref))
 
 
 @pytest.mark.parametrize("m,p0", [(1, 0), (5, 2), (13, 0), (13, 7)])
@@ -100,3 +113,15 @@ def test_singular_normal_system_raises():
     MF = np.zeros((3, 3))
     with pytest.raises(np.linalg.LinAlgError):
         K._solve_cols(MF, np.ones(3))
+
+
+@pytest.mark.parametrize("n", [1, 6, 40])
+def test_cholesky_in_place_equals_numpy_cholesky(n):
+    rng = np.random.default_rng(7 + n)
+    A = rng.standard_normal((n, n))
+    S = A @ A.T + n * np.eye(n)
+    L = K._cholesky_lower(S.copy())
+    # the reference is np.linalg.cholesky as compiled code calls it (numba's LAPACK binding)
+    assert np.array_equal(np.tril(L), _numba_cholesky(S))
+    with pytest.raises(np.linalg.LinAlgError):
+        K._cholesky_lower(-S.copy())

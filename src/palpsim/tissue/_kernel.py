@@ -24,8 +24,9 @@ try:
 
     ensure_lapack()
     _xgesv = _LAPACK().numba_xgesv(types.float64)
+    _xpotrf = _LAPACK().numba_xxpotrf(types.float64)
 except Exception:  # pragma: no cover - depends on the numba version
-    _xgesv = None
+    _xgesv = _xpotrf = None
 
 if _xgesv is not None:
 
@@ -42,12 +43,29 @@ if _xgesv is not None:
         if info < 0:
             raise ValueError("dgesv: illegal argument")
 
+    @njit(cache=True)
+    def _cholesky_lower(S):
+        """Cholesky factor of the SPD S in place: S's lower triangle becomes L (S = L L^T), by
+        the LAPACK dpotrf call of np.linalg.cholesky (the same numbers) without its copy
+        and the zeroing of the upper triangle (the callers read only the lower one)."""
+        n = S.shape[0]
+        info = _xpotrf(100, 85, n, S.ctypes, n)  # "d", "U": C order is the transpose
+        if info > 0:
+            raise np.linalg.LinAlgError("Matrix is not positive definite.")
+        if info < 0:
+            raise ValueError("dpotrf: illegal argument")
+        return S
+
 else:  # pragma: no cover
 
     @njit(cache=True)
     def _solve_cols(MF, r):
         x = np.linalg.solve(MF.T, r)
         r[:] = x
+
+    @njit(cache=True)
+    def _cholesky_lower(S):
+        return np.linalg.cholesky(S)
 
 
 @njit(cache=True)
@@ -267,7 +285,7 @@ def _tresca_core(M, r0, lim, t):
     if m == 0:
         return 0
     n2 = 2 * m
-    L = np.linalg.cholesky(M)
+    L = _cholesky_lower(M.copy())  # M itself is read below (the rounds' right-hand sides)
     slide = np.zeros(m, dtype=np.bool_)
     ts = np.zeros(n2)  # the sliding nodes' forces (positions in the order)
     r = np.empty(n2)
@@ -315,7 +333,7 @@ def _tresca_core(M, r0, lim, t):
                     S22[pq, qq] = M[T[pq], T[qq]]
             if lead > 0:
                 S22 -= np.dot(LT, LT.T)
-            L22 = np.linalg.cholesky(S22)
+            L22 = _cholesky_lower(S22)
             y2 = np.empty(nT)
             for i in range(nT):
                 acc = rT[i]
