@@ -47,6 +47,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import ConfigError, check_range
+from ._ft_kernel import emit as _emit_kernel
 
 __all__ = [
     "ATICalibration",
@@ -526,6 +527,7 @@ class FTSensor:
         # moving-average window: a ring of the last filter_span outputs
         self._ring = np.zeros((self.filter_span or 1, 6))
         self._ring_n = 0
+        self._ring_sum = np.zeros(6)
         self.n_saturated = 0
         self.latest: FTSample | None = None
 
@@ -541,8 +543,11 @@ class FTSensor:
             several (when rate_hz exceeds the physics rate). :attr:`latest` holds the
             most recent one for a controller reading at its own pace.
         """
-        w = np.asarray(wrench_sensing_frame, dtype=float)
-        if w.shape != (6,) or not math.isfinite(float(w.sum())):
+        w = wrench_sensing_frame
+        if type(w) is not np.ndarray or w.dtype != np.float64:
+            w = np.asarray(w, dtype=float)
+        # finite: the sum of the six as Python floats (one tolist, not a numpy reduction)
+        if w.shape != (6,) or not math.isfinite(sum(w.tolist())):
             raise ConfigError("ft.wrench_sensing_frame", wrench_sensing_frame, "6 finite values [N, N·m]")
         t = float(t)
         if not t >= self._t_last:
@@ -580,23 +585,34 @@ class FTSensor:
         return self.tare_offset.copy()
 
     def _emit(self, k: int, tk: float, w_true: NDArray[np.float64]) -> FTSample:
-        raw, sat = _measure_arrays(*self._lim_res, w_true, self.rng, self.noise_sigma, self.bias)
-        self._raw_hist.append(raw)
-        y = raw - self.tare_offset
-        if not self._tool_identity:
+        z = self.rng.standard_normal(6)  # one draw per axis, in order (as _measure_arrays draws)
+        raw, y, sat = np.empty(6), np.empty(6), np.empty(6, dtype=np.bool_)
+        span = self.filter_span or 0
+        lim, res = self._lim_res
+        if self._tool_identity:
+            # noise, rail, quantisation, tare and the moving average in one compiled call
+            # (sensors/_ft_kernel.py: the numpy arithmetic below, bit for bit)
+            self.n_saturated += _emit_kernel(w_true, z, lim, res, self.noise_sigma, self.bias, self.tare_offset,
+                                             self._ring, self._ring_sum, self._ring_n, span, raw, y, sat)
+            if span:
+                self._ring_n += 1
+        else:
+            _emit_kernel(w_true, z, lim, res, self.noise_sigma, self.bias, self.tare_offset,
+                         self._ring, self._ring_sum, self._ring_n, 0, raw, y, sat)
             f, tq = self.tool_transform.apply(y[:3], y[3:])
             y = np.concatenate([f, tq])
-        if self.filter_span is not None:
-            # running window sum, re-summed exactly once per window wrap (bounded round-off)
-            span = self.filter_span
-            slot = self._ring_n % span
-            if slot == 0:
-                self._ring_sum = self._ring.sum(axis=0) if self._ring_n else np.zeros(6)
-            self._ring_sum += y - self._ring[slot] if self._ring_n >= span else y
-            self._ring[slot] = y
-            self._ring_n += 1
-            y = self._ring_sum / min(self._ring_n, span)
-        self.n_saturated += int(sat.any())
-        s = FTSample(t=tk, k=k, force=y[:3].copy(), torque=y[3:].copy(), saturated=sat)
+            if span:
+                # running window sum, re-summed exactly once per window wrap (bounded round-off)
+                slot = self._ring_n % span
+                if slot == 0:
+                    self._ring_sum = self._ring.sum(axis=0) if self._ring_n else np.zeros(6)
+                self._ring_sum += y - self._ring[slot] if self._ring_n >= span else y
+                self._ring[slot] = y
+                self._ring_n += 1
+                y = self._ring_sum / min(self._ring_n, span)
+            self.n_saturated += int(sat.any())
+        self._raw_hist.append(raw)
+        # y is this sample's own array: its halves need no copies
+        s = FTSample(t=tk, k=k, force=y[:3], torque=y[3:], saturated=sat)
         self.latest = s
         return s

@@ -1,0 +1,67 @@
+"""Compiled (numba) per-sample arithmetic of :class:`palpsim.sensors.ft.FTSensor`.
+
+One call does what ``FTSensor._emit`` did with ~20 numpy calls on (6,) arrays (about 1 us
+each, the 1 kHz path's largest Python cost after the contact kernel): noise, saturation
+flag and rail, quantisation, tare and the causal moving average. The arithmetic is the
+numpy code's, operation by operation and in the same order, so the samples are
+bit-identical (``tests/test_ft_kernel.py`` compares both on random wrenches):
+
+- raw = (w + bias) + sigma * z, z the sensor's standard normal draws (drawn by numpy);
+- saturated = |raw| > range; the rail: min(max(raw, -range), range);
+- reading = resolution * rint(rail / resolution) (rint: ties to even, as ``np.rint``);
+- y = reading - tare;
+- moving average over a ring of the last ``span`` outputs with a running sum, re-summed
+  at each window wrap as ``ring.sum(axis=0)`` does (row 0, then rows 1.. in order).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["emit"]
+
+
+@njit(cache=True)
+def emit(w, z, lim, res, sigma, bias, tare, ring, ring_sum, n, span, raw, y, sat):
+    """One sample. Inputs (6,) float64: true wrench ``w``, standard normal draws ``z``,
+    range ``lim``, resolution ``res``, noise ``sigma``, ``bias``, ``tare``; the filter's
+    ``ring`` (span, 6) and ``ring_sum`` (6,) (updated in place), ``n`` samples filtered
+    since the last reset, ``span`` (0: no filter). Outputs: ``raw`` (6,) the reading
+    before tare, ``y`` (6,) the output (tared, filtered), ``sat`` (6,) bool. Returns 1 if
+    any axis saturated, else 0."""
+    nsat = 0
+    for c in range(6):
+        r = w[c] + bias[c] + sigma[c] * z[c]
+        lc = lim[c]
+        s = abs(r) > lc
+        sat[c] = s
+        if s:
+            nsat = 1
+        rail = min(max(r, -lc), lc)
+        q = res[c] * np.rint(rail / res[c])
+        raw[c] = q
+        y[c] = q - tare[c]
+    if span > 0:
+        slot = n % span
+        if slot == 0:  # re-sum once per window wrap (bounded round-off), as ring.sum(axis=0)
+            if n:
+                for c in range(6):
+                    ring_sum[c] = ring[0, c]
+                for i in range(1, span):
+                    for c in range(6):
+                        ring_sum[c] = ring_sum[c] + ring[i, c]
+            else:
+                for c in range(6):
+                    ring_sum[c] = 0.0
+        full = n >= span
+        k = min(n + 1, span)
+        for c in range(6):
+            v = y[c]
+            if full:
+                ring_sum[c] = ring_sum[c] + (v - ring[slot, c])
+            else:
+                ring_sum[c] = ring_sum[c] + v
+            ring[slot, c] = v
+            y[c] = ring_sum[c] / k
+    return nsat
