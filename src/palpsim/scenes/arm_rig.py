@@ -28,6 +28,7 @@ import numpy as np
 from ..errors import ConfigError
 from ..robots.arm import ArmKinematics, IKError
 from ..sensors.ft import FTSample, FTSensor, mujoco_to_ati
+from . import _servo_kernel as _sk
 
 __all__ = ["ArmServo", "ArmRig"]
 
@@ -49,6 +50,7 @@ class ArmServo:
         self.qd = np.zeros(len(self.qadr))
         self._acc = np.zeros(model.nv)
         self._tau = np.zeros(model.nv)
+        self._ctrl = data.ctrl  # a view of MjData's buffer (kept for its lifetime)
 
     def measured(self) -> np.ndarray:
         return self.d.qpos[self.qadr].copy()
@@ -69,24 +71,28 @@ class ArmServo:
             q = self.kin.ik(position, rotation, self.q, max_iter=50).q
         except IKError as exc:
             return False, f"ik: {exc}"
-        qd = (q - self.q) / self.dt
-        if np.any(np.abs(qd) > self.kin.velocity_limit):
+        # qd = (q - q_prev) / dt, the velocity limits, qdd = (qd - qd_prev) / dt into the
+        # acceleration vector: one compiled call (scenes/_servo_kernel.py)
+        qd = np.empty(len(q))
+        bad = _sk.rates(q, self.q, self.qd, self.dt, self.kin.velocity_limit, qd, self._acc, self.vadr)
+        if bad >= 0:
             j = int(np.argmax(np.abs(qd) / self.kin.velocity_limit))
             return False, f"joint_velocity: {self.kin.joint_names[j]} {qd[j]:.3g} rad/s"
-        qdd = (qd - self.qd) / self.dt
         self.q, self.qd = q, qd
-        self._apply(qdd)
+        self._ctrl_out()
         return True, ""
 
     def _apply(self, qdd: np.ndarray) -> None:
-        u = self.q.copy()
+        self._acc[self.vadr] = qdd  # the other dofs' entries stay 0
+        self._ctrl_out()
+
+    def _ctrl_out(self) -> None:
+        """Joint targets from :attr:`q`, :attr:`qd` and the accelerations in ``_acc``."""
         if self.ff:
-            self._acc[:] = 0.0
-            self._acc[self.vadr] = qdd
             mujoco.mj_mulM(self.m, self.d, self._tau, self._acc)
-            tau = self._tau[self.vadr] + self.kv * self.qd
-            u = u + tau / self.kp
-        self.d.ctrl[self.act] = u
+            _sk.ctrl_feedforward(self.q, self._tau, self.vadr, self.kv, self.qd, self.kp, self._ctrl, self.act)
+        else:
+            self._ctrl[self.act] = self.q
 
 
 class ArmRig:
@@ -120,6 +126,7 @@ class ArmRig:
         self._site = sim.probe_site_id
         self.servo: ArmServo | None = None
         self.site_is_tcp = False
+        self._bound = None  # see _views
 
     def home(self) -> ArmServo:
         """Reset MjData to the home keyframe and make a fresh servo."""
@@ -142,20 +149,33 @@ class ArmRig:
         """(3,) the point of the undeformed phantom surface above ``site_xy`` (phantom frame) [m]."""
         return self.phantom_top + np.array([site_xy[0], site_xy[1], 0.0])
 
+    def _views(self):
+        """Views of the MjData rows read each step (MjData keeps its buffers for its lifetime):
+        (data, probe site position (3,), its rotation (3, 3), sensordata)."""
+        d = self.sim.data
+        v = self._bound
+        if v is None or v[0] is not d:
+            v = self._bound = (d, d.site_xpos[self._site], d.site_xmat[self._site].reshape(3, 3), d.sensordata)
+        return v
+
     def tcp(self) -> tuple[np.ndarray, np.ndarray]:
         """(position (3,), rotation (3, 3)) of the TCP now (arm base frame = world)."""
-        d = self.sim.data
         if self.site_is_tcp:
-            return d.site_xpos[self._site].copy(), d.site_xmat[self._site].reshape(3, 3).copy()
+            _, xpos, xmat, _ = self._views()
+            return xpos.copy(), xmat.copy()
         return self.kin.fk(self.servo.measured())
 
     def sample_ft(self) -> dict[str, list[FTSample]]:
         """Feed every F/T model the current wrench; the new samples per sensor."""
-        sd = self.sim.data.sensordata
-        t = self.sim.time
+        d, _, _, sd = self._views()
+        t = float(d.time)  # = Simulation.time
         out = {}
         for n, s in self.ft.items():
             fa, ta = self._ft_adr[n]
-            F, T = mujoco_to_ati(sd[fa:fa + 3], sd[ta:ta + 3])
-            out[n] = s.sample(t, np.concatenate([F, T]))
+            if ta == fa + 3:  # force and torque adjacent: one slice; -x is mujoco_to_ati's -1.0 * x, bit for bit
+                w = -sd[fa:fa + 6]
+            else:
+                F, T = mujoco_to_ati(sd[fa:fa + 3], sd[ta:ta + 3])
+                w = np.concatenate([F, T])
+            out[n] = s.sample(t, w)
         return out
