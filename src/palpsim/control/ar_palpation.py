@@ -271,6 +271,7 @@ class ARPalpationController:
         t = obs.t
         if self._phase == "start":
             self._origin = np.array([obs.setpoint[0], obs.setpoint[1]])
+            self._origin_xy = (float(self._origin[0]), float(self._origin[1]))
             self._z0 = obs.contact_height
             first = c.fixed_depth if c.mode == "lateral_only" else (
                 c.static_depth if c.init == "paper" else c.first_indentation)
@@ -408,9 +409,10 @@ class ARPalpationController:
     def _command(self, obs: Observation, t: float, state: dict[str, float]) -> Command:
         c = self.cfg
         d = self._depth_now(t)
-        xy = self._origin.copy()
+        x, y = self._origin_xy  # Python floats: the same float64 arithmetic as on the (2,) arrays
         if self._phase == "loop" and c.mode != "normal_only" and c.lateral_range > 0:
             s = 0.5 * c.lateral_range * math.sin(2.0 * math.pi * c.lateral_frequency_hz * (t - self._t_loop0))
-            xy = xy + s * np.asarray(c.lateral_direction)
+            dx, dy = c.lateral_direction
+            x, y = x + s * float(dx), y + s * float(dy)
         state["depth_command"] = d
-        return Command(position=np.array([xy[0], xy[1], self._z0 - d]), state=state)
+        return Command(position=np.array([x, y, self._z0 - d]), state=state)

@@ -162,9 +162,14 @@ class ArmCore:
     # ------------------------------------------------------------------ what the rig's computer reads
     def tcp(self) -> np.ndarray:
         """(3,) TCP position in the core frame [m]; its rotation goes to :attr:`tcp_rotation`."""
-        p, rot = self.rig.tcp()
-        self.tcp_rotation = self.Rf.T @ rot
-        return self.Rf.T @ (p - self.origin)
+        rig = self.rig
+        if rig.site_is_tcp:  # MuJoCo's probe site, read in place (the products below are new arrays)
+            _, p, rot, _ = rig._views()
+        else:
+            p, rot = rig.tcp()
+        RfT = self.Rf.T
+        self.tcp_rotation = RfT @ rot
+        return RfT @ (p - self.origin)
 
     def normal_force(self) -> float:
         """Pressing force [N] of the primary sensor's latest sample (:func:`normal_force`)."""

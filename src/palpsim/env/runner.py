@@ -58,11 +58,12 @@ class _Recorder:
         """Record the TCP pose, setpoint and FE ground truth now; (TCP (3,) [m], normal force [N])."""
         core, sim = self.core, self.core.sim
         p = core.tcp()
-        self.pose_t.append(sim.time)
+        t = sim.time
+        self.pose_t.append(t)
         self.pose_tcp.append(p)
         self.pose_sp.append(core.setpoint.copy())
         res = sim.phantom.last
-        self.gt_t.append(sim.time)
+        self.gt_t.append(t)
         self.gt_f.append(np.zeros(3) if res is None else res.force_on_probe)
         self.gt_d.append(0.0 if res is None else res.max_indentation)
         return p, core.normal_force()
@@ -138,22 +139,23 @@ def control(core: ArmCore, rec: _Recorder, controller: Controller, duration_s: f
     max_kin = 0.0
     while True:
         p, fn = rec.sense()
+        t = sim.time  # one read per step: nothing below changes it until core.advance()
         ind = core.indentation(p)
         max_kin = max(max_kin, ind)
-        if sim.time >= t_end_ctrl - tol:
+        if t >= t_end_ctrl - tol:
             return "duration", max_kin
         reason = core.sensed_stop(fn, ind)
         if reason:
             return reason, max_kin
-        if sim.time >= next_tick - tol:
+        if t >= next_tick - tol:
             next_tick += period
             ft_now = {n: s.latest for n, s in core.ft.items()}
             fn_obs = fn
             if force_source is not None:
-                alt = force_source(sim.time)
+                alt = force_source(t)
                 if alt is not None:
                     fn_obs = float(alt)
-            obs = Observation(sim.time, ft_now, p, core.tcp_rotation, core.setpoint.copy(),
+            obs = Observation(t, ft_now, p, core.tcp_rotation, core.setpoint.copy(),
                               core.contact_height, ind, fn_obs)
             cmd = controller.tick(obs)
             if cmd.position is not None and cmd.delta is not None:
@@ -162,9 +164,9 @@ def control(core: ArmCore, rec: _Recorder, controller: Controller, duration_s: f
                 target = np.asarray(cmd.position, float).reshape(3).copy()
             elif cmd.delta is not None:
                 target = core.setpoint + np.asarray(cmd.delta, float).reshape(3)
-            if not math.isfinite(float(target.sum())):
+            if not math.isfinite(sum(target.tolist())):  # finite, without a numpy reduction
                 raise ConfigError("command.position", target, "finite values [m]")
-            rec.cmd_t.append(sim.time)
+            rec.cmd_t.append(t)
             rec.cmd_target.append(target.copy())
             rec.ctrl_state.append({k: float(v) for k, v in cmd.state.items()})
             reason = core.target_stop(target)  # safety, before commanding

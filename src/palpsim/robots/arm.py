@@ -122,6 +122,7 @@ class ArmKinematics:
         self.tcp = pin.SE3(tcp_r, tcp_p)
         self._tcp_inv_action = self.tcp.inverse().toActionMatrix()
         self._fk_cache: tuple[bytes, pin.SE3] | None = None  # (q bytes, TCP pose) of ik's last FK
+        self._rot_checked: bytes | None = None  # bytes of the last target rotation that passed ik's det check
         # wrist centre (joint_5 origin) in the tool0 frame: constant, j6 passes through it.
         q0 = pin.neutral(self.model)
         pin.framesForwardKinematics(self.model, self.data, q0)
@@ -238,10 +239,14 @@ class ArmKinematics:
         """
         position = np.asarray(position, float)
         rotation = np.asarray(rotation, float)
-        if position.shape != (3,) or rotation.shape != (3, 3) or not math.isfinite(float(position.sum())):
+        # finite: the sum of the three as Python floats (one tolist, not a numpy reduction)
+        if position.shape != (3,) or rotation.shape != (3, 3) or not math.isfinite(sum(position.tolist())):
             raise ConfigError("ik.target", (position, rotation), "position (3,) [m] and rotation (3, 3)")
-        if abs(_det3(rotation) - 1.0) > 1e-6:
-            raise ConfigError("ik.target.rotation", rotation, "a proper rotation matrix (det = 1)")
+        rot_key = rotation.tobytes()
+        if rot_key != self._rot_checked:  # a servo commands the same orientation every step: checked once
+            if abs(_det3(rotation) - 1.0) > 1e-6:
+                raise ConfigError("ik.target.rotation", rotation, "a proper rotation matrix (det = 1)")
+            self._rot_checked = rot_key
         # the reach test (a clear "out of reach" message) runs only when the iteration fails:
         # a servo calls this every physics step with reachable targets
         if self.ik_engine == "numba":
