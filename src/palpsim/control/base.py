@@ -209,7 +209,7 @@ def normal_force(sample: FTSample | None) -> float:
     tool side back along -z, which the ATI convention reports as Fz < 0, so the pressing
     force is -Fz.
     """
-    return 0.0 if sample is None else float(-sample.force[2])
+    return 0.0 if sample is None else -float(sample.force[2])  # = float(-Fz), one numpy scalar fewer
 
 
 def estimate_contact_height(z: np.ndarray, f: np.ndarray, search: float = 1.5e-3, step: float = 5e-6) -> float | None:
@@ -242,14 +242,18 @@ def estimate_contact_height(z: np.ndarray, f: np.ndarray, search: float = 1.5e-3
 def rate_limit(cur: np.ndarray, target: np.ndarray, cfg: RunnerConfig, dt: float) -> np.ndarray:
     """The setpoint one physics step ``dt`` [s] from ``cur`` towards ``target`` (3,) [m],
     limited to ``cfg.max_lateral_speed`` in x, y and ``cfg.max_normal_speed`` along z."""
-    step = target - cur
-    lat = math.hypot(step[0], step[1])
+    # on Python floats: the same float64 operations as on the (3,) arrays, without numpy's per-call cost
+    c0, c1, c2 = np.asarray(cur, float).tolist()
+    t0, t1, t2 = np.asarray(target, float).tolist()
+    s0, s1, s2 = t0 - c0, t1 - c1, t2 - c2
+    lat = math.hypot(s0, s1)
     lmax = cfg.max_lateral_speed * dt
     if lat > lmax:
-        step[:2] *= lmax / lat
+        f = lmax / lat
+        s0, s1 = s0 * f, s1 * f
     zmax = cfg.max_normal_speed * dt
-    step[2] = min(max(float(step[2]), -zmax), zmax)
-    return cur + step
+    s2 = min(max(s2, -zmax), zmax)
+    return np.array([c0 + s0, c1 + s1, c2 + s2])
 
 
 def __getattr__(name: str):

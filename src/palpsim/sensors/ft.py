@@ -555,13 +555,15 @@ class FTSensor:
         if self._next_k is None:
             self._next_k = int(np.ceil(t * self.rate_hz - self.time_tol_s * self.rate_hz))
         out: list[FTSample] = []
+        rate, t_hi, t_lo = self.rate_hz, t + self.time_tol_s, t - self.time_tol_s
         while True:
-            tk = self._next_k / self.rate_hz
-            if tk > t + self.time_tol_s:
+            k = self._next_k
+            tk = k / rate
+            if tk > t_hi:
                 break
-            value = w if (tk >= t - self.time_tol_s or self._held is None) else self._held
-            out.append(self._emit(self._next_k, tk, value))
-            self._next_k += 1
+            value = w if (tk >= t_lo or self._held is None) else self._held
+            out.append(self._emit(k, tk, value))
+            self._next_k = k + 1
         self._held = w
         self._t_last = t
         return out
@@ -613,6 +615,6 @@ class FTSensor:
             self.n_saturated += int(sat.any())
         self._raw_hist.append(raw)
         # y is this sample's own array: its halves need no copies
-        s = FTSample(t=tk, k=k, force=y[:3], torque=y[3:], saturated=sat)
+        s = FTSample(tk, k, y[:3], y[3:], sat)
         self.latest = s
         return s
