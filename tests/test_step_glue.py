@@ -42,3 +42,57 @@ def test_normal_force_is_minus_fz():
     assert normal_force(None) == 0.0
     smp = s.sample(0.0, np.array([0.0, 0.0, -0.5, 0.0, 0.0, 0.0]))[0]
     assert normal_force(smp) == float(-smp.force[2]) == 0.5
+
+
+def test_identity_frame_shortcuts_bit_identical():
+    """ArmCore's default frame skips the matrix products where the result is provably the
+    same bits: the servo's position (zeros + I @ p == p + 0.0, zero entries included) and
+    the rotation product once per orientation; the frame's arrays cannot be changed in place."""
+    import itertools
+
+    from palpsim.env.arm import _FramedServo
+
+    o, eye = np.zeros(3), np.eye(3)
+    fs = _FramedServo(None, o, eye, identity=True)
+    vals = [0.0, -0.0, 1.5, -1.5, 3e-300, -2e-17]
+    for v in itertools.product(vals, repeat=3):
+        p = np.array(v)
+        assert fs._position(p).tobytes() == (o + eye @ p).tobytes()
+    R = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, -0.0], [0.0, 0.0, -1.0]])
+    assert fs._rotation(R).tobytes() == (eye @ R).tobytes()
+    assert fs._rotation(R) is fs._rotation(R.copy())  # cached per orientation
+    R2 = R[[1, 0, 2]]
+    assert fs._rotation(R2).tobytes() == (eye @ R2).tobytes()
+    # non-finite input takes the general path (the IK then rejects it)
+    p = np.array([np.inf, 0.0, 1.0])
+    with np.errstate(invalid="ignore"):
+        assert np.array_equal(fs._position(p), o + eye @ p, equal_nan=True)
+    # a general frame multiplies
+    th = 0.4
+    Rf = np.array([[np.cos(th), -np.sin(th), 0.0], [np.sin(th), np.cos(th), 0.0], [0.0, 0.0, 1.0]])
+    of = np.array([0.1, -0.2, 0.3])
+    gs = _FramedServo(None, of, Rf)
+    p = np.array([0.01, 0.0, -0.02])
+    assert gs._position(p).tobytes() == (of + Rf @ p).tobytes()
+    assert gs._rotation(R).tobytes() == (Rf @ R).tobytes()
+
+
+def test_default_frame_is_read_only():
+    from palpsim.env.arm import ArmCore
+
+    import pytest
+
+    from palpsim.experiments.konstantinova2017.trial import KonstantinovaParams, build_location, rig_sensors
+    from palpsim.scenes.robotic_palpation import arm_kinematics
+
+    p = KonstantinovaParams(location="d9", strategy="combined", duration_s=0.1, mesh_size_mm=1.5)
+    sim, _ = build_location(p)
+    ft, _ = rig_sensors(p, np.random.default_rng(0))
+    core = ArmCore(sim, arm_kinematics(), ft)
+    assert core._identity_frame()
+    with pytest.raises(ValueError):
+        core.origin[0] = 1.0
+    with pytest.raises(ValueError):
+        core.Rf[0, 0] = 2.0
+    core.set_frame(np.zeros(3), np.eye(3))
+    assert not core._identity_frame()  # any frame given to set_frame takes the general path

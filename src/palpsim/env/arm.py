@@ -78,6 +78,9 @@ class ArmCore:
         self.on_step = on_step
         self.on_samples: Callable[[dict[str, list[FTSample]]], None] | None = None
         self.origin, self.Rf = np.zeros(3), np.eye(3)
+        for a in (self.origin, self.Rf):
+            a.setflags(write=False)  # the default frame stays exactly zeros / identity
+        self._frame0 = (self.origin, self.Rf)  # the default frame's own arrays (see _identity_frame)
         self.servo: _FramedServo | None = None
         self.setpoint = np.zeros(3)
         self.contact_height = math.nan
@@ -87,13 +90,19 @@ class ArmCore:
     # ------------------------------------------------------------------ placing the arm
     def home(self) -> None:
         """MjData to the home keyframe, fresh joint servos (the frame is not changed)."""
-        self.servo = _FramedServo(self.rig.home(), self.origin, self.Rf)
+        self.servo = _FramedServo(self.rig.home(), self.origin, self.Rf, self._identity_frame())
 
     def set_frame(self, origin: np.ndarray, rotation: np.ndarray) -> None:
         """The core's frame: origin [m] and rotation (frame -> arm base)."""
         self.origin, self.Rf = np.asarray(origin, float), np.asarray(rotation, float)
         if self.servo is not None:
-            self.servo = _FramedServo(self.servo.servo, self.origin, self.Rf)
+            self.servo = _FramedServo(self.servo.servo, self.origin, self.Rf, self._identity_frame())
+
+    def _identity_frame(self) -> bool:
+        """Whether the frame is still the default one (the arm base frame): :attr:`origin` and
+        :attr:`Rf` are the zeros and identity this core made (any other frame, even an
+        identity one given to :meth:`set_frame`, takes the general path)."""
+        return self.origin is self._frame0[0] and self.Rf is self._frame0[1]
 
     def place(self, setpoint: np.ndarray) -> None:
         """Teleport the arm to ``setpoint`` (core frame [m]), reset the phantom, check the TCP."""
@@ -163,10 +172,17 @@ class ArmCore:
     def tcp(self) -> np.ndarray:
         """(3,) TCP position in the core frame [m]; its rotation goes to :attr:`tcp_rotation`."""
         rig = self.rig
-        if rig.site_is_tcp:  # MuJoCo's probe site, read in place (the products below are new arrays)
+        if rig.site_is_tcp:  # MuJoCo's probe site, read in place (copied or multiplied below)
             _, p, rot, _ = rig._views()
         else:
             p, rot = rig.tcp()
+        if self._identity_frame():
+            # I @ x == x bit for bit when no entry of x is zero (each sum has one exact
+            # product 1 * x_i and signed zeros); a zero entry's sign could differ: the product
+            r = rot.ravel().tolist()
+            self.tcp_rotation = rot.copy() if all(r) and math.isfinite(sum(r)) else self.Rf.T @ rot
+            a, b, c = p.tolist()
+            return p.copy() if a and b and c and math.isfinite(a + b + c) else self.Rf.T @ (p - self.origin)
         RfT = self.Rf.T
         self.tcp_rotation = RfT @ rot
         return RfT @ (p - self.origin)
@@ -184,11 +200,29 @@ class _FramedServo:
     """An :class:`ArmServo` commanded in a frame (origin [m], rotation frame -> arm base):
     the identity frame passes every pose through unchanged."""
 
-    def __init__(self, servo: ArmServo, origin: np.ndarray, rotation: np.ndarray) -> None:
+    def __init__(self, servo: ArmServo, origin: np.ndarray, rotation: np.ndarray, identity: bool = False) -> None:
         self.servo, self._o, self._R = servo, origin, rotation
+        self._identity = identity  # origin zeros, rotation the identity (ArmCore's default frame)
+        self._rot_key: bytes | None = None
+        self._rot_out: np.ndarray | None = None
+
+    def _position(self, position: np.ndarray) -> np.ndarray:
+        if self._identity and type(position) is np.ndarray and position.shape == (3,) \
+                and math.isfinite(sum(position.tolist())):
+            # zeros + I @ p == p + 0.0 bit for bit for finite p: each nonzero entry is the one
+            # exact product 1 * p_i, a zero entry's sum of signed zeros plus +0.0 is +0.0
+            return position + 0.0
+        return self._o + self._R @ position
+
+    def _rotation(self, rotation: np.ndarray) -> np.ndarray:
+        # the runner commands one orientation every step: the product once per (frame, orientation)
+        key = self._R.tobytes() + np.asarray(rotation, float).tobytes()
+        if key != self._rot_key:
+            self._rot_out, self._rot_key = self._R @ rotation, key
+        return self._rot_out
 
     def set_pose(self, position: np.ndarray, rotation: np.ndarray) -> None:
-        self.servo.set_pose(self._o + self._R @ position, self._R @ rotation)
+        self.servo.set_pose(self._position(position), self._rotation(rotation))
 
     def command(self, position: np.ndarray, rotation: np.ndarray) -> tuple[bool, str]:
-        return self.servo.command(self._o + self._R @ position, self._R @ rotation)
+        return self.servo.command(self._position(position), self._rotation(rotation))
