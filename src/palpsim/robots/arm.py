@@ -122,6 +122,7 @@ class ArmKinematics:
         self.tcp = pin.SE3(tcp_r, tcp_p)
         self._tcp_inv_action = self.tcp.inverse().toActionMatrix()
         self._fk_cache: tuple[bytes, pin.SE3] | None = None  # (q bytes, TCP pose) of ik's last FK
+        self._nq = int(self.model.nq)
         self._rot_checked: bytes | None = None  # bytes of the last target rotation that passed ik's det check
         # wrist centre (joint_5 origin) in the tool0 frame: constant, j6 passes through it.
         q0 = pin.neutral(self.model)
@@ -256,7 +257,7 @@ class ArmKinematics:
 
                 self._ik_dls = ik_dls
             q0a = pin.neutral(self.model) if q0 is None else np.asarray(q0, float)
-            q_out = np.empty(self.model.nq)
+            q_out = np.empty(self._nq)  # model.nq is a binding call
             status, it, perr, rerr = ik_dls(*self._chain, np.ascontiguousarray(rotation), np.ascontiguousarray(position),
                                             np.ascontiguousarray(q0a), float(pos_tol), float(rot_tol), int(max_iter), q_out)
             if status == 0:
