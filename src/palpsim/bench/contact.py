@@ -6,7 +6,10 @@ friction mu) and then, holding the depth, moves laterally as x(t) = A sin(2 pi f
 (2 mm range at 22.3 Hz: Konstantinova et al. 2017). Reported: median / p90 step time,
 mean active contact nodes, contact-solver passes, lateral force range and the mesh used.
 Wall time counts waiting for a busy CPU; the thread CPU time per step does not, so it is
-the figure to compare between machines.
+the figure to compare between machines. The timed steps run as ``--repeats`` consecutive
+blocks of ``--steps`` (after the untimed ramp and settling, which also compile and warm the
+kernels): the headline median is the median of the blocks' medians, with the best block and
+the spread beside it; the active nodes, passes and force range are over all timed steps.
 """
 
 from __future__ import annotations
@@ -25,7 +28,10 @@ def add_arguments(parser: argparse.ArgumentParser, command: str = "contact") -> 
     parser.add_argument("--depth-mm", type=float, default=3.0, help="held indentation [mm] (default 3)")
     parser.add_argument("--mesh-size-mm", type=float, default=1.5, help="local element size [mm] (default 1.5)")
     parser.add_argument("--friction", type=float, default=0.5, help="Coulomb mu [-] (default 0.5, assumed)")
-    parser.add_argument("--steps", type=int, default=300, help="timed steps (default 300)")
+    parser.add_argument("--steps", type=int, default=300, help="timed steps per run (default 300)")
+    parser.add_argument("--repeats", type=int, default=5,
+                        help="timed runs of --steps steps, back to back on the same motion (default 5); "
+                             "the median step time is the median of the runs' medians")
     parser.add_argument("--amplitude-mm", type=float, default=1.0, help="lateral amplitude [mm] (2 mm range)")
     parser.add_argument("--frequency-hz", type=float, default=22.3, help="lateral frequency [Hz]")
     parser.add_argument("--geometry", choices=["reference", "current"], default="reference",
@@ -42,6 +48,7 @@ def run(args) -> int:
     h = check_range("--mesh-size-mm", args.mesh_size_mm, 0.3, 5.0, unit="mm") * 1e-3
     mu = check_range("--friction", args.friction, 0.0, 2.0)
     n = int(check_range("--steps", args.steps, 10, 1e6))
+    runs = int(check_range("--repeats", getattr(args, "repeats", 1), 1, 100))
     A = check_range("--amplitude-mm", args.amplitude_mm, 0.0, 3.0, unit="mm") * 1e-3
     fr = check_range("--frequency-hz", args.frequency_hz, 0.0, 200.0, unit="Hz")
     ph = PhantomSpec(shape="box", size_x=0.06, size_y=0.06, thickness=0.030, material="rtv6166")
@@ -59,7 +66,7 @@ def run(args) -> int:
 
     times, cpu, nact, passes, fx = [], [], [], [], []
     t0, ticks = sim.time, cpu_counters()
-    for _ in range(n):
+    for _ in range(runs * n):  # the runs are consecutive blocks of n steps of one motion
         sim.data.ctrl[xi] = A * np.sin(2 * np.pi * fr * (sim.time - t0))
         s, c = time.perf_counter(), time.thread_time()
         r = sim.step()
@@ -70,10 +77,16 @@ def run(args) -> int:
         fx.append(r.force_on_probe[0])
     steal = steal_pct(ticks, cpu_counters())
     t = np.array(times)
+    block = np.median(t.reshape(runs, n), axis=1)  # each run's median step time
+    block_cpu = np.median(np.array(cpu).reshape(runs, n), axis=1)
+    med = float(np.median(block))
     out = {
-        "median_step_s": float(np.median(t)), "p90_step_s": float(np.percentile(t, 90)),
-        "median_step_cpu_s": float(np.median(cpu)), "load_avg_1min": _loadavg(),
-        "realtime_factor": float(sim.dt / np.median(t)), "physics_dt_s": sim.dt, "steps": n,
+        "median_step_s": med, "p90_step_s": float(np.percentile(t, 90)),
+        "median_step_cpu_s": float(np.median(block_cpu)), "load_avg_1min": _loadavg(),
+        "realtime_factor": float(sim.dt / med), "physics_dt_s": sim.dt, "steps": n,
+        "runs": runs, "median_step_s_best": float(block.min()),
+        "spread": float((block.max() - block.min()) / med) if med > 0 else 0.0,
+        "median_step_s_runs": [float(b) for b in block],
         "mesh_size_m": h, "n_contact_nodes": int(sim.phantom.nc), "mean_active_nodes": float(np.mean(nact)),
         "mean_passes": float(np.mean(passes)), "depth_m": d, "friction": mu,
         "lateral_force_range_N": [float(min(fx)), float(max(fx))], "fe_build_s": t_build,
@@ -82,7 +95,10 @@ def run(args) -> int:
 
     def table(o):
         print_table(["quantity", "value"], [
-            ["median step ms (wall)", o["median_step_s"] * 1e3], ["p90 step ms (wall)", o["p90_step_s"] * 1e3],
+            ["median step ms (wall; median of the runs)", o["median_step_s"] * 1e3],
+            ["best run's median step ms", o["median_step_s_best"] * 1e3],
+            ["runs x steps", f"{o['runs']} x {o['steps']}"], ["spread of the runs", o["spread"]],
+            ["p90 step ms (wall)", o["p90_step_s"] * 1e3],
             ["median step ms (thread CPU)", o["median_step_cpu_s"] * 1e3], ["load average 1 min", o["load_avg_1min"]],
             ["host steal % (timed steps)", "n/a" if o["steal_pct"] is None else round(o["steal_pct"], 1)],
             ["real-time factor", o["realtime_factor"]], ["mesh size mm", o["mesh_size_m"] * 1e3],
