@@ -14,6 +14,7 @@ virtual origin) are re-cast one by one with ``mj_ray`` from the objective plane.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -238,19 +239,45 @@ def cast_surface(mesh: SurfaceMesh, origins: np.ndarray, directions: np.ndarray)
     b_out = np.zeros((R, 2))
     _cast(o, d, mesh.vertices, mesh.triangles, mesh.normals, mesh.x0, mesh.y0, mesh.cell, mesh.ncx, mesh.ncy,
           mesh.zmin, mesh.zmax, mesh.cell_start, mesh.cell_items, t_out, f_out, b_out)
-    hit = f_out >= 0
-    normal = np.zeros((R, 3))
-    point = np.full((R, 3), np.nan)
-    if hit.any():
-        tri = mesh.triangles[f_out[hit]]
-        u, w = b_out[hit, 0:1], b_out[hit, 1:2]
-        n = (1 - u - w) * mesh.normals[tri[:, 0]] + u * mesh.normals[tri[:, 1]] + w * mesh.normals[tri[:, 2]]
-        n /= np.linalg.norm(n, axis=1, keepdims=True)
-        flip = np.sum(n * d[hit], axis=1) > 0
-        n[flip] *= -1.0
-        normal[hit] = n
-        point[hit] = o[hit] + t_out[hit, None] * d[hit]
+    normal = np.empty((R, 3))
+    point = np.empty((R, 3))
+    _hit_frames(o, d, t_out, f_out, b_out, mesh.triangles, mesh.normals, normal, point)
     return SurfaceHits(t_out, f_out, b_out, normal, point)
+
+
+@njit(cache=True)
+def _hit_frames(o, d, t_out, f_out, b_out, tris, vn, normal, point):
+    """normal[r]: the unit vertex normal interpolated at the hit of ray r (barycentric),
+    turned against the ray; point[r] = o + t d; 0 and NaN where the ray missed. The
+    same operations in the same order as the numpy expressions they replace
+    ((1 - u - w) n0 + u n1 + w n2, divided by sqrt((x^2 + y^2) + z^2), the sign from
+    (n.d) > 0): bit-identical, one pass without temporaries (issue 19)."""
+    for r in range(o.shape[0]):
+        f = f_out[r]
+        if f < 0:
+            for q in range(3):
+                normal[r, q] = 0.0
+                point[r, q] = np.nan
+            continue
+        u = b_out[r, 0]
+        w = b_out[r, 1]
+        c = 1.0 - u - w
+        a0, a1, a2 = tris[f, 0], tris[f, 1], tris[f, 2]
+        n0 = c * vn[a0, 0] + u * vn[a1, 0] + w * vn[a2, 0]
+        n1 = c * vn[a0, 1] + u * vn[a1, 1] + w * vn[a2, 1]
+        n2 = c * vn[a0, 2] + u * vn[a1, 2] + w * vn[a2, 2]
+        ln = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+        n0 /= ln
+        n1 /= ln
+        n2 /= ln
+        if n0 * d[r, 0] + n1 * d[r, 1] + n2 * d[r, 2] > 0:
+            n0 *= -1.0
+            n1 *= -1.0
+            n2 *= -1.0
+        normal[r, 0], normal[r, 1], normal[r, 2] = n0, n1, n2
+        t = t_out[r]
+        for q in range(3):
+            point[r, q] = o[r, q] + t * d[r, q]
 
 
 @dataclass
@@ -286,9 +313,9 @@ def cast_rigid(model, data, origins: np.ndarray, direction: np.ndarray, max_dist
     group = np.zeros(6, dtype=np.uint8)
     group[list(geom_groups)] = 1
     virtual = o.mean(axis=0) - VIRTUAL_DISTANCE * d
-    vec = o - virtual
-    lead = np.linalg.norm(vec, axis=1)  # distance virtual point -> objective plane
-    vec = vec / lead[:, None]
+    vec = np.empty_like(o)
+    lead = np.empty(R)  # distance virtual point -> objective plane
+    _unit_rays(o, virtual, vec, lead)
     geomid = np.full(R, -1, dtype=np.int32)
     dist = np.full(R, -1.0)
     normal = np.zeros((R, 3))
@@ -340,9 +367,7 @@ def _ray_candidates(model, data, origin, vec, group, exclude_body, t0, t1):
         return np.zeros(0, dtype=np.int64)
     # geoms whose bounding sphere misses the sphere around all segments are out (planes,
     # rbound 0, stay for the box test)
-    ends = np.concatenate([origin + t0[:, None] * vec, origin + t1[:, None] * vec])
-    cen = 0.5 * (ends.min(axis=0) + ends.max(axis=0))
-    rad = float(np.max(np.linalg.norm(ends - cen, axis=1)))
+    cen, rad = _segments_sphere(np.asarray(origin, dtype=np.float64), vec, t0, t1)
     rb = model.geom_rbound[idx]
     near = (rb <= 0.0) | (np.linalg.norm(data.geom_xpos[idx] - cen, axis=1) <= rb + rad + 1e-6)
     idx = idx[near]
@@ -351,6 +376,44 @@ def _ray_candidates(model, data, origin, vec, group, exclude_body, t0, t1):
         _box_rays(vec, np.ascontiguousarray(origin - data.geom_xpos[idx]), R,
                   np.ascontiguousarray(model.geom_aabb[idx]), t0, t1, 1e-6, hit)
     return np.flatnonzero(hit)
+
+
+@njit(cache=True)
+def _unit_rays(o, p, vec, length):
+    """vec[r] = (o[r] - p) / |o[r] - p|, length[r] = |o[r] - p| (the numpy expressions'
+    operations in their order: the norm sqrt((x^2 + y^2) + z^2), then a division)."""
+    for r in range(o.shape[0]):
+        x = o[r, 0] - p[0]
+        y = o[r, 1] - p[1]
+        z = o[r, 2] - p[2]
+        n = math.sqrt(x * x + y * y + z * z)
+        length[r] = n
+        vec[r, 0] = x / n
+        vec[r, 1] = y / n
+        vec[r, 2] = z / n
+
+
+@njit(cache=True)
+def _segments_sphere(p, vec, t0, t1):
+    """Centre and radius of a sphere around every segment p + t vec[r], t in [t0[r], t1[r]]:
+    the centre of the ends' bounding box and the largest distance of an end from it."""
+    lo = np.full(3, np.inf)
+    hi = np.full(3, -np.inf)
+    for r in range(vec.shape[0]):
+        for q in range(3):
+            a = p[q] + t0[r] * vec[r, q]
+            b = p[q] + t1[r] * vec[r, q]
+            lo[q] = min(lo[q], a, b)
+            hi[q] = max(hi[q], a, b)
+    cen = 0.5 * (lo + hi)
+    rad = 0.0
+    for r in range(vec.shape[0]):
+        for tt in (t0[r], t1[r]):
+            x = p[0] + tt * vec[r, 0] - cen[0]
+            y = p[1] + tt * vec[r, 1] - cen[1]
+            z = p[2] + tt * vec[r, 2] - cen[2]
+            rad = max(rad, math.sqrt(x * x + y * y + z * z))
+    return cen, rad
 
 
 @njit(cache=True)

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 import time as _time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -149,6 +150,11 @@ class OCTVolume:
         return 10.0 ** (self.data.astype(np.float64) / 10.0)
 
 
+# float32 kernel outputs an OCTScanner keeps for reuse (two: a caller holding the last
+# volume while it takes the next one still gets a free one)
+OUT_POOL = 2
+
+
 def _stage(st: dict, name: str, t0: float) -> float:
     t = _time.perf_counter()
     st[name] = t - t0
@@ -190,6 +196,7 @@ class OCTScanner:
         self._consts: dict | None = None
         self._mesh_key: tuple | None = None
         self._mesh: SurfaceMesh | None = None
+        self._out_pool: list[np.ndarray] = []  # float32 kernel outputs of earlier volumes (_out_buffer)
 
     def _draw(self, rng: np.random.Generator | int) -> None:
         """Take ``rng`` as the scanner's stream and draw from it, in this order, the tissue
@@ -241,6 +248,25 @@ class OCTScanner:
             "cut": sigma * 10.0 ** (-NEGLIGIBLE_DB / 20.0),
         }
         return k
+
+    def _out_buffer(self, na: int, nz: int) -> np.ndarray:
+        """A float32 (na, nz) array for the kernel to overwrite (it writes every voxel).
+
+        The kernel's output of an earlier volume is reused when nothing outside this pool
+        refers to it any more (the volume and every view of its data dropped: numpy views
+        hold a reference to the array that owns the memory), which saves the first touch of a
+        fresh 32 MiB array per volume (~8 ms, page faults). At most :data:`OUT_POOL`
+        arrays are kept; a volume still held is never written."""
+        pool = self._out_pool
+        for i in range(len(pool)):
+            # references: the list, the call's argument; any other is a volume or a view
+            if pool[i].shape == (na, nz) and sys.getrefcount(pool[i]) <= 2:
+                return pool[i]
+        buf = np.empty((na, nz), dtype=np.float32)
+        pool.append(buf)
+        if len(pool) > OUT_POOL:
+            del pool[0]
+        return buf
 
     def _surface_mesh(self, tissue: TissueInput) -> SurfaceMesh:
         """The binned mesh of ``tissue``, reused while its arrays hold the same values."""
@@ -433,7 +459,7 @@ class OCTScanner:
         inv_cell_t = np.array([1.0 / tf.cell[0], 1.0 / tf.cell[1], materials[0].group_index / tf.cell[2]])
         floor_db = -c.sensitivity_db
         top_db = floor_db + c.dynamic_range_db
-        out = np.empty((na, nz), dtype=np.float32)
+        out = self._out_buffer(na, nz)
         synthesize(
             out, nz, s_surf, spec_amp, spec_phase, trans2, dfocus, Xc, inv_dpc,
             s_rig, rig_amp, rig_X0, rig_d, rig_in_tissue,
@@ -510,34 +536,33 @@ class OCTScanner:
         """
         c = self.config
         J = int(n_samples)
-        if mesh.reference is not None:
-            tri = mesh.triangles[hits.triangle[hit]]
-            u, w = hits.bary[hit, 0:1], hits.bary[hit, 1:2]
-            X_hit = (1 - u - w) * mesh.reference[tri[:, 0]] + u * mesh.reference[tri[:, 1]] + w * mesh.reference[tri[:, 2]]
-            u_surf = x_hit - X_hit
-        else:
-            u_surf = np.zeros_like(x_hit)
         hit_idx = np.flatnonzero(hit)
-        X = np.zeros((c.n_ascans, J, 3))
-        _ray_samples(X, hit_idx, np.ascontiguousarray(x_hit), np.ascontiguousarray(d_t), u_surf, dpc)
+        hrow = np.full(c.n_ascans, -1, dtype=np.int64)  # row of each grid A-scan in x_hit, -1: none
+        hrow[hit_idx] = np.arange(len(hit_idx))
+        xh = np.ascontiguousarray(x_hit)
+        dt = np.ascontiguousarray(d_t)
+        X = self._samples_buffer(c.n_ascans, J)
+        ref = mesh.reference
+        _ray_samples(X, hrow, xh, dt, hits.triangle, hits.bary, mesh.triangles,
+                     ref if ref is not None else np.zeros((0, 3)), ref is not None, dpc)
         if displacement is None:
             return X
         r = np.arange(len(hit_idx)) if rows is None else np.flatnonzero(rows)
         if not len(r):
             return X
         ray_of = hit_idx[r]  # grid A-scan of each ray solved
-        hrow = np.full(c.n_ascans, -1, dtype=np.int64)
-        hrow[hit_idx] = np.arange(len(hit_idx))
-        xh = np.ascontiguousarray(x_hit)
-        dt = np.ascontiguousarray(d_t)
 
         def solve(sel):
             # the fixed point on the grid A-scans sel, all J samples
             sub_x = _points(xh, dt, hrow, sel, dpc, J).reshape(-1, 3)
-            Xf = X[sel].reshape(-1, 3)
-            for _ in range(c.displacement_iterations):
-                Xf = sub_x - np.asarray(displacement(Xf), dtype=float).reshape(-1, 3)
-            X[sel] = Xf.reshape(len(sel), J, 3)
+            Xf = _gather_rows(X, sel).reshape(-1, 3)
+            n_it = c.displacement_iterations
+            for it in range(n_it):
+                u = np.asarray(displacement(Xf), dtype=float).reshape(-1, 3)
+                if it < n_it - 1:
+                    Xf = sub_x - u
+                else:  # the last iterate straight into X (the same subtraction)
+                    _scatter_difference(X, sel, sub_x, np.ascontiguousarray(u))
 
         row_of = np.full(c.n_ascans, -1, dtype=np.int64)
         row_of[ray_of] = ray_of
@@ -553,6 +578,15 @@ class OCTScanner:
         if len(exact):
             solve(exact)
         return X
+
+    def _samples_buffer(self, na: int, J: int) -> np.ndarray:
+        """Scratch (na, J, 3) float64 array of the material coordinates, kept between scans
+        (the kernel reads it during the scan only; :func:`_ray_samples` writes every entry)."""
+        n = na * J * 3
+        buf = getattr(self, "_xc_buf", None)
+        if buf is None or buf.size < n:
+            buf = self._xc_buf = np.empty(n)
+        return buf[:n].reshape(na, J, 3)
 
     def _coarse_plan_cached(self, row_of: np.ndarray):
         """:func:`_coarse_plan` of the grid A-scans ``row_of`` (n_ascans,), reused while
@@ -579,14 +613,60 @@ def _points(xh, dt, hrow, sel, dpc, J):
 
 
 @njit(cache=True)
-def _ray_samples(X, hit_idx, x_hit, d_t, u_surf, dpc):
-    # X[a, j] = x_hit + j dpc d_t - u_surf for the A-scans hit (the fixed point's start)
-    for h in range(hit_idx.shape[0]):
-        a = hit_idx[h]
+def _ray_samples(X, hrow, xh, dt, tri_of, bary, tris, ref, has_ref, dpc):
+    """X[a, j] = x_hit + j dpc d_t - u_surf for the grid A-scans a with a hit (row
+    h = hrow[a] of xh, dt), 0 for the others: the fixed point's start. u_surf = x_hit -
+    X_hit, X_hit the hit's reference position ((1 - u - w) r0 + u r1 + w r2 of its
+    triangle's reference vertices; u_surf = 0 without ``has_ref``), the numpy
+    expressions' operations in their order."""
+    for a in range(X.shape[0]):
+        h = hrow[a]
+        if h < 0:
+            for j in range(X.shape[1]):
+                for q in range(3):
+                    X[a, j, q] = 0.0
+            continue
+        us0 = 0.0
+        us1 = 0.0
+        us2 = 0.0
+        if has_ref:
+            f = tri_of[a]
+            u = bary[a, 0]
+            w = bary[a, 1]
+            cw = 1.0 - u - w
+            a0, a1, a2 = tris[f, 0], tris[f, 1], tris[f, 2]
+            us0 = xh[h, 0] - (cw * ref[a0, 0] + u * ref[a1, 0] + w * ref[a2, 0])
+            us1 = xh[h, 1] - (cw * ref[a0, 1] + u * ref[a1, 1] + w * ref[a2, 1])
+            us2 = xh[h, 2] - (cw * ref[a0, 2] + u * ref[a1, 2] + w * ref[a2, 2])
         for j in range(X.shape[1]):
             pj = j * dpc
+            X[a, j, 0] = xh[h, 0] + pj * dt[h, 0] - us0
+            X[a, j, 1] = xh[h, 1] + pj * dt[h, 1] - us1
+            X[a, j, 2] = xh[h, 2] + pj * dt[h, 2] - us2
+
+
+@njit(cache=True)
+def _gather_rows(X, sel):
+    # X[sel] (len(sel), J, 3), a copy
+    out = np.empty((sel.shape[0], X.shape[1], 3))
+    for n in range(sel.shape[0]):
+        a = sel[n]
+        for j in range(X.shape[1]):
             for q in range(3):
-                X[a, j, q] = x_hit[h, q] + pj * d_t[h, q] - u_surf[h, q]
+                out[n, j, q] = X[a, j, q]
+    return out
+
+
+@njit(cache=True)
+def _scatter_difference(X, sel, sub_x, u):
+    # X[sel] = (sub_x - u).reshape(len(sel), J, 3)
+    J = X.shape[1]
+    for n in range(sel.shape[0]):
+        a = sel[n]
+        for j in range(J):
+            p = n * J + j
+            for q in range(3):
+                X[a, j, q] = sub_x[p, q] - u[p, q]
 
 
 # Coarse lateral grid of the displacement solve (_material_coords): every COARSE_STRIDE-th
