@@ -433,3 +433,50 @@ def test_speckle_blocks_equal_the_field_sampler():
     ratio = with_s.reshape(len(grid), -1)[:, ks] / without.reshape(len(grid), -1)[:, ks]
     # float32 sums and the polynomial log: 1e-4 relative, far below speckle's factor-of-e spread
     np.testing.assert_allclose(ratio, np.abs(S) ** 2, rtol=2e-4, atol=1e-5)
+
+
+# ---- issue 19, session 8: reused buffers, compiled post-processing ----------------------------
+
+def test_reused_output_never_overwrites_a_held_volume():
+    # the scanner reuses the kernel output of a dropped volume; one still held (or a view
+    # of its data) keeps its values while later volumes are taken
+    cfg = _cfg()
+    model, data, tissue, pose = bench_scene()
+    sc = OCTScanner(cfg, 5)
+    ref = OCTScanner(cfg, 5)
+    a = sc.scan(tissue, model, data, scan_pose=pose)
+    a_copy = a.data.copy()
+    view = sc.scan(tissue, model, data, scan_pose=pose).data[3:5]  # volume dropped, a view kept
+    view_copy = view.copy()
+    vols = [sc.scan(tissue, model, data, scan_pose=pose) for _ in range(3)]
+    assert np.array_equal(a.data, a_copy)
+    assert np.array_equal(view, view_copy)
+    held = {id(np.asarray(v.data).base) for v in vols} | {id(a.data.base), id(view.base)}
+    assert len(held) == 5  # five volumes held: five distinct arrays
+    # the same sequence from a fresh scanner (new arrays each time) gives the same volumes
+    r = [ref.scan(tissue, model, data, scan_pose=pose) for _ in range(5)]
+    assert np.array_equal(r[0].data, a_copy) and np.array_equal(r[1].data[3:5], view_copy)
+    for v, w in zip(vols, r[2:]):
+        assert np.array_equal(v.data, w.data)
+    # dropped volumes' arrays are reused: a loop that keeps only the last volume allocates two
+    del vols, a, view
+    bases = set()
+    for _ in range(4):
+        v = sc.scan(tissue, model, data, scan_pose=pose)
+        bases.add(id(v.data.base))
+    assert len(bases) <= 2
+
+
+def test_compiled_refraction_is_numpy_refract_bit_for_bit():
+    from palpsim.sensors.oct.scanner import refract_rays
+
+    rng = np.random.default_rng(3)
+    n = rng.normal(size=(5000, 3))
+    n[:, 2] = np.abs(n[:, 2])
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    d = np.array([0.03, -0.02, -1.0])
+    d /= np.linalg.norm(d)
+    for n1, n2 in ((1.0, 1.36), (1.36, 1.0)):  # the second has total internal reflection
+        want = optics.refract(np.broadcast_to(d, n.shape), n, n1, n2)
+        got = refract_rays(d, n, n1, n2)
+        assert np.array_equal(got.view(np.uint64), want.view(np.uint64))

@@ -29,6 +29,8 @@ import math
 import numpy as np
 from numba import njit
 
+from .._buckets import bucket_lists
+
 __all__ = ["TriangleInterpolator", "EPS", "top_surface_displacement"]
 
 EPS = 100.0 * np.finfo(np.float64).eps  # scipy's inside tolerance (qhull._find_simplex, eps)
@@ -60,32 +62,19 @@ def _count_entries(bb, ok, x0, y0, inv_h, nbx, nby):
 
 
 @njit(cache=True)
+def _ranges(bb, ok, x0, y0, inv_h, nbx, nby):
+    # each triangle's clipped bucket range (_cells); i0 = -1 for the degenerate ones (left out)
+    nt = bb.shape[0]
+    lo = np.full((nt, 4), -1, dtype=np.int64)
+    for s in range(nt):
+        if ok[s]:
+            lo[s, 0], lo[s, 1], lo[s, 2], lo[s, 3] = _cells(bb, s, x0, y0, inv_h, nbx, nby)
+    return lo
+
+
 def _build(bb, ok, x0, y0, inv_h, nbx, nby):
     """CSR bucket lists: start (nbx*nby + 1,), items (triangle indices, ascending per cell)."""
-    nt = bb.shape[0]
-    start = np.zeros(nbx * nby + 1, dtype=np.int64)
-    lo = np.empty((nt, 4), dtype=np.int64)
-    for s in range(nt):
-        if not ok[s]:
-            continue
-        i0, i1, j0, j1 = _cells(bb, s, x0, y0, inv_h, nbx, nby)
-        lo[s, 0], lo[s, 1], lo[s, 2], lo[s, 3] = i0, i1, j0, j1
-        for j in range(j0, j1 + 1):
-            for i in range(i0, i1 + 1):
-                start[j * nbx + i + 1] += 1
-    for b in range(nbx * nby):
-        start[b + 1] += start[b]
-    fill = start[:-1].copy()
-    items = np.empty(start[-1], dtype=np.int64)
-    for s in range(nt):
-        if not ok[s]:
-            continue
-        for j in range(lo[s, 2], lo[s, 3] + 1):
-            for i in range(lo[s, 0], lo[s, 1] + 1):
-                b = j * nbx + i
-                items[fill[b]] = s
-                fill[b] += 1
-    return start, items
+    return bucket_lists(_ranges(bb, ok, x0, y0, inv_h, nbx, nby), nbx, nby)
 
 
 @njit(cache=True, inline="always")

@@ -20,6 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from ..._buckets import bucket_lists
+
 __all__ = ["SurfaceMesh", "SurfaceHits", "RigidHits", "cast_surface", "cast_rigid", "vertex_normals", "plane_mesh"]
 
 # [m] distance of the virtual ray origin behind the scan plane (assumed: far enough for
@@ -58,33 +60,25 @@ def plane_mesh(half_size: float, n: int, height=0.0, normal=(0.0, 0.0, 1.0)) -> 
 
 
 @njit(cache=True)
-def _bin_triangles(v, t, x0, y0, cell, ncx, ncy):
+def _triangle_ranges(v, t, x0, y0, cell, ncx, ncy):
+    # bucket columns i0..i1 and rows j0..j1 of each triangle's x-y box, clipped to the grid
     m = t.shape[0]
-    counts = np.zeros(ncx * ncy + 1, dtype=np.int64)
     lo = np.empty((m, 4), dtype=np.int64)
     for f in range(m):
         xmin = min(v[t[f, 0], 0], v[t[f, 1], 0], v[t[f, 2], 0])
         xmax = max(v[t[f, 0], 0], v[t[f, 1], 0], v[t[f, 2], 0])
         ymin = min(v[t[f, 0], 1], v[t[f, 1], 1], v[t[f, 2], 1])
         ymax = max(v[t[f, 0], 1], v[t[f, 1], 1], v[t[f, 2], 1])
-        i0 = max(0, min(ncx - 1, int((xmin - x0) / cell)))
-        i1 = max(0, min(ncx - 1, int((xmax - x0) / cell)))
-        j0 = max(0, min(ncy - 1, int((ymin - y0) / cell)))
-        j1 = max(0, min(ncy - 1, int((ymax - y0) / cell)))
-        lo[f, 0], lo[f, 1], lo[f, 2], lo[f, 3] = i0, i1, j0, j1
-        for j in range(j0, j1 + 1):
-            for i in range(i0, i1 + 1):
-                counts[j * ncx + i + 1] += 1
-    start = np.cumsum(counts)
-    fill = start[:-1].copy()
-    items = np.empty(start[-1], dtype=np.int64)
-    for f in range(m):
-        for j in range(lo[f, 2], lo[f, 3] + 1):
-            for i in range(lo[f, 0], lo[f, 1] + 1):
-                c = j * ncx + i
-                items[fill[c]] = f
-                fill[c] += 1
-    return start, items
+        lo[f, 0] = max(0, min(ncx - 1, int((xmin - x0) / cell)))
+        lo[f, 1] = max(0, min(ncx - 1, int((xmax - x0) / cell)))
+        lo[f, 2] = max(0, min(ncy - 1, int((ymin - y0) / cell)))
+        lo[f, 3] = max(0, min(ncy - 1, int((ymax - y0) / cell)))
+    return lo
+
+
+def _bin_triangles(v, t, x0, y0, cell, ncx, ncy):
+    """CSR lists (start, items) of the triangles whose x-y box touches each grid cell."""
+    return bucket_lists(_triangle_ranges(v, t, x0, y0, cell, ncx, ncy), ncx, ncy)
 
 
 @dataclass
@@ -312,7 +306,7 @@ def cast_rigid(model, data, origins: np.ndarray, direction: np.ndarray, max_dist
     R = o.shape[0]
     group = np.zeros(6, dtype=np.uint8)
     group[list(geom_groups)] = 1
-    virtual = o.mean(axis=0) - VIRTUAL_DISTANCE * d
+    virtual = _mean_rows(o) - VIRTUAL_DISTANCE * d
     vec = np.empty_like(o)
     lead = np.empty(R)  # distance virtual point -> objective plane
     _unit_rays(o, virtual, vec, lead)
@@ -376,6 +370,20 @@ def _ray_candidates(model, data, origin, vec, group, exclude_body, t0, t1):
         _box_rays(vec, np.ascontiguousarray(origin - data.geom_xpos[idx]), R,
                   np.ascontiguousarray(model.geom_aabb[idx]), t0, t1, 1e-6, hit)
     return np.flatnonzero(hit)
+
+
+@njit(cache=True)
+def _mean_rows(o):
+    """o.mean(axis=0) of an (n, 3) array as numpy sums it (row by row, then / n)."""
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    for r in range(o.shape[0]):
+        s0 += o[r, 0]
+        s1 += o[r, 1]
+        s2 += o[r, 2]
+    n = o.shape[0]
+    return np.array([s0 / n, s1 / n, s2 / n])
 
 
 @njit(cache=True)

@@ -386,7 +386,7 @@ class OCTScanner:
             spec_amp[hit] = np.sqrt(R_F * eta * h * roll)
             spec_phase[hit] = np.mod(4.0 * np.pi / c.wavelength * s_m[hit], 2.0 * np.pi)
             dfocus[hit] = n_ph * (s_f - s_m[hit])
-            d_t = optics.refract(np.broadcast_to(d_p, n_hit.shape), n_hit, 1.0, mat.phase_index) if c.refraction \
+            d_t = refract_rays(d_p, n_hit, 1.0, mat.phase_index) if c.refraction \
                 else np.broadcast_to(d_p, n_hit.shape)
             p_max = c.imaging_depth_opl / min(m.group_index for m in materials) + dz
             dpc = p_max / (J - 1)
@@ -598,6 +598,39 @@ class OCTScanner:
         self._plan = _coarse_plan(row_of.reshape(c.n_y, c.n_x), COARSE_STRIDE, c.n_ascans)
         self._plan_key = row_of.copy()
         return self._plan
+
+
+def refract_rays(d, n, n1: float, n2: float) -> np.ndarray:
+    """:func:`.optics.refract` of one direction ``d`` (3,) at the unit normals ``n`` (k, 3),
+    compiled: the same operations in the same order (bit-identical: tests/test_oct.py),
+    one pass without the numpy temporaries (issue 19)."""
+    out = np.empty((n.shape[0], 3))
+    _refract(np.asarray(d, dtype=np.float64), np.ascontiguousarray(n, dtype=np.float64), n1 / n2, out)
+    return out
+
+
+@njit(cache=True)
+def _refract(d, n, eta, out):
+    # optics.refract: cos_i = -((d0 n0 + d1 n1) + d2 n2), k = 1 - eta^2 (1 - cos_i^2),
+    # t = eta d + (eta cos_i - sqrt(max(k, 0))) n where k >= 0, else the reflection
+    # d + (2 cos_i) n; then t / sqrt((t0^2 + t1^2) + t2^2)
+    for r in range(n.shape[0]):
+        ci = -(d[0] * n[r, 0] + d[1] * n[r, 1] + d[2] * n[r, 2])
+        k = 1.0 - eta * eta * (1.0 - ci * ci)
+        if k >= 0.0:
+            f = eta * ci - math.sqrt(k)
+            x0 = eta * d[0] + f * n[r, 0]
+            x1 = eta * d[1] + f * n[r, 1]
+            x2 = eta * d[2] + f * n[r, 2]
+        else:
+            g = 2.0 * ci
+            x0 = d[0] + g * n[r, 0]
+            x1 = d[1] + g * n[r, 1]
+            x2 = d[2] + g * n[r, 2]
+        ln = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+        out[r, 0] = x0 / ln
+        out[r, 1] = x1 / ln
+        out[r, 2] = x2 / ln
 
 
 @njit(cache=True)
