@@ -176,6 +176,9 @@ class OCTScanner:
         rng: ``numpy.random.Generator`` or an int seed. The scatterer fields (speckle) are
             drawn once here; each volume draws its noise from the same generator, so the
             same seed and the same sequence of states give identical volumes.
+
+    One scan at a time per scanner (its generator, caches and reused work buffers are
+    its state; use one scanner per thread).
     """
 
     def __init__(self, config: OCTConfig | None = None, rng: np.random.Generator | int | None = None):
