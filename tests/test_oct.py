@@ -480,3 +480,25 @@ def test_compiled_refraction_is_numpy_refract_bit_for_bit():
         want = optics.refract(np.broadcast_to(d, n.shape), n, n1, n2)
         got = refract_rays(d, n, n1, n2)
         assert np.array_equal(got.view(np.uint64), want.view(np.uint64))
+
+
+def test_triangle_box_cut_keeps_every_hit():
+    # the tissue ray cast skips a cell's candidates whose x-y box misses the ray's segment;
+    # on a bumpy graded-looking mesh with slanted rays the hits equal those without the cut
+    from palpsim.sensors.oct.raycast import SurfaceMesh, cast_surface
+
+    rng = np.random.default_rng(8)
+    v, t = plane_mesh(0.004, 40)
+    v[:, 2] += 1e-4 * np.sin(v[:, 0] * 2e3) * np.cos(v[:, 1] * 1.5e3) + rng.normal(scale=5e-6, size=len(v))
+    o = np.column_stack([rng.uniform(-4.5e-3, 4.5e-3, (4000, 2)), np.full(4000, 2e-3)])
+    d = np.column_stack([rng.normal(scale=0.3, size=(4000, 2)), -np.ones(4000)])
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    d[:100] = [0.0, 0.0, -1.0]  # and vertical ones, some through vertices and edges
+    o[:100, :2] = v[rng.integers(0, len(v), 100), :2]
+    cut = SurfaceMesh.build(v, t)
+    nocut = SurfaceMesh.build(v, t)
+    nocut.tri_box = np.tile([-np.inf, -np.inf, np.inf, np.inf], (len(t), 1))
+    a, b = cast_surface(cut, o, d), cast_surface(nocut, o, d)
+    assert np.isfinite(a.t).sum() > 3000
+    for f in ("t", "triangle", "bary", "normal", "point"):
+        assert np.array_equal(getattr(a, f), getattr(b, f), equal_nan=True), f

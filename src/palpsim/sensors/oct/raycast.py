@@ -27,6 +27,10 @@ __all__ = ["SurfaceMesh", "SurfaceHits", "RigidHits", "cast_surface", "cast_rigi
 # [m] distance of the virtual ray origin behind the scan plane (assumed: far enough for
 # parallel rays to within 1e-4 rad over a 10 mm field, small enough for double precision).
 VIRTUAL_DISTANCE = 100.0
+# [m] slack of the per-triangle x-y box cut in the tissue ray cast (assumed: far above the
+# rounding of the hit (~1e-17 m at 10 mm) and the test's 1e-12 barycentric tolerance, far
+# below a triangle (>= ~0.1 mm on the FE phantoms))
+BOX_MARGIN = 1e-7
 
 
 def vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
@@ -103,6 +107,14 @@ class SurfaceMesh:
     zmax: float
     cell_start: np.ndarray
     cell_items: np.ndarray
+    tri_box: np.ndarray | None = None  # (M, 4) x-y boxes of the triangles (xmin, ymin, xmax, ymax) [m]
+
+    def boxes(self) -> np.ndarray:
+        """The triangles' x-y boxes (M, 4): xmin, ymin, xmax, ymax [m] (built on first use)."""
+        if self.tri_box is None:
+            c = self.vertices[self.triangles][:, :, :2]
+            self.tri_box = np.ascontiguousarray(np.concatenate([c.min(axis=1), c.max(axis=1)], axis=1))
+        return self.tri_box
 
     @classmethod
     def build(cls, vertices, triangles, normals=None, reference=None, cell=None) -> "SurfaceMesh":
@@ -153,7 +165,13 @@ class SurfaceHits:
 
 
 @njit(cache=True)
-def _cast(o, d, v, t, vn, x0, y0, cell, ncx, ncy, zmin, zmax, start, items, t_out, f_out, b_out):
+def _cast(o, d, v, t, vn, x0, y0, cell, ncx, ncy, zmin, zmax, start, items, t_out, f_out, b_out, tbox):
+    """First hits (Moller-Trumbore) of the rays with the candidates of the cells their x-y
+    projection crosses inside the mesh's z slab. A candidate whose x-y box (tbox: xmin,
+    ymin, xmax, ymax) misses the segment's x-y box by more than :data:`BOX_MARGIN` is
+    skipped before the test: a hit lies on its triangle (to the test's 1e-12 barycentric
+    tolerance) and inside the slab, so inside both boxes; the cells already make the same
+    cut, coarser (issue 19: the per-triangle cut leaves ~1-3 of a cell's candidates)."""
     eps = 1e-12
     for r in range(o.shape[0]):
         ox, oy, oz = o[r, 0], o[r, 1], o[r, 2]
@@ -181,6 +199,10 @@ def _cast(o, d, v, t, vn, x0, y0, cell, ncx, ncy, zmin, zmax, start, items, t_ou
         j1 = int(np.floor((max(ya, yb) - y0) / cell))
         i0, j0 = max(i0, 0), max(j0, 0)
         i1, j1 = min(i1, ncx - 1), min(j1, ncy - 1)
+        sx0 = min(xa, xb) - BOX_MARGIN
+        sx1 = max(xa, xb) + BOX_MARGIN
+        sy0 = min(ya, yb) - BOX_MARGIN
+        sy1 = max(ya, yb) + BOX_MARGIN
         best = np.inf
         bf = -1
         bu = 0.0
@@ -190,6 +212,8 @@ def _cast(o, d, v, t, vn, x0, y0, cell, ncx, ncy, zmin, zmax, start, items, t_ou
                 c = j * ncx + i
                 for q in range(start[c], start[c + 1]):
                     f = items[q]
+                    if tbox[f, 0] > sx1 or tbox[f, 2] < sx0 or tbox[f, 1] > sy1 or tbox[f, 3] < sy0:
+                        continue
                     a0, a1, a2 = t[f, 0], t[f, 1], t[f, 2]
                     e1x = v[a1, 0] - v[a0, 0]
                     e1y = v[a1, 1] - v[a0, 1]
@@ -232,7 +256,7 @@ def cast_surface(mesh: SurfaceMesh, origins: np.ndarray, directions: np.ndarray)
     f_out = np.empty(R, dtype=np.int64)
     b_out = np.zeros((R, 2))
     _cast(o, d, mesh.vertices, mesh.triangles, mesh.normals, mesh.x0, mesh.y0, mesh.cell, mesh.ncx, mesh.ncy,
-          mesh.zmin, mesh.zmax, mesh.cell_start, mesh.cell_items, t_out, f_out, b_out)
+          mesh.zmin, mesh.zmax, mesh.cell_start, mesh.cell_items, t_out, f_out, b_out, mesh.boxes())
     normal = np.empty((R, 3))
     point = np.empty((R, 3))
     _hit_frames(o, d, t_out, f_out, b_out, mesh.triangles, mesh.normals, normal, point)
