@@ -433,3 +433,72 @@ def test_speckle_blocks_equal_the_field_sampler():
     ratio = with_s.reshape(len(grid), -1)[:, ks] / without.reshape(len(grid), -1)[:, ks]
     # float32 sums and the polynomial log: 1e-4 relative, far below speckle's factor-of-e spread
     np.testing.assert_allclose(ratio, np.abs(S) ** 2, rtol=2e-4, atol=1e-5)
+
+
+# ---- issue 19, session 8: reused buffers, compiled post-processing ----------------------------
+
+def test_reused_output_never_overwrites_a_held_volume():
+    # the scanner reuses the kernel output of a dropped volume; one still held (or a view
+    # of its data) keeps its values while later volumes are taken
+    cfg = _cfg()
+    model, data, tissue, pose = bench_scene()
+    sc = OCTScanner(cfg, 5)
+    ref = OCTScanner(cfg, 5)
+    a = sc.scan(tissue, model, data, scan_pose=pose)
+    a_copy = a.data.copy()
+    view = sc.scan(tissue, model, data, scan_pose=pose).data[3:5]  # volume dropped, a view kept
+    view_copy = view.copy()
+    vols = [sc.scan(tissue, model, data, scan_pose=pose) for _ in range(3)]
+    assert np.array_equal(a.data, a_copy)
+    assert np.array_equal(view, view_copy)
+    held = {id(np.asarray(v.data).base) for v in vols} | {id(a.data.base), id(view.base)}
+    assert len(held) == 5  # five volumes held: five distinct arrays
+    # the same sequence from a fresh scanner (new arrays each time) gives the same volumes
+    r = [ref.scan(tissue, model, data, scan_pose=pose) for _ in range(5)]
+    assert np.array_equal(r[0].data, a_copy) and np.array_equal(r[1].data[3:5], view_copy)
+    for v, w in zip(vols, r[2:]):
+        assert np.array_equal(v.data, w.data)
+    # dropped volumes' arrays are reused: a loop that keeps only the last volume allocates two
+    del vols, a, view
+    bases = set()
+    for _ in range(4):
+        v = sc.scan(tissue, model, data, scan_pose=pose)
+        bases.add(id(v.data.base))
+    assert len(bases) <= 2
+
+
+def test_compiled_refraction_is_numpy_refract_bit_for_bit():
+    from palpsim.sensors.oct.scanner import refract_rays
+
+    rng = np.random.default_rng(3)
+    n = rng.normal(size=(5000, 3))
+    n[:, 2] = np.abs(n[:, 2])
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    d = np.array([0.03, -0.02, -1.0])
+    d /= np.linalg.norm(d)
+    for n1, n2 in ((1.0, 1.36), (1.36, 1.0)):  # the second has total internal reflection
+        want = optics.refract(np.broadcast_to(d, n.shape), n, n1, n2)
+        got = refract_rays(d, n, n1, n2)
+        assert np.array_equal(got.view(np.uint64), want.view(np.uint64))
+
+
+def test_triangle_box_cut_keeps_every_hit():
+    # the tissue ray cast skips a cell's candidates whose x-y box misses the ray's segment;
+    # on a bumpy graded-looking mesh with slanted rays the hits equal those without the cut
+    from palpsim.sensors.oct.raycast import SurfaceMesh, cast_surface
+
+    rng = np.random.default_rng(8)
+    v, t = plane_mesh(0.004, 40)
+    v[:, 2] += 1e-4 * np.sin(v[:, 0] * 2e3) * np.cos(v[:, 1] * 1.5e3) + rng.normal(scale=5e-6, size=len(v))
+    o = np.column_stack([rng.uniform(-4.5e-3, 4.5e-3, (4000, 2)), np.full(4000, 2e-3)])
+    d = np.column_stack([rng.normal(scale=0.3, size=(4000, 2)), -np.ones(4000)])
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    d[:100] = [0.0, 0.0, -1.0]  # and vertical ones, some through vertices and edges
+    o[:100, :2] = v[rng.integers(0, len(v), 100), :2]
+    cut = SurfaceMesh.build(v, t)
+    nocut = SurfaceMesh.build(v, t)
+    nocut.tri_box = np.tile([-np.inf, -np.inf, np.inf, np.inf], (len(t), 1))
+    a, b = cast_surface(cut, o, d), cast_surface(nocut, o, d)
+    assert np.isfinite(a.t).sum() > 3000
+    for f in ("t", "triangle", "bary", "normal", "point"):
+        assert np.array_equal(getattr(a, f), getattr(b, f), equal_nan=True), f

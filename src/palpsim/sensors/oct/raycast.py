@@ -14,16 +14,23 @@ virtual origin) are re-cast one by one with ``mj_ray`` from the objective plane.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
+
+from ..._buckets import bucket_lists
 
 __all__ = ["SurfaceMesh", "SurfaceHits", "RigidHits", "cast_surface", "cast_rigid", "vertex_normals", "plane_mesh"]
 
 # [m] distance of the virtual ray origin behind the scan plane (assumed: far enough for
 # parallel rays to within 1e-4 rad over a 10 mm field, small enough for double precision).
 VIRTUAL_DISTANCE = 100.0
+# [m] slack of the per-triangle x-y box cut in the tissue ray cast (assumed: far above the
+# rounding of the hit (~1e-17 m at 10 mm) and the test's 1e-12 barycentric tolerance, far
+# below a triangle (>= ~0.1 mm on the FE phantoms))
+BOX_MARGIN = 1e-7
 
 
 def vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
@@ -57,33 +64,25 @@ def plane_mesh(half_size: float, n: int, height=0.0, normal=(0.0, 0.0, 1.0)) -> 
 
 
 @njit(cache=True)
-def _bin_triangles(v, t, x0, y0, cell, ncx, ncy):
+def _triangle_ranges(v, t, x0, y0, cell, ncx, ncy):
+    # bucket columns i0..i1 and rows j0..j1 of each triangle's x-y box, clipped to the grid
     m = t.shape[0]
-    counts = np.zeros(ncx * ncy + 1, dtype=np.int64)
     lo = np.empty((m, 4), dtype=np.int64)
     for f in range(m):
         xmin = min(v[t[f, 0], 0], v[t[f, 1], 0], v[t[f, 2], 0])
         xmax = max(v[t[f, 0], 0], v[t[f, 1], 0], v[t[f, 2], 0])
         ymin = min(v[t[f, 0], 1], v[t[f, 1], 1], v[t[f, 2], 1])
         ymax = max(v[t[f, 0], 1], v[t[f, 1], 1], v[t[f, 2], 1])
-        i0 = max(0, min(ncx - 1, int((xmin - x0) / cell)))
-        i1 = max(0, min(ncx - 1, int((xmax - x0) / cell)))
-        j0 = max(0, min(ncy - 1, int((ymin - y0) / cell)))
-        j1 = max(0, min(ncy - 1, int((ymax - y0) / cell)))
-        lo[f, 0], lo[f, 1], lo[f, 2], lo[f, 3] = i0, i1, j0, j1
-        for j in range(j0, j1 + 1):
-            for i in range(i0, i1 + 1):
-                counts[j * ncx + i + 1] += 1
-    start = np.cumsum(counts)
-    fill = start[:-1].copy()
-    items = np.empty(start[-1], dtype=np.int64)
-    for f in range(m):
-        for j in range(lo[f, 2], lo[f, 3] + 1):
-            for i in range(lo[f, 0], lo[f, 1] + 1):
-                c = j * ncx + i
-                items[fill[c]] = f
-                fill[c] += 1
-    return start, items
+        lo[f, 0] = max(0, min(ncx - 1, int((xmin - x0) / cell)))
+        lo[f, 1] = max(0, min(ncx - 1, int((xmax - x0) / cell)))
+        lo[f, 2] = max(0, min(ncy - 1, int((ymin - y0) / cell)))
+        lo[f, 3] = max(0, min(ncy - 1, int((ymax - y0) / cell)))
+    return lo
+
+
+def _bin_triangles(v, t, x0, y0, cell, ncx, ncy):
+    """CSR lists (start, items) of the triangles whose x-y box touches each grid cell."""
+    return bucket_lists(_triangle_ranges(v, t, x0, y0, cell, ncx, ncy), ncx, ncy)
 
 
 @dataclass
@@ -108,6 +107,14 @@ class SurfaceMesh:
     zmax: float
     cell_start: np.ndarray
     cell_items: np.ndarray
+    tri_box: np.ndarray | None = None  # (M, 4) x-y boxes of the triangles (xmin, ymin, xmax, ymax) [m]
+
+    def boxes(self) -> np.ndarray:
+        """The triangles' x-y boxes (M, 4): xmin, ymin, xmax, ymax [m] (built on first use)."""
+        if self.tri_box is None:
+            c = self.vertices[self.triangles][:, :, :2]
+            self.tri_box = np.ascontiguousarray(np.concatenate([c.min(axis=1), c.max(axis=1)], axis=1))
+        return self.tri_box
 
     @classmethod
     def build(cls, vertices, triangles, normals=None, reference=None, cell=None) -> "SurfaceMesh":
@@ -158,7 +165,13 @@ class SurfaceHits:
 
 
 @njit(cache=True)
-def _cast(o, d, v, t, vn, x0, y0, cell, ncx, ncy, zmin, zmax, start, items, t_out, f_out, b_out):
+def _cast(o, d, v, t, vn, x0, y0, cell, ncx, ncy, zmin, zmax, start, items, t_out, f_out, b_out, tbox):
+    """First hits (Moller-Trumbore) of the rays with the candidates of the cells their x-y
+    projection crosses inside the mesh's z slab. A candidate whose x-y box (tbox: xmin,
+    ymin, xmax, ymax) misses the segment's x-y box by more than :data:`BOX_MARGIN` is
+    skipped before the test: a hit lies on its triangle (to the test's 1e-12 barycentric
+    tolerance) and inside the slab, so inside both boxes; the cells already make the same
+    cut, coarser (issue 19: the per-triangle cut leaves ~1-3 of a cell's candidates)."""
     eps = 1e-12
     for r in range(o.shape[0]):
         ox, oy, oz = o[r, 0], o[r, 1], o[r, 2]
@@ -186,6 +199,10 @@ def _cast(o, d, v, t, vn, x0, y0, cell, ncx, ncy, zmin, zmax, start, items, t_ou
         j1 = int(np.floor((max(ya, yb) - y0) / cell))
         i0, j0 = max(i0, 0), max(j0, 0)
         i1, j1 = min(i1, ncx - 1), min(j1, ncy - 1)
+        sx0 = min(xa, xb) - BOX_MARGIN
+        sx1 = max(xa, xb) + BOX_MARGIN
+        sy0 = min(ya, yb) - BOX_MARGIN
+        sy1 = max(ya, yb) + BOX_MARGIN
         best = np.inf
         bf = -1
         bu = 0.0
@@ -195,6 +212,8 @@ def _cast(o, d, v, t, vn, x0, y0, cell, ncx, ncy, zmin, zmax, start, items, t_ou
                 c = j * ncx + i
                 for q in range(start[c], start[c + 1]):
                     f = items[q]
+                    if tbox[f, 0] > sx1 or tbox[f, 2] < sx0 or tbox[f, 1] > sy1 or tbox[f, 3] < sy0:
+                        continue
                     a0, a1, a2 = t[f, 0], t[f, 1], t[f, 2]
                     e1x = v[a1, 0] - v[a0, 0]
                     e1y = v[a1, 1] - v[a0, 1]
@@ -237,20 +256,46 @@ def cast_surface(mesh: SurfaceMesh, origins: np.ndarray, directions: np.ndarray)
     f_out = np.empty(R, dtype=np.int64)
     b_out = np.zeros((R, 2))
     _cast(o, d, mesh.vertices, mesh.triangles, mesh.normals, mesh.x0, mesh.y0, mesh.cell, mesh.ncx, mesh.ncy,
-          mesh.zmin, mesh.zmax, mesh.cell_start, mesh.cell_items, t_out, f_out, b_out)
-    hit = f_out >= 0
-    normal = np.zeros((R, 3))
-    point = np.full((R, 3), np.nan)
-    if hit.any():
-        tri = mesh.triangles[f_out[hit]]
-        u, w = b_out[hit, 0:1], b_out[hit, 1:2]
-        n = (1 - u - w) * mesh.normals[tri[:, 0]] + u * mesh.normals[tri[:, 1]] + w * mesh.normals[tri[:, 2]]
-        n /= np.linalg.norm(n, axis=1, keepdims=True)
-        flip = np.sum(n * d[hit], axis=1) > 0
-        n[flip] *= -1.0
-        normal[hit] = n
-        point[hit] = o[hit] + t_out[hit, None] * d[hit]
+          mesh.zmin, mesh.zmax, mesh.cell_start, mesh.cell_items, t_out, f_out, b_out, mesh.boxes())
+    normal = np.empty((R, 3))
+    point = np.empty((R, 3))
+    _hit_frames(o, d, t_out, f_out, b_out, mesh.triangles, mesh.normals, normal, point)
     return SurfaceHits(t_out, f_out, b_out, normal, point)
+
+
+@njit(cache=True)
+def _hit_frames(o, d, t_out, f_out, b_out, tris, vn, normal, point):
+    """normal[r]: the unit vertex normal interpolated at the hit of ray r (barycentric),
+    turned against the ray; point[r] = o + t d; 0 and NaN where the ray missed. The
+    same operations in the same order as the numpy expressions they replace
+    ((1 - u - w) n0 + u n1 + w n2, divided by sqrt((x^2 + y^2) + z^2), the sign from
+    (n.d) > 0): bit-identical, one pass without temporaries (issue 19)."""
+    for r in range(o.shape[0]):
+        f = f_out[r]
+        if f < 0:
+            for q in range(3):
+                normal[r, q] = 0.0
+                point[r, q] = np.nan
+            continue
+        u = b_out[r, 0]
+        w = b_out[r, 1]
+        c = 1.0 - u - w
+        a0, a1, a2 = tris[f, 0], tris[f, 1], tris[f, 2]
+        n0 = c * vn[a0, 0] + u * vn[a1, 0] + w * vn[a2, 0]
+        n1 = c * vn[a0, 1] + u * vn[a1, 1] + w * vn[a2, 1]
+        n2 = c * vn[a0, 2] + u * vn[a1, 2] + w * vn[a2, 2]
+        ln = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+        n0 /= ln
+        n1 /= ln
+        n2 /= ln
+        if n0 * d[r, 0] + n1 * d[r, 1] + n2 * d[r, 2] > 0:
+            n0 *= -1.0
+            n1 *= -1.0
+            n2 *= -1.0
+        normal[r, 0], normal[r, 1], normal[r, 2] = n0, n1, n2
+        t = t_out[r]
+        for q in range(3):
+            point[r, q] = o[r, q] + t * d[r, q]
 
 
 @dataclass
@@ -285,10 +330,10 @@ def cast_rigid(model, data, origins: np.ndarray, direction: np.ndarray, max_dist
     R = o.shape[0]
     group = np.zeros(6, dtype=np.uint8)
     group[list(geom_groups)] = 1
-    virtual = o.mean(axis=0) - VIRTUAL_DISTANCE * d
-    vec = o - virtual
-    lead = np.linalg.norm(vec, axis=1)  # distance virtual point -> objective plane
-    vec = vec / lead[:, None]
+    virtual = _mean_rows(o) - VIRTUAL_DISTANCE * d
+    vec = np.empty_like(o)
+    lead = np.empty(R)  # distance virtual point -> objective plane
+    _unit_rays(o, virtual, vec, lead)
     geomid = np.full(R, -1, dtype=np.int32)
     dist = np.full(R, -1.0)
     normal = np.zeros((R, 3))
@@ -340,9 +385,7 @@ def _ray_candidates(model, data, origin, vec, group, exclude_body, t0, t1):
         return np.zeros(0, dtype=np.int64)
     # geoms whose bounding sphere misses the sphere around all segments are out (planes,
     # rbound 0, stay for the box test)
-    ends = np.concatenate([origin + t0[:, None] * vec, origin + t1[:, None] * vec])
-    cen = 0.5 * (ends.min(axis=0) + ends.max(axis=0))
-    rad = float(np.max(np.linalg.norm(ends - cen, axis=1)))
+    cen, rad = _segments_sphere(np.asarray(origin, dtype=np.float64), vec, t0, t1)
     rb = model.geom_rbound[idx]
     near = (rb <= 0.0) | (np.linalg.norm(data.geom_xpos[idx] - cen, axis=1) <= rb + rad + 1e-6)
     idx = idx[near]
@@ -351,6 +394,58 @@ def _ray_candidates(model, data, origin, vec, group, exclude_body, t0, t1):
         _box_rays(vec, np.ascontiguousarray(origin - data.geom_xpos[idx]), R,
                   np.ascontiguousarray(model.geom_aabb[idx]), t0, t1, 1e-6, hit)
     return np.flatnonzero(hit)
+
+
+@njit(cache=True)
+def _mean_rows(o):
+    """o.mean(axis=0) of an (n, 3) array as numpy sums it (row by row, then / n)."""
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    for r in range(o.shape[0]):
+        s0 += o[r, 0]
+        s1 += o[r, 1]
+        s2 += o[r, 2]
+    n = o.shape[0]
+    return np.array([s0 / n, s1 / n, s2 / n])
+
+
+@njit(cache=True)
+def _unit_rays(o, p, vec, length):
+    """vec[r] = (o[r] - p) / |o[r] - p|, length[r] = |o[r] - p| (the numpy expressions'
+    operations in their order: the norm sqrt((x^2 + y^2) + z^2), then a division)."""
+    for r in range(o.shape[0]):
+        x = o[r, 0] - p[0]
+        y = o[r, 1] - p[1]
+        z = o[r, 2] - p[2]
+        n = math.sqrt(x * x + y * y + z * z)
+        length[r] = n
+        vec[r, 0] = x / n
+        vec[r, 1] = y / n
+        vec[r, 2] = z / n
+
+
+@njit(cache=True)
+def _segments_sphere(p, vec, t0, t1):
+    """Centre and radius of a sphere around every segment p + t vec[r], t in [t0[r], t1[r]]:
+    the centre of the ends' bounding box and the largest distance of an end from it."""
+    lo = np.full(3, np.inf)
+    hi = np.full(3, -np.inf)
+    for r in range(vec.shape[0]):
+        for q in range(3):
+            a = p[q] + t0[r] * vec[r, q]
+            b = p[q] + t1[r] * vec[r, q]
+            lo[q] = min(lo[q], a, b)
+            hi[q] = max(hi[q], a, b)
+    cen = 0.5 * (lo + hi)
+    rad = 0.0
+    for r in range(vec.shape[0]):
+        for tt in (t0[r], t1[r]):
+            x = p[0] + tt * vec[r, 0] - cen[0]
+            y = p[1] + tt * vec[r, 1] - cen[1]
+            z = p[2] + tt * vec[r, 2] - cen[2]
+            rad = max(rad, math.sqrt(x * x + y * y + z * z))
+    return cen, rad
 
 
 @njit(cache=True)
