@@ -226,3 +226,18 @@ def test_mujoco_force_sensor_sign_convention():
     np.testing.assert_allclose(T, np.cross([0.05, 0, 0], load), atol=1e-9)
     F2, _ = mujoco_to_ati(d.sensordata[:3], d.sensordata[3:], site_on="mounting_side")
     np.testing.assert_allclose(F2, -load, atol=1e-9)
+
+
+def test_mujoco_to_ati_wrench_is_mujoco_to_ati_on_six_entries():
+    import pytest
+
+    from palpsim.errors import ConfigError
+    from palpsim.sensors.ft import mujoco_to_ati, mujoco_to_ati_wrench
+
+    w = np.array([0.1, -0.2, 0.0, -0.0, 0.03, -1e-3])
+    for side in ("tool_side", "mounting_side"):
+        F, T = mujoco_to_ati(w[:3], w[3:], side)
+        assert mujoco_to_ati_wrench(w, side).tobytes() == np.concatenate([F, T]).tobytes()
+    assert mujoco_to_ati_wrench(w)[0] == -0.1
+    with pytest.raises(ConfigError, match="site_on"):
+        mujoco_to_ati_wrench(w, "flange")

@@ -27,7 +27,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..robots.arm import ArmKinematics, IKError
-from ..sensors.ft import FTSample, FTSensor, mujoco_to_ati
+from ..sensors.ft import FTSample, FTSensor, mujoco_to_ati, mujoco_to_ati_wrench
 from . import _servo_kernel as _sk
 
 __all__ = ["ArmServo", "ArmRig"]
@@ -172,8 +172,8 @@ class ArmRig:
         out = {}
         for n, s in self.ft.items():
             fa, ta = self._ft_adr[n]
-            if ta == fa + 3:  # force and torque adjacent: one slice; -x is mujoco_to_ati's -1.0 * x, bit for bit
-                w = -sd[fa:fa + 6]
+            if ta == fa + 3:  # force and torque adjacent: one slice
+                w = mujoco_to_ati_wrench(sd[fa:fa + 6])
             else:
                 F, T = mujoco_to_ati(sd[fa:fa + 3], sd[ta:ta + 3])
                 w = np.concatenate([F, T])

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["emit"]
+__all__ = ["emit", "smooth"]
 
 
 @njit(cache=True)
@@ -43,25 +43,33 @@ def emit(w, z, lim, res, sigma, bias, tare, ring, ring_sum, n, span, raw, y, sat
         raw[c] = q
         y[c] = q - tare[c]
     if span > 0:
-        slot = n % span
-        if slot == 0:  # re-sum once per window wrap (bounded round-off), as ring.sum(axis=0)
-            if n:
-                for c in range(6):
-                    ring_sum[c] = ring[0, c]
-                for i in range(1, span):
-                    for c in range(6):
-                        ring_sum[c] = ring_sum[c] + ring[i, c]
-            else:
-                for c in range(6):
-                    ring_sum[c] = 0.0
-        full = n >= span
-        k = min(n + 1, span)
-        for c in range(6):
-            v = y[c]
-            if full:
-                ring_sum[c] = ring_sum[c] + (v - ring[slot, c])
-            else:
-                ring_sum[c] = ring_sum[c] + v
-            ring[slot, c] = v
-            y[c] = ring_sum[c] / k
+        smooth(y, ring, ring_sum, n, span)
     return nsat
+
+
+@njit(cache=True)
+def smooth(y, ring, ring_sum, n, span):
+    """The causal moving average of :func:`emit` on its own (y (6,) in place: the mean of
+    the last ``span`` values; ``ring`` / ``ring_sum`` updated, ``n`` values filtered before
+    this one), for a sensor that transforms to a tool frame before filtering."""
+    slot = n % span
+    if slot == 0:  # re-sum once per window wrap (bounded round-off), as ring.sum(axis=0)
+        if n:
+            for c in range(6):
+                ring_sum[c] = ring[0, c]
+            for i in range(1, span):
+                for c in range(6):
+                    ring_sum[c] = ring_sum[c] + ring[i, c]
+        else:
+            for c in range(6):
+                ring_sum[c] = 0.0
+    full = n >= span
+    k = min(n + 1, span)
+    for c in range(6):
+        v = y[c]
+        if full:
+            ring_sum[c] = ring_sum[c] + (v - ring[slot, c])
+        else:
+            ring_sum[c] = ring_sum[c] + v
+        ring[slot, c] = v
+        y[c] = ring_sum[c] / k

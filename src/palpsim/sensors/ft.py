@@ -48,6 +48,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import ConfigError, check_range
 from ._ft_kernel import emit as _emit_kernel
+from ._ft_kernel import smooth as _smooth_kernel
 
 __all__ = [
     "ATICalibration",
@@ -65,6 +66,7 @@ __all__ = [
     "moving_average",
     "transform_wrench",
     "mujoco_to_ati",
+    "mujoco_to_ati_wrench",
     "sensing_to_mounting_face",
     "measure",
 ]
@@ -329,10 +331,22 @@ def mujoco_to_ati(
     Returns:
         (force, torque) in the ATI convention, same frame and reference point.
     """
+    s = _ati_sign(site_on)
+    return s * np.asarray(force, dtype=float), s * np.asarray(torque, dtype=float)
+
+
+def mujoco_to_ati_wrench(wrench: ArrayLike, site_on: str = "tool_side") -> NDArray[np.float64]:
+    """:func:`mujoco_to_ati` of a (..., 6) wrench (force then torque, e.g. a MuJoCo force
+    and a torque sensor at the same site, adjacent in ``sensordata``): one array, the same
+    numbers."""
+    return _ati_sign(site_on) * np.asarray(wrench, dtype=float)
+
+
+def _ati_sign(site_on: str) -> float:
+    """ATI = sign * MuJoCo for the site's side (see :func:`mujoco_to_ati`)."""
     if site_on not in ("tool_side", "mounting_side"):
         raise ConfigError("site_on", site_on, "one of ['tool_side', 'mounting_side']")
-    s = -1.0 if site_on == "tool_side" else 1.0
-    return s * np.asarray(force, dtype=float), s * np.asarray(torque, dtype=float)
+    return -1.0 if site_on == "tool_side" else 1.0
 
 
 def sensing_to_mounting_face(
@@ -593,7 +607,7 @@ class FTSensor:
         lim, res = self._lim_res
         if self._tool_identity:
             # noise, rail, quantisation, tare and the moving average in one compiled call
-            # (sensors/_ft_kernel.py: the numpy arithmetic below, bit for bit)
+            # (sensors/_ft_kernel.py: the numpy arithmetic, bit for bit)
             self.n_saturated += _emit_kernel(w_true, z, lim, res, self.noise_sigma, self.bias, self.tare_offset,
                                              self._ring, self._ring_sum, self._ring_n, span, raw, y, sat)
             if span:
@@ -603,15 +617,9 @@ class FTSensor:
                          self._ring, self._ring_sum, self._ring_n, 0, raw, y, sat)
             f, tq = self.tool_transform.apply(y[:3], y[3:])
             y = np.concatenate([f, tq])
-            if span:
-                # running window sum, re-summed exactly once per window wrap (bounded round-off)
-                slot = self._ring_n % span
-                if slot == 0:
-                    self._ring_sum = self._ring.sum(axis=0) if self._ring_n else np.zeros(6)
-                self._ring_sum += y - self._ring[slot] if self._ring_n >= span else y
-                self._ring[slot] = y
+            if span:  # the same moving average, in the tool frame
+                _smooth_kernel(y, self._ring, self._ring_sum, self._ring_n, span)
                 self._ring_n += 1
-                y = self._ring_sum / min(self._ring_n, span)
             self.n_saturated += int(sat.any())
         self._raw_hist.append(raw)
         # y is this sample's own array: its halves need no copies

@@ -238,7 +238,9 @@ class Phantom:
         widx = self._working_set(p, Rm)
         if self._cw_key is not widx or self._cw_alpha != alpha:
             self._cw = self._block(widx, None, 1.0 / alpha)
-            self._czw = self._block(widx, None, 1.0 / alpha, z_columns=True)
+            # the compiled reference-geometry step's u_z update reads the block's z columns
+            zc = self.options.engine == "numba" and self.options.geometry == "reference"
+            self._czw = self._block(widx, None, 1.0 / alpha, z_columns=True) if zc else None
             self._cw_key, self._cw_alpha = widx, alpha
         Cw = self._cw
         u0w = self._memory_displacement(widx, b, alpha) if b is not None else np.zeros(3 * len(widx))
@@ -287,7 +289,7 @@ class Phantom:
         else:
             alpha, e, gam, ge, ggam, Y, Z = 1.0, _EMPTY, _EMPTY, _EMPTY, 0.0, _EMPTY2, _EMPTY
         status, it, res, rounds, rim_hit, n_active, F, T, base, u, u0w, nmiss = self._kernel.step_reference(
-            kind, radius, half, self._parts, p, Rm if Rm.flags.c_contiguous else np.ascontiguousarray(Rm), self._Xxy, margin,
+            kind, radius, half, self._parts, p, np.ascontiguousarray(Rm), self._Xxy, margin,
             self._work, w, self._Xw, self._cw, self._czw, self._R_w, self._rim, self.active, self.xi, self.f, self._touched,
             self.h, self.f_el, ge, ggam, e, gam, alpha, Y, Z, mu, tol, max_pen, max_it, passes, force_tol,
         )
@@ -407,17 +409,17 @@ class Phantom:
         C[rows, cols][:, 2::3], contiguous (what the kernel's u_z update reads)."""
         key = (rows.tobytes(), None if cols is None else cols.tobytes(), scale, z_columns)
         hit = self._blocks.get(key)
-        if z_columns and hit is None:
-            hit = np.ascontiguousarray(self._block(rows, cols, scale)[:, 2::3])
-            if len(self._blocks) >= 64:
-                self._blocks.pop(next(iter(self._blocks)))
-            self._blocks[key] = hit
         if hit is None:
-            rd = (3 * rows[:, None] + np.arange(3)).ravel()
-            cd = rd if cols is None else (3 * cols[:, None] + np.arange(3)).ravel()
-            hit = np.ascontiguousarray(self.fe.C.take(rd, axis=0).take(cd, axis=1))
-            if scale != 1.0:
-                hit *= scale
+            if z_columns:
+                from ._kernel import z_columns as zc
+
+                hit = zc(self._block(rows, cols, scale))
+            else:
+                rd = (3 * rows[:, None] + np.arange(3)).ravel()
+                cd = rd if cols is None else (3 * cols[:, None] + np.arange(3)).ravel()
+                hit = np.ascontiguousarray(self.fe.C.take(rd, axis=0).take(cd, axis=1))
+                if scale != 1.0:
+                    hit *= scale
             if len(self._blocks) >= 64:
                 self._blocks.pop(next(iter(self._blocks)))
             self._blocks[key] = hit
@@ -514,7 +516,7 @@ class Phantom:
         kind = 0 if isinstance(self.probe, SphereProbe) else (2 if isinstance(self.probe, ParaboloidProbe) else 1)
         half = getattr(self.probe, "half_length", 0.0)
         Ce = np.ascontiguousarray(Ce)
-        Cz = self._czw if Ce is self._cw else np.ascontiguousarray(Ce[:, 2::3])
+        Cz = self._czw if Ce is self._cw else self._kernel.z_columns(Ce)
         status, it, res, rounds, u, phi, nmiss = contact_step(
             kind, float(self.probe.radius), float(half), p, np.ascontiguousarray(Rm), X,
             Ce, Cz, np.ascontiguousarray(u0w), active, xi, f, float(opt.friction),

@@ -63,26 +63,29 @@ def plane_mesh(half_size: float, n: int, height=0.0, normal=(0.0, 0.0, 1.0)) -> 
     return v, tris
 
 
+def _triangle_boxes(v, t) -> np.ndarray:
+    """(M, 4) x-y boxes of the triangles: xmin, ymin, xmax, ymax [m]."""
+    c = v[t][:, :, :2]
+    return np.ascontiguousarray(np.concatenate([c.min(axis=1), c.max(axis=1)], axis=1))
+
+
 @njit(cache=True)
-def _triangle_ranges(v, t, x0, y0, cell, ncx, ncy):
+def _triangle_ranges(box, x0, y0, cell, ncx, ncy):
     # bucket columns i0..i1 and rows j0..j1 of each triangle's x-y box, clipped to the grid
-    m = t.shape[0]
+    m = box.shape[0]
     lo = np.empty((m, 4), dtype=np.int64)
     for f in range(m):
-        xmin = min(v[t[f, 0], 0], v[t[f, 1], 0], v[t[f, 2], 0])
-        xmax = max(v[t[f, 0], 0], v[t[f, 1], 0], v[t[f, 2], 0])
-        ymin = min(v[t[f, 0], 1], v[t[f, 1], 1], v[t[f, 2], 1])
-        ymax = max(v[t[f, 0], 1], v[t[f, 1], 1], v[t[f, 2], 1])
-        lo[f, 0] = max(0, min(ncx - 1, int((xmin - x0) / cell)))
-        lo[f, 1] = max(0, min(ncx - 1, int((xmax - x0) / cell)))
-        lo[f, 2] = max(0, min(ncy - 1, int((ymin - y0) / cell)))
-        lo[f, 3] = max(0, min(ncy - 1, int((ymax - y0) / cell)))
+        lo[f, 0] = max(0, min(ncx - 1, int((box[f, 0] - x0) / cell)))
+        lo[f, 1] = max(0, min(ncx - 1, int((box[f, 2] - x0) / cell)))
+        lo[f, 2] = max(0, min(ncy - 1, int((box[f, 1] - y0) / cell)))
+        lo[f, 3] = max(0, min(ncy - 1, int((box[f, 3] - y0) / cell)))
     return lo
 
 
-def _bin_triangles(v, t, x0, y0, cell, ncx, ncy):
-    """CSR lists (start, items) of the triangles whose x-y box touches each grid cell."""
-    return bucket_lists(_triangle_ranges(v, t, x0, y0, cell, ncx, ncy), ncx, ncy)
+def _bin_triangles(box, x0, y0, cell, ncx, ncy):
+    """CSR lists (start, items) of the triangles whose x-y box (:func:`_triangle_boxes`)
+    touches each grid cell."""
+    return bucket_lists(_triangle_ranges(box, x0, y0, cell, ncx, ncy), ncx, ncy)
 
 
 @dataclass
@@ -112,8 +115,7 @@ class SurfaceMesh:
     def boxes(self) -> np.ndarray:
         """The triangles' x-y boxes (M, 4): xmin, ymin, xmax, ymax [m] (built on first use)."""
         if self.tri_box is None:
-            c = self.vertices[self.triangles][:, :, :2]
-            self.tri_box = np.ascontiguousarray(np.concatenate([c.min(axis=1), c.max(axis=1)], axis=1))
+            self.tri_box = _triangle_boxes(self.vertices, self.triangles)
         return self.tri_box
 
     @classmethod
@@ -140,9 +142,11 @@ class SurfaceMesh:
         ncx = max(1, min(4096, int(np.ceil((hi[0] - lo[0]) / cell)) + 1))
         ncy = max(1, min(4096, int(np.ceil((hi[1] - lo[1]) / cell)) + 1))
         cell = max(cell, (hi[0] - lo[0]) / max(ncx - 1, 1), (hi[1] - lo[1]) / max(ncy - 1, 1), 1e-12)
-        start, items = _bin_triangles(v, t, lo[0], lo[1], cell, ncx, ncy)
+        box = _triangle_boxes(v, t)  # the bins' ranges and the ray cast's per-triangle cut
+        start, items = _bin_triangles(box, lo[0], lo[1], cell, ncx, ncy)
         ref = None if reference is None else np.ascontiguousarray(reference, dtype=np.float64)
-        return cls(v, t, n, ref, float(lo[0]), float(lo[1]), float(cell), ncx, ncy, float(lo[2]), float(hi[2]), start, items)
+        return cls(v, t, n, ref, float(lo[0]), float(lo[1]), float(cell), ncx, ncy, float(lo[2]), float(hi[2]), start,
+                   items, box)
 
 
 @dataclass
