@@ -125,3 +125,59 @@ def test_cholesky_in_place_equals_numpy_cholesky(n):
     assert np.array_equal(np.tril(L), _numba_cholesky(S))
     with pytest.raises(np.linalg.LinAlgError):
         K._cholesky_lower(-S.copy())
+
+
+def _probe_pose(rng):
+    """A tilted probe pose above a 20 x 20 mm patch of nodes: (p [m], R probe -> phantom)."""
+    a = rng.standard_normal(3) * 0.3  # rotation vector [rad]
+    th = np.linalg.norm(a)
+    k = a / th
+    Kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    Rm = np.eye(3) + np.sin(th) * Kx + (1 - np.cos(th)) * Kx @ Kx  # Rodrigues
+    return np.array([0.5e-3, -0.3e-3, 2.0e-3]), np.ascontiguousarray(Rm)
+
+
+@pytest.mark.parametrize("kind", [0, 1, 2])
+def test_gap_misses_do_not_depend_on_the_deformation(kind):
+    """contact_step restricts its passes to the nodes whose vertical ray meets the probe,
+    found once per call: that set must not depend on the displacement (session 9)."""
+    rng = np.random.default_rng(7 + kind)
+    n = 400
+    X = np.zeros((n, 3))
+    X[:, :2] = rng.uniform(-10e-3, 10e-3, (n, 2))
+    p, Rm = _probe_pose(rng)
+    radius, half = 4e-3, 2e-3
+    phi0, cpz0 = np.empty(n), np.empty(n)
+    K._gap(kind, radius, half, p, Rm, X, X.copy(), phi0, cpz0)
+    miss = phi0 == np.inf
+    assert 0 < miss.sum() < n  # both kinds of node in the patch
+    x = X.copy()
+    x[:, 2] += rng.standard_normal(n) * 2e-3
+    phi1, cpz1 = np.empty(n), np.empty(n)
+    K._gap(kind, radius, half, p, Rm, X, x, phi1, cpz1)
+    assert np.array_equal(phi1 == np.inf, miss)
+    # and _gap_on computes exactly _gap's values on its nodes, leaving the rest
+    S = np.nonzero(~miss)[0].astype(np.int64)
+    phi2, cpz2 = np.full(n, -1.0), np.full(n, -1.0)
+    K._gap_on(kind, radius, half, p, Rm, X, x, phi2, cpz2, np.concatenate([S, [0, 0]]), len(S))
+    assert np.array_equal(phi2[S], phi1[S]) and np.array_equal(cpz2[S], cpz1[S])
+    assert np.all(phi2[miss] == -1.0)
+
+
+@pytest.mark.parametrize("n", [1, 5, 40])
+def test_tangential_of_normal_equals_the_full_rows(n):
+    rng = np.random.default_rng(300 + n)
+    Ce = _sym(rng, n)
+    act = rng.random(n) < 0.5
+    act[0] = True
+    f = _forces(rng, n, act)
+    f[np.nonzero(act)[0][-1], 2] = 0.0  # an active node with no normal force is skipped
+    vfull = np.zeros(3 * n)  # the previous loop: whole rows, every loaded node in order
+    for j in range(n):
+        if f[j, 2] != 0.0:
+            for q in range(3 * n):
+                vfull[q] += Ce[3 * j + 2, q] * f[j, 2]
+    AA = np.nonzero(act)[0].astype(np.int64)
+    vn = np.zeros((len(AA), 2))
+    K._tangential_of_normal(Ce, f, AA, vn)
+    assert np.array_equal(vn[:, 0], vfull[3 * AA]) and np.array_equal(vn[:, 1], vfull[3 * AA + 1])

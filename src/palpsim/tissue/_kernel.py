@@ -68,60 +68,72 @@ else:  # pragma: no cover
         return np.linalg.cholesky(S)
 
 
-@njit(cache=True)
-def _gap(kind, radius, half, p, Rm, X, x, phi, cpz):
-    """Vertical gap at each node's reference (x, y); phi = h - z (inf: ray misses).
-    kind 0 sphere, 1 capsule, 2 upright paraboloid (h = p_z - R + rho^2 / 2R, rho <= R)."""
-    n = X.shape[0]
+@njit(cache=True, inline="always")
+def _gap_node(kind, radius, half, p, Rm, X, x, phi, cpz, i):
+    """Vertical gap of node i at its reference (x, y); phi = h - z (inf: ray misses).
+    kind 0 sphere, 1 capsule, 2 upright paraboloid (h = p_z - R + rho^2 / 2R, rho <= R).
+    Whether the ray misses depends on X, p and Rm only (not on x)."""
     if kind == 2:
-        for i in range(n):
-            rho2 = (X[i, 0] - p[0]) ** 2 + (X[i, 1] - p[1]) ** 2
-            if rho2 <= radius * radius:
-                hz = p[2] - radius + rho2 / (2.0 * radius)
-                phi[i] = hz - x[i, 2]
-                cpz[i] = hz
-            else:
-                phi[i] = INF
-                cpz[i] = x[i, 2]
+        rho2 = (X[i, 0] - p[0]) ** 2 + (X[i, 1] - p[1]) ** 2
+        if rho2 <= radius * radius:
+            hz = p[2] - radius + rho2 / (2.0 * radius)
+            phi[i] = hz - x[i, 2]
+            cpz[i] = hz
+        else:
+            phi[i] = INF
+            cpz[i] = x[i, 2]
         return
     d0 = Rm[2, 0]
     d1 = Rm[2, 1]
     d2 = Rm[2, 2]
-    for i in range(n):
-        wz = p[2] - 1.0
-        a0 = X[i, 0] - p[0]
-        a1 = X[i, 1] - p[1]
-        a2 = wz - p[2]
-        # probe-frame origin of the upward ray
-        o0 = a0 * Rm[0, 0] + a1 * Rm[1, 0] + a2 * Rm[2, 0]
-        o1 = a0 * Rm[0, 1] + a1 * Rm[1, 1] + a2 * Rm[2, 1]
-        o2 = a0 * Rm[0, 2] + a1 * Rm[1, 2] + a2 * Rm[2, 2]
-        tb = INF
-        ncap = 2 if kind == 1 else 1
-        for c in range(ncap):
-            cz = 0.0 if kind == 0 else (-half if c == 0 else half)
-            q2 = o2 - cz
-            b = o0 * d0 + o1 * d1 + q2 * d2
-            cc = o0 * o0 + o1 * o1 + q2 * q2 - radius * radius
-            disc = b * b - cc
+    wz = p[2] - 1.0
+    a0 = X[i, 0] - p[0]
+    a1 = X[i, 1] - p[1]
+    a2 = wz - p[2]
+    # probe-frame origin of the upward ray
+    o0 = a0 * Rm[0, 0] + a1 * Rm[1, 0] + a2 * Rm[2, 0]
+    o1 = a0 * Rm[0, 1] + a1 * Rm[1, 1] + a2 * Rm[2, 1]
+    o2 = a0 * Rm[0, 2] + a1 * Rm[1, 2] + a2 * Rm[2, 2]
+    tb = INF
+    ncap = 2 if kind == 1 else 1
+    for c in range(ncap):
+        cz = 0.0 if kind == 0 else (-half if c == 0 else half)
+        q2 = o2 - cz
+        b = o0 * d0 + o1 * d1 + q2 * d2
+        cc = o0 * o0 + o1 * o1 + q2 * q2 - radius * radius
+        disc = b * b - cc
+        if disc >= 0.0:
+            t = -b - np.sqrt(disc)
+            if t < tb:
+                tb = t
+    if kind == 1:
+        a = d0 * d0 + d1 * d1
+        if a > 1e-14:
+            b = o0 * d0 + o1 * d1
+            cc = o0 * o0 + o1 * o1 - radius * radius
+            disc = b * b - a * cc
             if disc >= 0.0:
-                t = -b - np.sqrt(disc)
-                if t < tb:
+                t = (-b - np.sqrt(disc)) / a
+                zl = o2 + t * d2
+                if abs(zl) <= half and t < tb:
                     tb = t
-        if kind == 1:
-            a = d0 * d0 + d1 * d1
-            if a > 1e-14:
-                b = o0 * d0 + o1 * d1
-                cc = o0 * o0 + o1 * o1 - radius * radius
-                disc = b * b - a * cc
-                if disc >= 0.0:
-                    t = (-b - np.sqrt(disc)) / a
-                    zl = o2 + t * d2
-                    if abs(zl) <= half and t < tb:
-                        tb = t
-        hz = wz + tb
-        phi[i] = hz - x[i, 2]
-        cpz[i] = hz if tb < INF else x[i, 2]
+    hz = wz + tb
+    phi[i] = hz - x[i, 2]
+    cpz[i] = hz if tb < INF else x[i, 2]
+
+
+@njit(cache=True)
+def _gap(kind, radius, half, p, Rm, X, x, phi, cpz):
+    """Vertical gap at each node's reference (x, y) (:func:`_gap_node`)."""
+    for i in range(X.shape[0]):
+        _gap_node(kind, radius, half, p, Rm, X, x, phi, cpz, i)
+
+
+@njit(cache=True)
+def _gap_on(kind, radius, half, p, Rm, X, x, phi, cpz, S, ns):
+    """:func:`_gap_node` of the nodes S[:ns] only (the others keep phi, cpz)."""
+    for k in range(ns):
+        _gap_node(kind, radius, half, p, Rm, X, x, phi, cpz, S[k])
 
 
 @njit(cache=True)
@@ -511,6 +523,36 @@ def _normal_system(Ce, A, slide, f, tau, mu, cpz, X, u0, MF, rhs):
 
 
 @njit(cache=True)
+def _tangential_of_normal(Ce, f, AA, vn):
+    """vn[q] += the (x, y) displacement of node AA[q] under the normal forces f[:, 2] of the
+    nodes AA (ascending), by rows of the symmetric Ce: each entry's sum over the loaded
+    nodes in the same order with the same products as the full-row product it replaced
+    (which also filled the rows no one read)."""
+    m = AA.shape[0]
+    for jj in range(m):
+        j = AA[jj]
+        fz = f[j, 2]
+        if fz != 0.0:
+            row = Ce[3 * j + 2]
+            for q in range(m):
+                c0 = 3 * AA[q]
+                vn[q, 0] += row[c0] * fz
+                vn[q, 1] += row[c0 + 1] * fz
+
+
+@njit(cache=True)
+def _on_shadow(S, ns, X, u, f, fd, x):
+    """After a u_z update: fd = f (the forces u belongs to) and x_z = X_z + u_z on the
+    nodes S[:ns] (elsewhere f, so fd, stays 0 and x_z is not read)."""
+    for k in range(ns):
+        i = S[k]
+        fd[i, 0] = f[i, 0]
+        fd[i, 1] = f[i, 1]
+        fd[i, 2] = f[i, 2]
+        x[i, 2] = X[i, 2] + u[i, 2]
+
+
+@njit(cache=True)
 def contact_step(kind, radius, half, p, Rm, X, Ce, Cz, u0, active, xi, f, mu, tol, max_pen,
                  max_it, friction_passes, force_tol):
     """One quasi-static contact solve on the working set (arrays modified in place).
@@ -556,6 +598,16 @@ def contact_step(kind, radius, half, p, Rm, X, Ce, Cz, u0, active, xi, f, mu, to
         for i in range(n):
             x[i, 2] = X[i, 2] + u[i, 2]
         _gap(kind, radius, half, p, Rm, X, x, phi, cpz)
+    # the nodes whose vertical ray meets the probe (phi < inf: it depends on X, p and Rm
+    # only, so it holds for the whole call): the only ones that can be active, so the
+    # passes below update phi, x, fd and the flags on them alone (each node's values are
+    # computed as before; the others stay inactive with f = 0 and phi = inf)
+    S = np.empty(n, dtype=np.int64)
+    ns = 0
+    for i in range(n):
+        if phi[i] != INF:
+            S[ns] = i
+            ns += 1
     passes = 0
     rounds = 0
     final = False
@@ -564,7 +616,8 @@ def contact_step(kind, radius, half, p, Rm, X, Ce, Cz, u0, active, xi, f, mu, to
     for outer in range(max_it):
         final_done = final
         # sliding nodes (on the cone) and their directions; sticking nodes' t is held
-        for i in range(n):
+        for k in range(ns):
+            i = S[k]
             slide[i] = False
             if mu > 0.0 and active[i]:
                 tn = np.sqrt(f[i, 0] ** 2 + f[i, 1] ** 2)
@@ -576,7 +629,8 @@ def contact_step(kind, radius, half, p, Rm, X, Ce, Cz, u0, active, xi, f, mu, to
         normal_ok = False
         for _ in range(max_it):
             passes += 1
-            for i in range(n):
+            for k in range(ns):
+                i = S[k]
                 thr = -0.5 * max_pen if released[i] else -tol
                 if (not active[i]) and phi[i] < thr:
                     active[i] = True
@@ -591,8 +645,8 @@ def contact_step(kind, radius, half, p, Rm, X, Ce, Cz, u0, active, xi, f, mu, to
                     for k in range(3):
                         xi[i, k] = c0 * Rm[0, k] + c1 * Rm[1, k] + c2 * Rm[2, k]
             na = 0
-            for i in range(n):
-                if active[i]:
+            for k in range(ns):
+                if active[S[k]]:
                     na += 1
             if na == 0:
                 for i in range(n):
@@ -603,7 +657,8 @@ def contact_step(kind, radius, half, p, Rm, X, Ce, Cz, u0, active, xi, f, mu, to
                 break
             A = np.empty(na, dtype=np.int64)
             k = 0
-            for i in range(n):
+            for kk in range(ns):
+                i = S[kk]
                 if active[i]:
                     A[k] = i
                     k += 1
@@ -612,8 +667,8 @@ def contact_step(kind, radius, half, p, Rm, X, Ce, Cz, u0, active, xi, f, mu, to
             _normal_system(Ce, A, slide, f, tau, mu, cpz, X, u0, MF, rhs)
             _solve_cols(MF, rhs)
             lam = rhs
-            for i in range(n):
-                f[i, 2] = 0.0
+            for k in range(ns):
+                f[S[k], 2] = 0.0
             lmax = 1.0
             for a in range(na):
                 lmax = max(lmax, abs(lam[a]))
@@ -625,10 +680,8 @@ def contact_step(kind, radius, half, p, Rm, X, Ce, Cz, u0, active, xi, f, mu, to
                     f[i, 0] = lim * tau[i, 0]
                     f[i, 1] = lim * tau[i, 1]
             _disp_z(Cz, u0, f, u)
-            fd[:, :] = f  # the forces the current u belongs to
-            for i in range(n):
-                x[i, 2] = X[i, 2] + u[i, 2]
-            _gap(kind, radius, half, p, Rm, X, x, phi, cpz)
+            _on_shadow(S, ns, X, u, f, fd, x)
+            _gap_on(kind, radius, half, p, Rm, X, x, phi, cpz, S, ns)
             any_rel = False
             for a in range(na):
                 if lam[a] < -1e-12 * lmax:
@@ -643,7 +696,8 @@ def contact_step(kind, radius, half, p, Rm, X, Ce, Cz, u0, active, xi, f, mu, to
             if any_rel:
                 continue
             pend = False
-            for i in range(n):
+            for k in range(ns):
+                i = S[k]
                 thr = -0.5 * max_pen if released[i] else -tol
                 if (not active[i]) and phi[i] < thr:
                     pend = True
@@ -661,23 +715,33 @@ def contact_step(kind, radius, half, p, Rm, X, Ce, Cz, u0, active, xi, f, mu, to
         b = np.empty((n, 2))
         t = np.empty((n, 2))
         limmax = 0.0
-        # displacement of the normal forces, by rows of the symmetric Ce (contiguous)
-        vn = np.zeros(3 * n)
-        for j in range(n):
-            fz = f[j, 2]
-            if fz != 0.0:
-                for q in range(3 * n):
-                    vn[q] += Ce[3 * j + 2, q] * fz
+        # tangential displacement of the normal forces at the active nodes (the only rows
+        # the Tresca problem reads), by rows of the symmetric Ce, over the loaded nodes in order
+        nact = 0
+        for k in range(ns):
+            if active[S[k]]:
+                nact += 1
+        AA = np.empty(nact, dtype=np.int64)
+        k = 0
+        for kk in range(ns):
+            if active[S[kk]]:
+                AA[k] = S[kk]
+                k += 1
+        vn = np.zeros((nact, 2))
+        _tangential_of_normal(Ce, f, AA, vn)
         for i in range(n):
-            if active[i]:
-                lim[i] = mu * max(-f[i, 2], 0.0)
-                limmax = max(limmax, lim[i])
+            b[i, 0] = 0.0
+            b[i, 1] = 0.0
+            t[i, 0] = f[i, 0]
+            t[i, 1] = f[i, 1]
+        for q in range(nact):
+            i = AA[q]
+            lim[i] = mu * max(-f[i, 2], 0.0)
+            limmax = max(limmax, lim[i])
             # stick target minus the normal forces' contribution
             for c in range(2):
                 tg = p[c] + Rm[c, 0] * xi[i, 0] + Rm[c, 1] * xi[i, 1] + Rm[c, 2] * xi[i, 2] - X[i, c] - u0[3 * i + c]
-                b[i, c] = tg - vn[3 * i + c]
-            t[i, 0] = f[i, 0]
-            t[i, 1] = f[i, 1]
+                b[i, c] = tg - vn[q, c]
         rounds += _tresca(Ce, b, lim, t, active)
         dz = 0.0
         fmax = 1e-12
@@ -687,10 +751,8 @@ def contact_step(kind, radius, half, p, Rm, X, Ce, Cz, u0, active, xi, f, mu, to
             f[i, 0] = t[i, 0]
             f[i, 1] = t[i, 1]
         _disp_z(Cz, u0, f, u)
-        fd[:, :] = f  # the forces the current u belongs to
-        for i in range(n):
-            x[i, 2] = X[i, 2] + u[i, 2]
-        _gap(kind, radius, half, p, Rm, X, x, phi, cpz)
+        _on_shadow(S, ns, X, u, f, fd, x)
+        _gap_on(kind, radius, half, p, Rm, X, x, phi, cpz, S, ns)
         if dz <= force_tol * fmax or outer + 1 >= friction_passes:
             final = True
     if not converged:
@@ -700,7 +762,8 @@ def contact_step(kind, radius, half, p, Rm, X, Ce, Cz, u0, active, xi, f, mu, to
         for c in range(3):
             x[i, c] = X[i, c] + u[i, c]
     res = 0.0
-    for i in range(n):
+    for k in range(ns):
+        i = S[k]
         if active[i]:
             res = max(res, abs(phi[i]))
         elif phi[i] < 0.0:
