@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from palpsim.contact_theory import dimitriadis_force
-from palpsim.errors import ConfigError
+from palpsim.errors import ConfigError, SimulationDiverged
 from palpsim.materials import Material
 from palpsim.tissue import MeshSpec, Nodule, PhantomSpec, SphereProbe, otte2016_phantom
 from palpsim.tissue.phantom import ContactOptions, Phantom
@@ -443,3 +443,20 @@ def _rotation(v):
     mujoco.mju_axisAngle2Quat(q, np.asarray(v, float) / ang, ang)
     mujoco.mju_quat2Mat(r, q)
     return r.reshape(3, 3)
+
+
+@pytest.mark.parametrize("bad", [("p", np.nan), ("p", np.inf), ("R", np.nan), ("R", -np.inf)])
+def test_non_finite_probe_pose_is_a_reported_divergence(gel, bad):
+    """A NaN or inf in the probe pose stops the step before any solve (the check sums Python
+    floats since session 9) and leaves the phantom's state as it was."""
+    which, v = bad
+    p = np.array([0.0, 0.0, R - 1e-4])
+    Rm = np.eye(3)
+    if which == "p":
+        p[1] = v
+    else:
+        Rm[2, 0] = v
+    t0, f0 = gel.time, gel.f.copy()
+    with pytest.raises(SimulationDiverged, match="non-finite probe pose"):
+        gel.step(p, Rm)
+    assert gel.time == t0 and np.array_equal(gel.f, f0)

@@ -226,7 +226,8 @@ class Phantom:
         """Advance by ``dt`` [s] with the probe at ``position`` [m] / ``rotation`` (phantom frame)."""
         p = np.asarray(position, dtype=float).reshape(3)
         Rm = np.eye(3) if rotation is None else np.asarray(rotation, dtype=float).reshape(3, 3)
-        if not math.isfinite(float(p.sum()) + float(Rm.sum())):  # NaN / inf propagate through sums
+        # NaN / inf propagate through sums (of Python floats: a tolist is cheaper than a numpy reduction)
+        if not math.isfinite(sum(p.tolist()) + sum(Rm.ravel().tolist())):
             raise SimulationDiverged(f"non-finite probe pose at t = {self.time:.6f} s: {p}")
         if self._upright_only and Rm[2, 2] < 1.0 - 1e-6:
             raise ConfigError("probe.rotation", Rm.round(6).tolist(), "upright (probe z axis vertical) for a ParaboloidProbe")
