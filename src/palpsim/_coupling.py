@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["probe_pose", "apply_wrench", "finite_state"]
+__all__ = ["probe_pose", "apply_wrench", "finite_state", "state_ok"]
 
 
 @njit(cache=True)
@@ -75,3 +75,16 @@ def finite_state(qpos, qvel):
     for v in qvel:
         s += v
     return np.isfinite(s)
+
+
+@njit(cache=True)
+def state_ok(qpos, qvel, warning_number):
+    """:func:`finite_state` and MuJoCo's warning counters in one call: 0 when every qpos and
+    qvel entry is finite and no warning counter is set, 1 for a non-finite state (checked
+    first), 2 for a warning (``Simulation._check`` names them)."""
+    if not finite_state(qpos, qvel):
+        return 1
+    for k in warning_number:
+        if k != 0:
+            return 2
+    return 0

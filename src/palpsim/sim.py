@@ -158,27 +158,35 @@ class Simulation:
     def step(self, n: int = 1) -> ContactResult | None:
         """Advance ``n`` physics steps; returns the last contact result."""
         m, d = self.model, self.data
-        if self.phantom is not None and self._views is None:
-            self._bind()
-        for _ in range(n):
-            if self.phantom is not None:
-                # probe_pose() and _apply() compiled, on views of MjData bound once
-                (xmat, xpos, xipos, sxmat, sxpos, xfrc, qpos, qvel, warn), cp = self._views, self._cp
-                cp.probe_pose(xmat, xpos, sxmat, sxpos, self._ph_body, self._pr_site, self._p, self._R)
-                res = self.phantom.step(self._p.copy(), self._R.copy(), self.dt)
-                cp.apply_wrench(xmat, xpos, xipos, sxpos, xfrc, self._ph_body, self._pr_body, self._pr_site,
-                                res.force_on_probe, res.torque_on_probe, res.base_force, res.base_torque)
+        ph = self.phantom
+        if ph is not None:
+            if self._views is None:
+                self._bind()
+            # probe_pose() and _apply() compiled, on views of MjData bound once; the step
+            # reads every name it needs once per call (a 1 kHz loop pays ~0.1-1 us per lookup)
+            (xmat, xpos, xipos, sxmat, sxpos, xfrc, qpos, qvel, warn), cp = self._views, self._cp
+            pose, apply, state_ok = cp.probe_pose, cp.apply_wrench, cp.state_ok
+            phb, prb, prs, p, R, opt = self._ph_body, self._pr_body, self._pr_site, self._p, self._R, self._opt
+            mj_step, mj_kinematics = mujoco.mj_step, mujoco.mj_kinematics
+            for _ in range(n):
+                pose(xmat, xpos, sxmat, sxpos, phb, prs, p, R)
+                res = ph.step(p.copy(), R.copy(), opt.timestep)  # = self.dt (the option struct's view)
+                apply(xmat, xpos, xipos, sxpos, xfrc, phb, prb, prs,
+                      res.force_on_probe, res.torque_on_probe, res.base_force, res.base_torque)
                 self.last = res
-                mujoco.mj_step(m, d)
+                mj_step(m, d)
                 # mj_step leaves the poses (xpos, site_xpos, ...) at the state *before* its
                 # integration; recompute them for the new state, so that the next contact
                 # solve and any reader between steps see the current pose (no one-step lag)
-                mujoco.mj_kinematics(m, d)
-                if not cp.finite_state(qpos, qvel):
-                    raise SimulationDiverged(f"non-finite MuJoCo state at t = {d.time:.6f} s")
-                if warn.any():
+                mj_kinematics(m, d)
+                # finite qpos / qvel and no MuJoCo warning, one compiled call: 1 non-finite, 2 a warning
+                bad = state_ok(qpos, qvel, warn)
+                if bad:
+                    if bad == 1:
+                        raise SimulationDiverged(f"non-finite MuJoCo state at t = {d.time:.6f} s")
                     self._check()
-                continue
+            return self.last
+        for _ in range(n):
             mujoco.mj_step(m, d)
             mujoco.mj_kinematics(m, d)
             self._check()
@@ -186,13 +194,15 @@ class Simulation:
 
     def _bind(self) -> None:
         """Views of the MjData arrays the coupled step reads and writes (MjData keeps its
-        buffers for its lifetime) and the compiled coupling (:mod:`palpsim._coupling`)."""
+        buffers for its lifetime), the model's option struct (a view: ``timestep`` read per
+        step, as :attr:`dt` reads it) and the compiled coupling (:mod:`palpsim._coupling`)."""
         from . import _coupling
 
         d = self.data
         self._views = (d.xmat, d.xpos, d.xipos, d.site_xmat, d.site_xpos, d.xfrc_applied, d.qpos, d.qvel,
                        d.warning.number)
         self._cp = _coupling
+        self._opt = self.model.opt
         self._p, self._R = np.empty(3), np.empty((3, 3))
 
     def _apply(self, res: ContactResult) -> None:

@@ -26,11 +26,15 @@ import mujoco
 import numpy as np
 
 from ..errors import ConfigError
+from ..robots.arm import IK_POS_TOL as _IK_POS_TOL
+from ..robots.arm import IK_ROT_TOL as _IK_ROT_TOL
 from ..robots.arm import ArmKinematics, IKError
 from ..sensors.ft import FTSample, FTSensor, mujoco_to_ati, mujoco_to_ati_wrench
 from . import _servo_kernel as _sk
 
 __all__ = ["ArmServo", "ArmRig"]
+
+_ND, _F64 = np.ndarray, np.dtype(np.float64)
 
 
 class ArmServo:
@@ -67,20 +71,41 @@ class ArmServo:
 
     def command(self, position: np.ndarray, rotation: np.ndarray) -> tuple[bool, str]:
         """IK for the setpoint; False with the reason if it breaks a joint limit."""
+        kin = self.kin
+        # the per-step fast path: float64 arrays of the right shapes, the compiled IK engine and
+        # an orientation ArmKinematics.ik has checked (it caches the last one's bytes): its IK
+        # kernel and the rates in one compiled call; anything else (and an IK that does not
+        # converge) takes ArmKinematics.ik below, which gives the same q or says why not
+        if (kin.ik_engine == "numba" and type(position) is _ND and position.dtype is _F64 and position.shape == (3,)
+                and type(rotation) is _ND and rotation.dtype is _F64 and rotation.shape == (3, 3)
+                and rotation.tobytes() == kin._rot_checked):
+            n = kin._nq
+            q, qd = np.empty(n), np.empty(n)
+            bad = _sk.ik_rates(*kin._chain, rotation, position, self.q, self.qd, _IK_POS_TOL, _IK_ROT_TOL, 50,
+                               self.dt, kin.velocity_limit, self.vadr, q, qd, self._acc)
+            if bad == -1:
+                self.q, self.qd = q, qd
+                self._ctrl_out()
+                return True, ""
+            if bad >= 0:
+                return self._too_fast(qd)
         try:
-            q = self.kin.ik(position, rotation, self.q, max_iter=50).q
+            q = kin.ik(position, rotation, self.q, max_iter=50).q
         except IKError as exc:
             return False, f"ik: {exc}"
         # qd = (q - q_prev) / dt, the velocity limits, qdd = (qd - qd_prev) / dt into the
         # acceleration vector: one compiled call (scenes/_servo_kernel.py)
         qd = np.empty(len(q))
-        bad = _sk.rates(q, self.q, self.qd, self.dt, self.kin.velocity_limit, qd, self._acc, self.vadr)
+        bad = _sk.rates(q, self.q, self.qd, self.dt, kin.velocity_limit, qd, self._acc, self.vadr)
         if bad >= 0:
-            j = int(np.argmax(np.abs(qd) / self.kin.velocity_limit))
-            return False, f"joint_velocity: {self.kin.joint_names[j]} {qd[j]:.3g} rad/s"
+            return self._too_fast(qd)
         self.q, self.qd = q, qd
         self._ctrl_out()
         return True, ""
+
+    def _too_fast(self, qd: np.ndarray) -> tuple[bool, str]:
+        j = int(np.argmax(np.abs(qd) / self.kin.velocity_limit))
+        return False, f"joint_velocity: {self.kin.joint_names[j]} {qd[j]:.3g} rad/s"
 
     def _apply(self, qdd: np.ndarray) -> None:
         self._acc[self.vadr] = qdd  # the other dofs' entries stay 0
