@@ -96,3 +96,74 @@ def test_default_frame_is_read_only():
         core.Rf[0, 0] = 2.0
     core.set_frame(np.zeros(3), np.eye(3))
     assert not core._identity_frame()  # any frame given to set_frame takes the general path
+
+
+def test_state_ok_flags_non_finite_then_warnings():
+    """Simulation.step's one compiled state check: 1 for a non-finite qpos / qvel (before any
+    warning), 2 for a set warning counter, 0 otherwise (what finite_state and warning.any() said)."""
+    from palpsim._coupling import finite_state, state_ok
+
+    qpos, qvel, warn = np.zeros(7), np.zeros(6), np.zeros(8, dtype=np.int32)
+    assert state_ok(qpos, qvel, warn) == 0 and finite_state(qpos, qvel)
+    warn[5] = 3
+    assert state_ok(qpos, qvel, warn) == 2
+    for bad in (np.nan, np.inf, -np.inf):
+        qv = qvel.copy()
+        qv[4] = bad
+        assert state_ok(qpos, qv, warn) == 1 and state_ok(qpos, qv, np.zeros(8, dtype=np.int32)) == 1
+        assert not finite_state(qpos, qv)
+
+
+def test_sim_step_still_raises_on_a_non_finite_state():
+    """A NaN velocity raises SimulationDiverged at the step that meets it (MuJoCo resets the
+    state and sets its warning, which the step names)."""
+    import pytest
+
+    from palpsim.errors import SimulationDiverged
+    from palpsim.experiments.konstantinova2017.trial import KonstantinovaParams, build_location
+
+    sim, _ = build_location(KonstantinovaParams(location="none", friction=0.0, mesh_size_mm=1.5))
+    sim.step(2)
+    sim.data.qvel[0] = np.nan
+    with pytest.raises(SimulationDiverged, match=r"MuJoCo warnings at t = .*BADQVEL"):  # MuJoCo resets the state
+        sim.step(1)
+
+
+def test_ati_wrench_equals_mujoco_to_ati_wrench():
+    """ArmRig.sample_ft's compiled read: -1.0 * the six (mujoco_to_ati_wrench of a tool-side
+    site) bit for bit, signed zeros included, and the sum-based finite check."""
+    from palpsim.sensors._ft_kernel import ati_wrench
+    from palpsim.sensors.ft import mujoco_to_ati_wrench
+
+    g = np.random.default_rng(5)
+    for i in range(2000):
+        sd = g.standard_normal(20) * 10.0 ** g.uniform(-8, 2)
+        sd[g.integers(0, 20, 3)] = [0.0, -0.0, 1e-310][i % 3]
+        a = int(g.integers(0, 14))
+        out = np.empty(6)
+        assert ati_wrench(sd, a, out)
+        assert out.tobytes() == mujoco_to_ati_wrench(sd[a:a + 6]).tobytes()
+    sd[3] = np.nan
+    assert not ati_wrench(sd, 0, np.empty(6))
+    sd[3] = np.inf
+    assert not ati_wrench(sd, 1, np.empty(6)) and ati_wrench(sd, 4, np.empty(6))
+
+
+def test_fast_constructors_make_the_dataclasses():
+    """The hot path's FTSample / Observation / Command constructors build objects equal to
+    (and of the same type and fields as) the dataclasses' own."""
+    from palpsim.control.base import Command, Observation, _new_command, _new_observation
+    from palpsim.sensors.ft import FTSample, _new_sample
+
+    f, tq, sat = np.array([1.0, 2.0, 3.0]), np.zeros(3), np.zeros(6, bool)
+    a, b = _new_sample(0.25, 250, f, tq, sat), FTSample(0.25, 250, f, tq, sat)
+    assert type(a) is FTSample and vars(a) == vars(b) | {} and repr(a) == repr(b)
+    args = (0.1, {"nano17": b}, f, np.eye(3), tq, 0.3, 1e-3, 0.5)
+    o, r = _new_observation(*args), Observation(*args)
+    assert type(o) is Observation and repr(o) == repr(r) and list(vars(o)) == list(vars(r))
+    c, d = _new_command(f, {"x": 1.0}), Command(position=f, state={"x": 1.0})
+    assert type(c) is Command and c == d and c.delta is None
+    import dataclasses
+
+    with __import__("pytest").raises(dataclasses.FrozenInstanceError):
+        a.t = 1.0

@@ -54,7 +54,7 @@ from ..analysis import PAPER_REACTIVE_AR2
 from ..contact_theory import hertz_stiffness_konstantinova
 from ..errors import ConfigError, check_range
 from ..scenes.robotic_palpation import PROBE_RADIUS
-from .base import Command, Observation
+from .base import Command, Observation, _new_command
 from .limits import SEED001_LIMITS as _L
 
 __all__ = ["ARPalpationConfig", "ARPalpationController", "MODES", "AR_MEANS", "INITS", "Iteration", "min_jerk"]
@@ -415,4 +415,4 @@ class ARPalpationController:
             dx, dy = c.lateral_direction
             x, y = x + s * float(dx), y + s * float(dy)
         state["depth_command"] = d
-        return Command(position=np.array([x, y, self._z0 - d]), state=state)
+        return _new_command(np.array([x, y, self._z0 - d]), state)  # = Command(position=..., state=state)

@@ -96,6 +96,26 @@ class Command:
     state: Mapping[str, float] = field(default_factory=dict)
 
 
+def _new_observation(t, ft, tcp_position, tcp_rotation, setpoint, contact_height, indentation, normal_force,
+                     _new=object.__new__, _cls=Observation) -> Observation:
+    """``Observation(...)`` with these fields (positional, in order), the same object, without
+    the frozen dataclass's eight ``object.__setattr__`` calls (the runner makes one per tick)."""
+    o = _new(_cls)
+    d = o.__dict__
+    d["t"], d["ft"], d["tcp_position"], d["tcp_rotation"] = t, ft, tcp_position, tcp_rotation
+    d["setpoint"], d["contact_height"], d["indentation"], d["normal_force"] = setpoint, contact_height, indentation, normal_force
+    return o
+
+
+def _new_command(position, state, _new=object.__new__, _cls=Command) -> Command:
+    """``Command(position=position, state=state)``, the same object (``delta`` None), without
+    the frozen dataclass's ``object.__setattr__`` calls (a controller answers every tick)."""
+    c = _new(_cls)
+    d = c.__dict__
+    d["position"], d["delta"], d["state"] = position, None, state
+    return c
+
+
 @runtime_checkable
 class Controller(Protocol):
     """The interface every controller implements.

@@ -24,13 +24,15 @@ from collections.abc import Callable, Mapping
 
 import numpy as np
 
-from ..control.base import Controller, Observation, RunLog, RunnerConfig, estimate_contact_height, rate_limit
+from ..control.base import Controller, RunLog, RunnerConfig, _new_observation, estimate_contact_height, rate_limit
 from ..errors import ConfigError, check_range
 from ..robots.arm import ArmKinematics
 from ..sensors.ft import FTSensor
 from .arm import ArmCore
 
 __all__ = ["run_controller", "settle", "tare", "approach", "control", "retract"]
+
+_ND, _F64 = np.ndarray, np.dtype(np.float64)
 
 
 class _Recorder:
@@ -155,19 +157,23 @@ def control(core: ArmCore, rec: _Recorder, controller: Controller, duration_s: f
                 alt = force_source(t)
                 if alt is not None:
                     fn_obs = float(alt)
-            obs = Observation(t, ft_now, p, core.tcp_rotation, core.setpoint.copy(),
-                              core.contact_height, ind, fn_obs)
+            # = Observation(t, ft_now, p, ...), without the frozen dataclass's per-field setattr
+            obs = _new_observation(t, ft_now, p, core.tcp_rotation, core.setpoint.copy(),
+                                   core.contact_height, ind, fn_obs)
             cmd = controller.tick(obs)
-            if cmd.position is not None and cmd.delta is not None:
+            pos = cmd.position
+            if pos is not None and cmd.delta is not None:
                 raise ConfigError("command", cmd, "position or delta, not both")
-            if cmd.position is not None:
-                target = np.asarray(cmd.position, float).reshape(3).copy()
+            if pos is not None:
+                # a (3,) float64 array is its own asarray and reshape: the copy alone
+                target = pos.copy() if type(pos) is _ND and pos.dtype is _F64 and pos.shape == (3,) \
+                    else np.asarray(pos, float).reshape(3).copy()
             elif cmd.delta is not None:
                 target = core.setpoint + np.asarray(cmd.delta, float).reshape(3)
             if not math.isfinite(sum(target.tolist())):  # finite, without a numpy reduction
                 raise ConfigError("command.position", target, "finite values [m]")
             rec.cmd_t.append(t)
-            rec.cmd_target.append(target.copy())
+            rec.cmd_target.append(target)  # the runner's own array, never changed in place
             rec.ctrl_state.append({k: float(v) for k, v in cmd.state.items()})
             reason = core.target_stop(target)  # safety, before commanding
             if reason:

@@ -30,11 +30,13 @@ from ..robots.arm import IK_POS_TOL as _IK_POS_TOL
 from ..robots.arm import IK_ROT_TOL as _IK_ROT_TOL
 from ..robots.arm import ArmKinematics, IKError
 from ..sensors.ft import FTSample, FTSensor, mujoco_to_ati, mujoco_to_ati_wrench
+from ..sensors._ft_kernel import ati_wrench as _ati_wrench
 from . import _servo_kernel as _sk
 
 __all__ = ["ArmServo", "ArmRig"]
 
 _ND, _F64 = np.ndarray, np.dtype(np.float64)
+_FT_SAMPLE = FTSensor.sample
 
 
 class ArmServo:
@@ -195,10 +197,15 @@ class ArmRig:
         d, _, _, sd = self._views()
         t = float(d.time)  # = Simulation.time
         out = {}
+        ft_adr = self._ft_adr
         for n, s in self.ft.items():
-            fa, ta = self._ft_adr[n]
-            if ta == fa + 3:  # force and torque adjacent: one slice
-                w = mujoco_to_ati_wrench(sd[fa:fa + 6])
+            fa, ta = ft_adr[n]
+            if ta == fa + 3:  # force and torque adjacent: one compiled read, sign and finite check
+                w = np.empty(6)
+                if _ati_wrench(sd, fa, w) and type(s).sample is _FT_SAMPLE:  # else sample(): a subclass's own,
+                    out[n] = s._sample_checked(t, w)
+                    continue
+                w = mujoco_to_ati_wrench(sd[fa:fa + 6])  # or the ConfigError of a non-finite wrench
             else:
                 F, T = mujoco_to_ati(sd[fa:fa + 3], sd[ta:ta + 3])
                 w = np.concatenate([F, T])

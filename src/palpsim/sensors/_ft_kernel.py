@@ -12,6 +12,10 @@ bit-identical (``tests/test_ft_kernel.py`` compares both on random wrenches):
 - y = reading - tare;
 - moving average over a ring of the last ``span`` outputs with a running sum, re-summed
   at each window wrap as ``ring.sum(axis=0)`` does (row 0, then rows 1.. in order).
+
+:func:`ati_wrench` is ``ArmRig.sample_ft``'s read of a sensor's MuJoCo force and torque
+(adjacent in ``sensordata``) in the ATI convention of its tool side (``-1.0 * w``, what
+``mujoco_to_ati_wrench`` computes) with the finite check ``FTSensor.sample`` makes.
 """
 
 from __future__ import annotations
@@ -19,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["emit", "smooth"]
+__all__ = ["emit", "smooth", "ati_wrench"]
 
 
 @njit(cache=True)
@@ -73,3 +77,15 @@ def smooth(y, ring, ring_sum, n, span):
             ring_sum[c] = ring_sum[c] + v
         ring[slot, c] = v
         y[c] = ring_sum[c] / k
+
+
+@njit(cache=True)
+def ati_wrench(sensordata, adr, out):
+    """``out`` (6,) = -1.0 * sensordata[adr:adr + 6] (:func:`palpsim.sensors.ft.mujoco_to_ati_wrench`
+    of a tool-side site); returns whether the six are finite (their sum, as the sensor checks)."""
+    s = 0.0
+    for c in range(6):
+        v = -1.0 * sensordata[adr + c]
+        out[c] = v
+        s += v
+    return np.isfinite(s)

@@ -563,6 +563,11 @@ class FTSensor:
         # finite: the sum of the six as Python floats (one tolist, not a numpy reduction)
         if w.shape != (6,) or not math.isfinite(sum(w.tolist())):
             raise ConfigError("ft.wrench_sensing_frame", wrench_sensing_frame, "6 finite values [N, N·m]")
+        return self._sample_checked(t, w)
+
+    def _sample_checked(self, t: float, w: NDArray[np.float64]) -> list[FTSample]:
+        """:meth:`sample` of a wrench already checked: a (6,) float64 array of finite values
+        the sensor may keep (``ArmRig.sample_ft`` checks and converts in one compiled call)."""
         t = float(t)
         if not t >= self._t_last:
             raise ConfigError("ft.t", t, f">= previous call time {self._t_last:g} s")
@@ -623,6 +628,16 @@ class FTSensor:
             self.n_saturated += int(sat.any())
         self._raw_hist.append(raw)
         # y is this sample's own array: its halves need no copies
-        s = FTSample(tk, k, y[:3], y[3:], sat)
+        s = _new_sample(tk, k, y[:3], y[3:], sat)
         self.latest = s
         return s
+
+
+def _new_sample(t: float, k: int, force, torque, saturated, _new=object.__new__, _cls=FTSample) -> FTSample:
+    """``FTSample(t, k, force, torque, saturated)``, the same object (fields in the instance
+    dict), without the frozen dataclass's five ``object.__setattr__`` calls (the sensor
+    makes one per sample)."""
+    s = _new(_cls)
+    d = s.__dict__
+    d["t"], d["k"], d["force"], d["torque"], d["saturated"] = t, k, force, torque, saturated
+    return s
