@@ -164,9 +164,10 @@ class Simulation:
                 self._bind()
             # probe_pose() and _apply() compiled, on views of MjData bound once; the step
             # reads every name it needs once per call (a 1 kHz loop pays ~0.1-1 us per lookup)
-            (xmat, xpos, xipos, sxmat, sxpos, xfrc, qpos, qvel, warn), cp = self._views, self._cp
+            (xmat, xpos, xipos, sxmat, sxpos, xfrc, qpos, qvel, warn, phb, prb, prs, p, R, opt) = self._hot
+            # the functions by name at each call (a profiler's or bench --breakdown's wrappers see them)
+            cp = self._cp
             pose, apply, state_ok = cp.probe_pose, cp.apply_wrench, cp.state_ok
-            phb, prb, prs, p, R, opt = self._ph_body, self._pr_body, self._pr_site, self._p, self._R, self._opt
             mj_step, mj_kinematics = mujoco.mj_step, mujoco.mj_kinematics
             for _ in range(n):
                 pose(xmat, xpos, sxmat, sxpos, phb, prs, p, R)
@@ -204,6 +205,8 @@ class Simulation:
         self._cp = _coupling
         self._opt = self.model.opt
         self._p, self._R = np.empty(3), np.empty((3, 3))
+        # the arrays and ids step() reads, in one tuple (the body and site ids are fixed at __init__)
+        self._hot = self._views + (self._ph_body, self._pr_body, self._pr_site, self._p, self._R, self._opt)
 
     def _apply(self, res: ContactResult) -> None:
         d = self.data

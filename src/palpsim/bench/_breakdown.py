@@ -28,7 +28,8 @@ PALPATION_TARGETS = (
     "palpsim.tissue.phantom:Phantom._memory_displacement",
     "palpsim.tissue.phantom:Phantom._result",
     "palpsim.scenes.arm_rig:ArmServo.command",
-    "palpsim.robots.arm:ArmKinematics.ik",
+    "palpsim.robots.arm:ArmKinematics.ik",  # the servo's fallback (first command, no convergence)
+    "palpsim.scenes._servo_kernel:ik_rates",  # the servo's per-step IK and joint rates
     "palpsim.scenes.arm_rig:ArmRig.sample_ft",
     "palpsim.control.ar_palpation:ARPalpationController.tick",
     "mujoco:mj_step",

@@ -215,8 +215,10 @@ class _FramedServo:
         return self._o + self._R @ position
 
     def _rotation(self, rotation: np.ndarray) -> np.ndarray:
-        # the runner commands one orientation every step: the product once per (frame, orientation)
-        key = self._R.tobytes() + np.asarray(rotation, float).tobytes()
+        # the runner commands one orientation every step: the product once per (frame, orientation);
+        # the default frame's rotation is a read-only identity (ArmCore), so the orientation is the key
+        rb = np.asarray(rotation, float).tobytes()
+        key = rb if self._identity else self._R.tobytes() + rb
         if key != self._rot_key:
             self._rot_out, self._rot_key = self._R @ rotation, key
         return self._rot_out

@@ -544,6 +544,7 @@ class FTSensor:
         self._ring_sum = np.zeros(6)
         self.n_saturated = 0
         self.latest: FTSample | None = None
+        self._z = np.empty(6)  # each sample's six standard normal draws
 
     def sample(self, t: float, wrench_sensing_frame: ArrayLike) -> list[FTSample]:
         """Advance to physics time ``t`` [s] with the true wrench at that time.
@@ -606,7 +607,8 @@ class FTSensor:
         return self.tare_offset.copy()
 
     def _emit(self, k: int, tk: float, w_true: NDArray[np.float64]) -> FTSample:
-        z = self.rng.standard_normal(6)  # one draw per axis, in order (as _measure_arrays draws)
+        z = self._z  # scratch: read by the kernel only
+        self.rng.standard_normal(out=z)  # one draw per axis, in order (= standard_normal(6), as _measure_arrays draws)
         raw, y, sat = np.empty(6), np.empty(6), np.empty(6, dtype=np.bool_)
         span = self.filter_span or 0
         lim, res = self._lim_res
