@@ -167,3 +167,31 @@ def test_fast_constructors_make_the_dataclasses():
 
     with __import__("pytest").raises(dataclasses.FrozenInstanceError):
         a.t = 1.0
+
+
+def test_sample_ft_honours_an_instance_sample_and_an_old_pickle():
+    """ArmRig.sample_ft's compiled read skips FTSensor.sample only for a plain sensor: one
+    whose instance has its own ``sample`` (a monkeypatch) gets it called, and a sensor
+    unpickled from before the noise scratch array existed still samples (the same stream)."""
+    import pickle
+
+    from palpsim.scenes.arm_rig import ArmRig
+    from palpsim.scenes.robotic_palpation import arm_kinematics, location_simulation
+
+    sim, _ = location_simulation("none", friction=0.0, viscoelastic=False)
+    s = FTSensor("nano17", 1000.0, rng=np.random.default_rng(3))
+    rig = ArmRig(sim, arm_kinematics(), ft_sensors={"nano17": s})
+    rig.home()
+    seen = []
+    plain = s.sample
+    s.sample = lambda t, w: seen.append(t) or plain(t, w)
+    sim.step(1)
+    rig.sample_ft()
+    assert seen == [sim.time]
+    del s.sample
+    old = pickle.loads(pickle.dumps(s))
+    del old.__dict__["_z"]  # as pickled by a version without it
+    ref = pickle.loads(pickle.dumps(s))
+    w = np.array([0.1, -0.2, 0.3, 0.0, 0.0, 0.0])
+    a, b = old.sample(0.5, w), ref.sample(0.5, w)
+    assert a[0].force.tobytes() == b[0].force.tobytes() and old.rng.bit_generator.state == ref.rng.bit_generator.state

@@ -202,7 +202,8 @@ class ArmRig:
             fa, ta = ft_adr[n]
             if ta == fa + 3:  # force and torque adjacent: one compiled read, sign and finite check
                 w = np.empty(6)
-                if _ati_wrench(sd, fa, w) and type(s).sample is _FT_SAMPLE:  # else sample(): a subclass's own,
+                # a sensor whose class or instance has its own sample() takes that below
+                if _ati_wrench(sd, fa, w) and type(s).sample is _FT_SAMPLE and "sample" not in s.__dict__:
                     out[n] = s._sample_checked(t, w)
                     continue
                 w = mujoco_to_ati_wrench(sd[fa:fa + 6])  # or the ConfigError of a non-finite wrench

@@ -477,6 +477,8 @@ class FTSensor:
             absorbs the round-off of accumulated physics time.
     """
 
+    _z: NDArray[np.float64] | None = None  # per-instance scratch (set in __init__)
+
     def __init__(
         self,
         model: str,
@@ -608,6 +610,8 @@ class FTSensor:
 
     def _emit(self, k: int, tk: float, w_true: NDArray[np.float64]) -> FTSample:
         z = self._z  # scratch: read by the kernel only
+        if z is None:  # a sensor pickled before the scratch array existed
+            z = self._z = np.empty(6)
         self.rng.standard_normal(out=z)  # one draw per axis, in order (= standard_normal(6), as _measure_arrays draws)
         raw, y, sat = np.empty(6), np.empty(6), np.empty(6, dtype=np.bool_)
         span = self.filter_span or 0
