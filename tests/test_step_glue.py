@@ -189,9 +189,10 @@ def test_sample_ft_honours_an_instance_sample_and_an_old_pickle():
     rig.sample_ft()
     assert seen == [sim.time]
     del s.sample
-    old = pickle.loads(pickle.dumps(s))
-    del old.__dict__["_z"]  # as pickled by a version without it
     ref = pickle.loads(pickle.dumps(s))
+    z = s.__dict__.pop("_z")  # pickled as by a version without the scratch array
+    old = pickle.loads(pickle.dumps(s))
+    s._z = z
     w = np.array([0.1, -0.2, 0.3, 0.0, 0.0, 0.0])
     a, b = old.sample(0.5, w), ref.sample(0.5, w)
     assert a[0].force.tobytes() == b[0].force.tobytes() and old.rng.bit_generator.state == ref.rng.bit_generator.state

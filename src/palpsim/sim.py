@@ -203,10 +203,9 @@ class Simulation:
         self._views = (d.xmat, d.xpos, d.xipos, d.site_xmat, d.site_xpos, d.xfrc_applied, d.qpos, d.qvel,
                        d.warning.number)
         self._cp = _coupling
-        self._opt = self.model.opt
         self._p, self._R = np.empty(3), np.empty((3, 3))
         # the arrays and ids step() reads, in one tuple (the body and site ids are fixed at __init__)
-        self._hot = self._views + (self._ph_body, self._pr_body, self._pr_site, self._p, self._R, self._opt)
+        self._hot = self._views + (self._ph_body, self._pr_body, self._pr_site, self._p, self._R, self.model.opt)
 
     def _apply(self, res: ContactResult) -> None:
         d = self.data

@@ -477,8 +477,6 @@ class FTSensor:
             absorbs the round-off of accumulated physics time.
     """
 
-    _z: NDArray[np.float64] | None = None  # per-instance scratch (set in __init__)
-
     def __init__(
         self,
         model: str,
@@ -548,6 +546,12 @@ class FTSensor:
         self.latest: FTSample | None = None
         self._z = np.empty(6)  # each sample's six standard normal draws
 
+    def __setstate__(self, state: dict) -> None:
+        """Unpickling: a sensor pickled before the noise scratch array existed gets one."""
+        self.__dict__.update(state)
+        if "_z" not in state:
+            self._z = np.empty(6)
+
     def sample(self, t: float, wrench_sensing_frame: ArrayLike) -> list[FTSample]:
         """Advance to physics time ``t`` [s] with the true wrench at that time.
 
@@ -610,8 +614,6 @@ class FTSensor:
 
     def _emit(self, k: int, tk: float, w_true: NDArray[np.float64]) -> FTSample:
         z = self._z  # scratch: read by the kernel only
-        if z is None:  # a sensor pickled before the scratch array existed
-            z = self._z = np.empty(6)
         self.rng.standard_normal(out=z)  # one draw per axis, in order (= standard_normal(6), as _measure_arrays draws)
         raw, y, sat = np.empty(6), np.empty(6), np.empty(6, dtype=np.bool_)
         span = self.filter_span or 0
