@@ -37,6 +37,9 @@ __all__ = ["ArmServo", "ArmRig"]
 
 _ND, _F64 = np.ndarray, np.dtype(np.float64)
 _FT_SAMPLE = FTSensor.sample
+# IK iterations per servo command (assumed: warm-started from the last step's q, a converging
+# target takes a few; both the fused fast path and the ArmKinematics.ik fallback use it)
+_SERVO_IK_ITERS = 50
 
 
 class ArmServo:
@@ -83,7 +86,7 @@ class ArmServo:
                 and rotation.tobytes() == kin._rot_checked):
             n = kin._nq
             q, qd = np.empty(n), np.empty(n)
-            bad = _sk.ik_rates(*kin._chain, rotation, position, self.q, self.qd, _IK_POS_TOL, _IK_ROT_TOL, 50,
+            bad = _sk.ik_rates(*kin._chain, rotation, position, self.q, self.qd, _IK_POS_TOL, _IK_ROT_TOL, _SERVO_IK_ITERS,
                                self.dt, kin.velocity_limit, self.vadr, q, qd, self._acc)
             if bad == -1:
                 self.q, self.qd = q, qd
@@ -92,7 +95,7 @@ class ArmServo:
             if bad >= 0:
                 return self._too_fast(qd)
         try:
-            q = kin.ik(position, rotation, self.q, max_iter=50).q
+            q = kin.ik(position, rotation, self.q, max_iter=_SERVO_IK_ITERS).q
         except IKError as exc:
             return False, f"ik: {exc}"
         # qd = (q - q_prev) / dt, the velocity limits, qdd = (qd - qd_prev) / dt into the
