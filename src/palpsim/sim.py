@@ -183,9 +183,7 @@ class Simulation:
                 # finite qpos / qvel and no MuJoCo warning, one compiled call: 1 non-finite, 2 a warning
                 bad = state_ok(qpos, qvel, warn)
                 if bad:
-                    if bad == 1:
-                        raise SimulationDiverged(f"non-finite MuJoCo state at t = {d.time:.6f} s")
-                    self._check()
+                    self._raise_state(bad)
             return self.last
         for _ in range(n):
             mujoco.mj_step(m, d)
@@ -221,6 +219,12 @@ class Simulation:
         Tb = Rph @ res.base_torque
         d.xfrc_applied[self._ph_body, :3] = Fb
         d.xfrc_applied[self._ph_body, 3:] = Tb + _cross(d.xpos[self._ph_body] - d.xipos[self._ph_body], Fb)
+
+    def _raise_state(self, bad: int) -> None:
+        """Raise for a state :func:`palpsim._coupling.state_ok` found bad (1 non-finite, 2 a warning)."""
+        if bad == 1:
+            raise SimulationDiverged(f"non-finite MuJoCo state at t = {self.data.time:.6f} s")
+        self._check()
 
     def _check(self) -> None:
         d = self.data

@@ -138,6 +138,15 @@ class ArmCore:
         measured normal force ``fn`` [N] and kinematic indentation ``ind`` [m] of now.
         Returns the stop reason ("" if commanded): ``force_limit`` (predicted), or the
         servo's ``ik: ...`` / ``joint_velocity: ...``."""
+        new_sp = self.next_setpoint(target, fn, ind)
+        if new_sp is None:
+            return "force_limit"
+        ok, why = self.command(new_sp)
+        return "" if ok else why
+
+    def next_setpoint(self, target: np.ndarray, fn: float, ind: float) -> np.ndarray | None:
+        """:meth:`move`'s setpoint before the servos: one rate-limited step towards ``target``,
+        or None when the force predicted after it reaches the limit (``force_limit``)."""
         cfg = self.cfg
         new_sp = rate_limit(self.setpoint, target, cfg, self.dt)
         # safety, before commanding: force predicted after this step (Hertz local slope
@@ -147,10 +156,9 @@ class ArmCore:
             k_h = 1.5 * fn / max(ind, 1e-4)
             k_s = (fn - self._prev_fn) / (ind - self._prev_ind) if ind - self._prev_ind > 1e-7 else 0.0
             if fn + max(k_h, k_s) * dz >= cfg.force_limit - cfg.force_guard:
-                return "force_limit"
+                return None
         self._prev_fn, self._prev_ind = fn, ind
-        ok, why = self.command(new_sp)
-        return "" if ok else why
+        return new_sp
 
     def sensed_stop(self, fn: float, ind: float) -> str:
         """The limits on what was measured: ``force_limit`` (within ``force_guard`` of the

@@ -28,6 +28,7 @@ from ..control.base import Controller, RunLog, RunnerConfig, _new_observation, e
 from ..errors import ConfigError, check_range
 from ..robots.arm import ArmKinematics
 from ..sensors.ft import FTSensor
+from ._fused import FusedArm, fused_for
 from .arm import ArmCore
 
 __all__ = ["run_controller", "settle", "tare", "approach", "control", "retract"]
@@ -134,14 +135,25 @@ def control(core: ArmCore, rec: _Recorder, controller: Controller, duration_s: f
     sim = core.sim
     t_end_ctrl = sim.time + duration_s
     controller.reset(rng)
+    fused = fused_for(core, rec, rng, force_source)  # the same step in two compiled calls, or None
+    try:
+        return _control(core, rec, controller, t_end_ctrl, force_source, fused)
+    finally:
+        if fused is not None:
+            fused.sync()  # the state kept in its arrays back to the objects, also after an error
+
+
+def _control(core: ArmCore, rec: _Recorder, controller: Controller, t_end_ctrl: float,
+             force_source: Callable[[float], float | None] | None, fused: FusedArm | None) -> tuple[str, float]:
+    sim = core.sim
     target = core.setpoint.copy()
     period = 1.0 / float(controller.rate_hz)
     next_tick = sim.time
     tol = 1e-9
     max_kin = 0.0
+    p, fn = rec.sense()
     while True:
-        p, fn = rec.sense()
-        t = sim.time  # one read per step: nothing below changes it until core.advance()
+        t = sim.time  # one read per step: nothing below changes it until the physics step
         ind = core.indentation(p)
         max_kin = max(max_kin, ind)
         if t >= t_end_ctrl - tol:
@@ -180,10 +192,17 @@ def control(core: ArmCore, rec: _Recorder, controller: Controller, duration_s: f
                 return reason, max_kin
             if controller.done:
                 return controller.reason or "controller", max_kin
-        reason = core.move(target, fn, ind)
-        if reason:
-            return reason, max_kin
-        core.advance()
+        if fused is None:
+            reason = core.move(target, fn, ind)
+            if reason:
+                return reason, max_kin
+            core.advance()
+            p, fn = rec.sense()
+        else:
+            reason = fused.move(target, fn, ind)
+            if reason:
+                return reason, max_kin
+            p, fn = fused.advance_sense()
 
 
 def retract(core: ArmCore, rec: _Recorder, seconds: float) -> None:

@@ -61,6 +61,7 @@ __all__ = ["Phantom", "ContactOptions"]
 
 _EMPTY = np.zeros(0)
 _EMPTY2 = np.zeros((0, 0))
+_EMPTY_PARTS = np.zeros((0, 7))  # no capsule parts (see Phantom._lowest_z_parts)
 
 
 @dataclass(frozen=True)
@@ -273,9 +274,10 @@ class Phantom:
     def _alpha_of(self, dt: float) -> float:
         return self._visco_constants(dt)[0] if self.prony else 1.0
 
-    def _step_fast(self, p, Rm, dt) -> ContactResult | None:
-        """The default path's step in one compiled call (the same arithmetic as the Python
-        path below it, which runs when the working set must be rebuilt: returns None)."""
+    def _fast_args(self) -> tuple:
+        """The arguments of :func:`_kernel.step_reference` after ``p, Rm`` (the kept working
+        set's arrays, the state arrays it updates in place, the options' scalars): valid
+        while :meth:`_fast_ready` holds (the Python path rebinds some of them)."""
         opt = self.options
         c = self._fast_consts
         if c is None or c[0] is not opt:
@@ -283,17 +285,23 @@ class Phantom:
                                      float(opt.friction), float(opt.gap_tol), float(opt.max_penetration),
                                      int(opt.max_iterations), int(opt.friction_passes), float(opt.force_tol))
         _, kind, radius, half, margin, mu, tol, max_pen, max_it, passes, force_tol = c
-        w = self._work_idx
         if self.prony:
             alpha, e, gam, _ = self._vc  # _fast_ready checked that they are dt's
             ge, ggam, Y, Z = self._vc_ge, self._vc_ggam, self._mem_Y, self._mem_Z
         else:
             alpha, e, gam, ge, ggam, Y, Z = 1.0, _EMPTY, _EMPTY, _EMPTY, 0.0, _EMPTY2, _EMPTY
+        return (self._Xxy, margin, self._work, self._work_idx, self._Xw, self._cw, self._czw, self._R_w, self._rim,
+                self.active, self.xi, self.f, self._touched, self.h, self.f_el, ge, ggam, e, gam, alpha, Y, Z,
+                mu, tol, max_pen, max_it, passes, force_tol), (kind, radius, half, self._parts)
+
+    def _step_fast(self, p, Rm, dt) -> ContactResult | None:
+        """The default path's step in one compiled call (the same arithmetic as the Python
+        path below it, which runs when the working set must be rebuilt: returns None)."""
+        opt = self.options
+        args, (kind, radius, half, parts) = self._fast_args()
+        w = self._work_idx
         status, it, res, rounds, rim_hit, n_active, F, T, base, u, u0w, nmiss = self._kernel.step_reference(
-            kind, radius, half, self._parts, p, np.ascontiguousarray(Rm), self._Xxy, margin,
-            self._work, w, self._Xw, self._cw, self._czw, self._R_w, self._rim, self.active, self.xi, self.f, self._touched,
-            self.h, self.f_el, ge, ggam, e, gam, alpha, Y, Z, mu, tol, max_pen, max_it, passes, force_tol,
-        )
+            kind, radius, half, parts, p, np.ascontiguousarray(Rm), *args)
         if status == 3:
             return None
         self.footprint_releases += nmiss
@@ -484,6 +492,16 @@ class Phantom:
 
                 self._parts = np.array([np.concatenate([a, b, [r]]) for a, b, r in probe_parts(self.probe)])
         return self._parts
+
+    def _lowest_z_parts(self) -> np.ndarray | None:
+        """What a compiled caller of :meth:`_lowest_z` needs: an empty (0, 7) array where it is
+        ``p_z - radius`` (a bare sphere), the capsule parts where it is the kernel's
+        ``lowest_z``, None where it is neither (``probe_lowest_z`` in Python)."""
+        if isinstance(self.probe, SphereProbe) and self.probe.shaft is None:
+            return _EMPTY_PARTS
+        if isinstance(self.probe, SphereProbe) and self._kernel is not None:
+            return self._capsule_parts()
+        return None
 
     def _lowest_z(self, p, Rm) -> float:
         """probe_lowest_z [m], from the cached capsule parts where the probe is a union of capsules."""

@@ -67,6 +67,7 @@ def run(args) -> int:
     import contextlib
 
     from ...bench._breakdown import Breakdown
+    from ...env import _fused
     from ...bench._timing import cpu_counters, loadavg, steal_pct
 
     def trial(q, timers=None):
@@ -120,6 +121,8 @@ def run(args) -> int:
         "load_before": before,
         "load_after": after,
         "steal_pct": steal,
+        # the runner's fused control loop (palpsim.env._fused) allowed: PALPSIM_FUSED_LOOP=0 times the Python path
+        "fused_loop": bool(_fused.ENABLED),
     }
     if timers is not None:
         data["breakdown_ms_per_step"] = timers.per_step_ms(steps * len(runs))
