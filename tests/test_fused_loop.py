@@ -207,3 +207,43 @@ def test_shared_generator_runs_the_python_path(monkeypatch):
     log, err, *_ = _trial("combined", 0.2, fused=True, shared_rng=True)
     assert err is None and len(log.poses["time"]) > 200
     assert c.pre_answers == [] and c.post_answers == []
+
+
+def _env_episode(fused, steps=30, lateral=False):
+    from palpsim.env import PalpationCore, PalpationEnvConfig
+
+    saved = F.ENABLED
+    F.ENABLED = fused
+    try:
+        core = PalpationCore(PalpationEnvConfig(location="d9", duration_s=1.0))
+        res = [core.reset(seed=5)]
+        for k in range(steps):
+            dz = -0.25e-3 if -res[-1].position[2] < 1.5e-3 else 0.0
+            dx = 0.2e-3 * np.sin(0.7 * k) if lateral else 0.0
+            res.append(core.step(np.array([dx, 0.0, dz])))
+            if res[-1].terminated or res[-1].truncated:
+                break
+        return core, res
+    finally:
+        F.ENABLED = saved
+
+
+def test_gymnasium_core_steps_the_fused_loop_bit_for_bit(monkeypatch):
+    ref_core, ref = _env_episode(False, lateral=True)
+    c = _Count(monkeypatch)
+    got_core, got = _env_episode(True, lateral=True)
+    assert got_core._fused is not None and ref_core._fused is None
+    assert c.pre_answers.count(K.PRE_DONE) >= 20 * ref_core.n_sub
+    assert len(ref) == len(got)
+    for a, b in zip(ref, got):
+        for k in ("force", "torque", "position"):
+            assert getattr(a, k).tobytes() == getattr(b, k).tobytes(), k
+        assert (a.terminated, a.truncated, a.reason) == (b.terminated, b.truncated, b.reason)
+        assert a.info["true_force"].tobytes() == b.info["true_force"].tobytes()
+        assert a.info["indentation"] == b.info["indentation"] and a.info["t"] == b.info["t"]
+    assert any(r.info["true_force"][2] > 0.1 for r in got)  # it pressed (~0.17 N at 1.75 mm)
+    ra, rb = ref_core.ft, got_core.ft
+    assert ra.rng.bit_generator.state == rb.rng.bit_generator.state
+    assert [r.tobytes() for r in ra._raw_hist] == [r.tobytes() for r in rb._raw_hist]
+    assert ref_core.sim.phantom.f.tobytes() == got_core.sim.phantom.f.tobytes()
+    assert ref_core.sim.data.qpos.tobytes() == got_core.sim.data.qpos.tobytes()

@@ -31,17 +31,43 @@ import mujoco
 import numpy as np
 from numba import njit, types
 
+from .. import _coupling
 from .._coupling import apply_wrench, probe_pose, state_ok
+from .._numba_cache import depend_on
+from ..robots import _ik_kernel
+from ..scenes import _servo_kernel
 from ..scenes._servo_kernel import ctrl_feedforward, ik_rates
+from ..sensors import _ft_kernel
 from ..sensors._ft_kernel import ati_wrench, emit
+from ..tissue import _kernel
 from ..tissue._kernel import lowest_z, step_reference
 
-__all__ = ["pre", "post", "PRE_NOTHING", "PRE_SERVO", "PRE_DONE", "POST_STATE", "POST_FT", "POST_SENSE",
+# the cache of pre / post holds the machine code of these modules' kernels: recompile on their edits
+depend_on(__file__, *(m.__file__ for m in (_coupling, _ik_kernel, _servo_kernel, _ft_kernel, _kernel)))
+
+__all__ = ["pre", "post", "LOAD_ERROR", "PRE_NOTHING", "PRE_SERVO", "PRE_DONE", "POST_STATE", "POST_FT", "POST_SENSE",
            "POST_ZBUF", "POST_DONE", "NF", "NI"]
+
+
+
+def _load_mujoco() -> str:
+    """Make MuJoCo's C library (the file the bindings load, beside the package) resolvable by
+    symbol for compiled code; "" when done, else why not (the fused loop then stays off)."""
+    libs = sorted(glob.glob(os.path.join(os.path.dirname(mujoco.__file__), "libmujoco.so*")), key=len)
+    if not libs:
+        return "no libmujoco.so* beside the mujoco package"
+    try:
+        _llvm.load_library_permanently(libs[-1])  # the versioned file (the others link to it)
+    except RuntimeError as exc:  # pragma: no cover - a broken install
+        return f"cannot load {libs[-1]}: {exc}"
+    return ""
+
+
+LOAD_ERROR = _load_mujoco()
+"""Why MuJoCo's C entry points cannot be called from compiled code ("" when they can)."""
 
 # mj_mulM (M @ vec, no error path: pure arithmetic on the factored mass matrix) called by
 # symbol from the library the bindings load; numba caches the call by name
-_llvm.load_library_permanently(sorted(glob.glob(os.path.join(os.path.dirname(mujoco.__file__), "libmujoco.so*")))[0])
 _mj_mulM = types.ExternalFunction("mj_mulM", types.void(types.voidptr, types.voidptr, types.voidptr, types.voidptr))
 
 # pre's answers: how far it got

@@ -52,9 +52,12 @@ _FT_SAMPLE, _FT_CHECKED, _FT_EMIT = FTSensor.sample, FTSensor._sample_checked, F
 
 
 def why_not_fused(core, rec, controller_rng, force_source) -> str:
-    """Why the run cannot take the fused loop ("" if it can)."""
+    """Why the run cannot take the fused loop ("" if it can). ``rec``: the runner's
+    ``_Recorder``, or None for a caller that records nothing (the Gymnasium core)."""
     if not ENABLED:
         return "disabled (palpsim.env._fused.ENABLED / PALPSIM_FUSED_LOOP=0)"
+    if K.LOAD_ERROR:
+        return K.LOAD_ERROR
     sim, ph = core.sim, core.sim.phantom
     if ph is None or not getattr(ph, "_fast_path", False):
         return "the phantom has no compiled step (geometry, engine or probe)"
@@ -62,7 +65,7 @@ def why_not_fused(core, rec, controller_rng, force_source) -> str:
         return "the probe's lowest point is not compiled"
     if core.on_step is not None or force_source is not None:
         return "an on_step observer or a force_source"
-    if core.on_samples != rec._samples:
+    if core.on_samples != (None if rec is None else rec._samples):
         return "an on_samples callback other than the recorder's"
     if not (core._identity_frame() and core.rig.site_is_tcp):
         return "a site frame, or a TCP that is not MuJoCo's probe site"
@@ -87,17 +90,24 @@ def why_not_fused(core, rec, controller_rng, force_source) -> str:
     return ""
 
 
-def fused_for(core, rec, controller_rng, force_source) -> FusedArm | None:
+def fused_for(core, rec, controller_rng, force_source, block: int = 4096) -> FusedArm | None:
     """A :class:`FusedArm` for the run, or None where :func:`why_not_fused` gives a reason."""
-    return None if why_not_fused(core, rec, controller_rng, force_source) else FusedArm(core, rec)
+    return None if why_not_fused(core, rec, controller_rng, force_source) else FusedArm(core, rec, block)
 
 
 class FusedArm:
     """The fused 1 ms step of one run (see the module docstring); the runner calls
     :meth:`move` and :meth:`advance_sense` in place of ``ArmCore.move``, ``ArmCore.advance``
-    and ``_Recorder.sense``, and :meth:`sync` when it leaves the loop."""
+    and ``_Recorder.sense``, and :meth:`sync` when it leaves the loop.
 
-    def __init__(self, core, rec) -> None:
+    Args:
+        core: the run's :class:`palpsim.env.arm.ArmCore` (:func:`why_not_fused` says "").
+        rec: the runner's ``_Recorder`` (its logs get the steps' rows), or None (nothing recorded).
+        block: steps between write-backs [-] (the rows and noise draws kept; >= 1).
+    """
+
+    def __init__(self, core, rec, block: int = 4096) -> None:
+        self.block = max(1, int(block))
         self.core, self.rec, self.sim = core, rec, core.sim
         self.ph = core.sim.phantom
         (self.name, self.s), = core.ft.items()
@@ -154,10 +164,10 @@ class FusedArm:
         """The next block of the sensor's noise draws (after :meth:`sync`: none held)."""
         rng = self.s.rng
         self._z_state = rng.bit_generator.state
-        self._zbuf = rng.standard_normal(6 * _BLOCK)
+        self._zbuf = rng.standard_normal(6 * min(self.block, _BLOCK))
 
     def _new_buffers(self) -> None:
-        n = _BLOCK
+        n = min(self.block, _BLOCK)
         self._ft_t, self._ft_k = np.empty(n), np.empty(n, dtype=np.int64)
         self._ft_y, self._ft_raw, self._ft_sat = np.empty((n, 6)), np.empty((n, 6)), np.empty((n, 6), dtype=np.bool_)
         self._pose_t, self._pose_tcp, self._pose_sp = np.empty(n), np.empty((n, 3)), np.empty((n, 3))
@@ -183,19 +193,20 @@ class FusedArm:
             self.sim.last = ph.last
         nft, npose = int(si[K.I_NFT]), int(si[K.I_NPOSE])
         if nft:
+            s._raw_hist.extend([self._ft_raw[r] for r in range(nft)])
+        if nft and rec is not None:
             lg = rec.ft[self.name]
-            y, raw = self._ft_y, self._ft_raw
+            y = self._ft_y
             lg["time"].extend(self._ft_t[:nft].tolist())
             lg["force"].extend([y[r, :3] for r in range(nft)])
             lg["torque"].extend([y[r, 3:] for r in range(nft)])
-            s._raw_hist.extend([raw[r] for r in range(nft)])
         if si[K.I_HAS_HELD]:  # post ran (or the sensor had sampled before): its grid state
             s._next_k = int(si[K.I_NEXT_K])
             s._t_last = float(sf[K.F_T_LAST])
             s._held = self._held.copy()
             s._ring_n = int(si[K.I_RING_N])
             s.n_saturated = int(si[K.I_NSAT])
-        if npose:
+        if npose and rec is not None:
             t = self._pose_t[:npose].tolist()
             rec.pose_t.extend(t)
             rec.pose_tcp.extend([self._pose_tcp[r] for r in range(npose)])
@@ -292,8 +303,10 @@ class FusedArm:
         return self._python_sensed()
 
     def _python_sensed(self) -> tuple[np.ndarray, float]:
-        """``_Recorder.sense`` after a step (part) on the Python path, then the objects' new
-        state into the arrays (the phantom may have rebuilt its working set)."""
-        out = self.rec.sense()
+        """``_Recorder.sense`` (without a recorder: the TCP and the normal force) after a step
+        (part) on the Python path, then the objects' new state into the arrays (the phantom
+        may have rebuilt its working set)."""
+        core = self.core
+        out = self.rec.sense() if self.rec is not None else (core.tcp(), core.normal_force())
         self._load()
         return out

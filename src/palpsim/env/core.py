@@ -147,6 +147,7 @@ class PalpationCore:
         self.surface_point = ArmRig(self.sim, self.kin).site_point(self.site_xy)
         self.n_sub = max(1, int(round(c.control_period_s / self.sim.dt)))
         self.ft = None
+        self._fused = None  # the episode's palpsim.env._fused.FusedArm (None: the Python step path)
         self.t0 = 0.0
         self._done = True
 
@@ -171,6 +172,7 @@ class PalpationCore:
         from .runner import settle, tare
 
         c = self.config
+        self._fused = None
         options = dict(options or {})
         unknown = set(options) - {"start_height", "site_offset"}
         if unknown:
@@ -198,6 +200,10 @@ class PalpationCore:
             raise SimulationDiverged(f"palpation env reset: {exc}") from exc
         self.t0 = self.sim.time
         self._done = False
+        from ._fused import fused_for
+
+        # one write-back per step(): blocks of one control period (and a step to spare)
+        self._fused = fused_for(arm, None, None, None, block=self.n_sub + 1)
         return self._result(False, False, "")
 
     def step(self, delta) -> StepResult:
@@ -215,17 +221,29 @@ class PalpationCore:
         if r > c.workspace_radius:
             target[:2] = self.surface_point[:2] + lat * (c.workspace_radius / r)
         reason = arm.target_stop(target)  # safety, before commanding
+        fused = self._fused
         try:
-            fn, ind = arm.normal_force(), arm.indentation(arm.tcp())
-            for _ in range(0 if reason else self.n_sub):
-                reason = arm.move(target, fn, ind)
-                if reason:
-                    break
-                arm.advance()
+            try:
                 fn, ind = arm.normal_force(), arm.indentation(arm.tcp())
-                reason = arm.sensed_stop(fn, ind)
-                if reason:
-                    break
+                for _ in range(0 if reason else self.n_sub):
+                    if fused is None:
+                        reason = arm.move(target, fn, ind)
+                        if reason:
+                            break
+                        arm.advance()
+                        fn, ind = arm.normal_force(), arm.indentation(arm.tcp())
+                    else:  # the same step in two compiled calls (palpsim.env._fused)
+                        reason = fused.move(target, fn, ind)
+                        if reason:
+                            break
+                        p, fn = fused.advance_sense()
+                        ind = arm.indentation(p)
+                    reason = arm.sensed_stop(fn, ind)
+                    if reason:
+                        break
+            finally:
+                if fused is not None:
+                    fused.sync()  # the phantom's result, the sensor's state: as the Python path leaves them
         except SimulationDiverged as exc:
             reason = "diverged"
             res = self._result(True, False, reason)

@@ -19,7 +19,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .._numba_cache import depend_on
+from ..robots import _ik_kernel
 from ..robots._ik_kernel import ik_dls
+
+depend_on(__file__, _ik_kernel.__file__)  # ik_rates' cache holds ik_dls: recompile on its edits
 
 __all__ = ["rates", "ctrl_feedforward", "ik_rates", "IK_FALLBACK"]
 

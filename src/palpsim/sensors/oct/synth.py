@@ -30,7 +30,11 @@ from numba import carray, njit, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
+from ..._numba_cache import depend_on
+from . import speckle as _speckle
 from .speckle import QUANT_BITS, column_start, fmix, hash3
+
+depend_on(__file__, _speckle.__file__)  # synthesize's cache holds speckle's inlined hashes
 
 __all__ = ["synthesize", "to_db", "to_uint8", "LOG2_COEFFS", "NEGLIGIBLE_DB"]
 
