@@ -15,7 +15,7 @@ from palpsim.scenes.robotic_palpation import arm_kinematics
 from palpsim.sensors.ft import FTSensor
 
 
-def _trial(strategy, duration, *, fused, controller_wrap=None, shared_rng=False):
+def _trial(strategy, duration, *, fused, controller_wrap=None, shared_rng=False, on_step=None):
     p = KonstantinovaParams(location="d9", strategy=strategy, duration_s=duration, mesh_size_mm=1.5)
     sim, site = build_location(p)
     streams = spawn_streams(np.random.default_rng(7), RNG_STREAMS)
@@ -31,7 +31,8 @@ def _trial(strategy, duration, *, fused, controller_wrap=None, shared_rng=False)
     try:
         err, log = None, None
         try:
-            log = run_controller(sim, ctrl, duration, ft, arm_kinematics(), site_xy=site, rng=rng_ctrl, config=cfg)
+            log = run_controller(sim, ctrl, duration, ft, arm_kinematics(), site_xy=site, rng=rng_ctrl, config=cfg,
+                                 on_step=on_step)
         except SimulationDiverged as exc:
             err = str(exc)
     finally:
@@ -82,13 +83,13 @@ def _assert_same_state(ra, rb):
 
 
 class _Count:
-    """Counts pre's and post's answers (and can force the ways back to the Python path)."""
+    """Counts the compiled calls' answers (and can force the ways back to the Python path)."""
 
     def __init__(self, monkeypatch, nothing_every=0, servo_every=0, ft_every=0, sense_every=0):
-        self.pre_answers, self.post_answers = [], []
-        pre, post = K.pre, K.post
+        self.pre_answers, self.check_answers, self.post_answers, self.syncs = [], [], [], 0
+        pre, check, sample, sync = K.pre, K.post_check, K.post_sample, F.FusedArm.sync
         i_mask = K.pre.py_func.__code__.co_varnames.index("work_mask")
-        i_site, i_prs = (K.post.py_func.__code__.co_varnames.index(k) for k in ("sxpos", "prs"))
+        i_site, i_prs = (K.post_sample.py_func.__code__.co_varnames.index(k) for k in ("sxpos", "prs"))
 
         def counted_pre(*a):
             n = len(self.pre_answers)
@@ -102,21 +103,30 @@ class _Count:
             self.pre_answers.append(r)
             return r
 
-        def counted_post(*a):
+        def counted_check(*a):
+            n = len(self.check_answers)
+            r = K.CHECK_FT if ft_every and n % ft_every == ft_every - 1 else check(*a)  # CHECK_FT: nothing done
+            self.check_answers.append(r)
+            return r
+
+        def counted_sample(*a):
             n = len(self.post_answers)
-            if ft_every and n % ft_every == ft_every - 1:
-                r = K.POST_FT  # "nothing done": the Python path samples the sensor
-            else:
-                if sense_every and n % sense_every == sense_every - 1:
-                    a = list(a)
-                    a[i_site] = a[i_site].copy()
-                    a[i_site][a[i_prs], 0] = 0.0  # a TCP x of exactly 0: the Python path senses
-                r = post(*a)
+            if sense_every and n % sense_every == sense_every - 1:
+                a = list(a)
+                a[i_site] = a[i_site].copy()
+                a[i_site][a[i_prs], 0] = 0.0  # a TCP x of exactly 0: the Python path senses
+            r = sample(*a)
             self.post_answers.append(r)
             return r
 
+        def counted_sync(fa):
+            self.syncs += 1
+            return sync(fa)
+
         monkeypatch.setattr(K, "pre", counted_pre)
-        monkeypatch.setattr(K, "post", counted_post)
+        monkeypatch.setattr(K, "post_check", counted_check)
+        monkeypatch.setattr(K, "post_sample", counted_sample)
+        monkeypatch.setattr(F.FusedArm, "sync", counted_sync)
 
 
 @pytest.mark.parametrize("strategy", ["combined", "lateral_only"])
@@ -131,6 +141,7 @@ def test_fused_trial_is_the_python_trial_bit_for_bit(monkeypatch, strategy):
     n_ctrl = int(np.sum(ref[0].poses["time"] > ref[0].t_touch + 1e-9))
     assert c.pre_answers.count(K.PRE_DONE) == n_ctrl > 700
     assert c.post_answers.count(K.POST_DONE) == n_ctrl
+    assert c.check_answers.count(1) == n_ctrl  # one Nano17 sample per 1 ms step
 
 
 def test_every_way_back_to_the_python_path_is_bit_identical(monkeypatch):
@@ -143,8 +154,10 @@ def test_every_way_back_to_the_python_path_is_bit_identical(monkeypatch):
     _assert_same_state(ref, got)
     for answer in (K.PRE_NOTHING, K.PRE_SERVO, K.PRE_DONE):
         assert c.pre_answers.count(answer) > 10, answer
-    for answer in (K.POST_FT, K.POST_SENSE, K.POST_ZBUF, K.POST_DONE):
+    assert c.check_answers.count(K.CHECK_FT) > 10 and c.check_answers.count(1) > 300
+    for answer in (K.POST_SENSE, K.POST_DONE):
         assert c.post_answers.count(answer) > 10, answer
+    assert c.syncs > 100  # the full blocks of 37 rows among them
 
 
 def _nan_after(n_ticks):
@@ -168,7 +181,7 @@ def test_a_divergence_raises_the_same_error_and_keeps_the_same_state(monkeypatch
     c = _Count(monkeypatch)
     got = _trial("combined", 0.5, fused=True, controller_wrap=_nan_after(150))
     assert ref[1] is not None and got[1] == ref[1]
-    assert K.POST_STATE in c.post_answers
+    assert K.CHECK_STATE in c.check_answers
     _assert_same_state(ref, got)
 
 
@@ -184,29 +197,61 @@ def test_why_not_fused_names_the_reason():
     core.home()
     core.place(core.rig.site_point(site) + np.array([0.0, 0.0, 0.01]))
     rec = _Recorder(core)
-    assert "not yet sampled" in F.why_not_fused(core, rec, np.random.default_rng(1), None)
+    assert "not yet sampled" in F.why_not_fused(core, rec)
     for _ in range(3):
         core.command(core.setpoint.copy())
         core.advance()
-    assert F.why_not_fused(core, rec, np.random.default_rng(1), None) == ""
-    assert "share a generator" in F.why_not_fused(core, rec, rng, None)
-    assert "force_source" in F.why_not_fused(core, rec, np.random.default_rng(1), lambda t: None)
-    core.on_step = lambda s: None
-    assert "on_step" in F.why_not_fused(core, rec, np.random.default_rng(1), None)
-    core.on_step = None
+    assert F.why_not_fused(core, rec) == ""
+    assert "on_samples" in F.why_not_fused(core, None)  # the recorder's callback, but no recorder
+    core.ft["other"] = FTSensor("nano17", 1000.0, rng=np.random.default_rng(1))
+    assert "more than one" in F.why_not_fused(core, rec)
+    del core.ft["other"]
+    core.set_frame(np.zeros(3), np.eye(3))  # an identity frame given explicitly is a site frame
+    assert "site frame" in F.why_not_fused(core, rec)
     saved = F.ENABLED
     F.ENABLED = False
     try:
-        assert "disabled" in F.why_not_fused(core, rec, np.random.default_rng(1), None)
+        assert "disabled" in F.why_not_fused(core, rec)
     finally:
         F.ENABLED = saved
 
 
-def test_shared_generator_runs_the_python_path(monkeypatch):
+def test_shared_generator_and_observers_take_the_fused_loop_bit_for_bit(monkeypatch):
+    """The noise is drawn where the Python path draws it, so a generator shared by the sensor
+    and the controller, a controller that reads the simulation at its ticks and an on_step
+    observer see the Python path's numbers."""
+    seen = {False: [], True: []}
+
+    def reader(fused):
+        def wrap(ctrl, sim):
+            tick = ctrl.tick
+
+            def reading_tick(obs):
+                last = sim.phantom.last  # what a controller closing over the simulation reads
+                seen[fused].append((obs.t, last.force_on_probe.tobytes(), last.max_indentation, sim.phantom.time,
+                                    sim.phantom._version, sim.phantom._uw.tobytes()))
+                return tick(obs)
+
+            ctrl.tick = reading_tick
+            return ctrl
+        return wrap
+
+    stepped = {False: [], True: []}
+
+    def observer(fused):
+        def on_step(sim):
+            ft = sim.phantom.last
+            stepped[fused].append((sim.time, ft.force_on_probe.tobytes(), sim.phantom.rim_contact_steps))
+        return on_step
+
+    ref = _trial("combined", 0.4, fused=False, shared_rng=True, controller_wrap=reader(False), on_step=observer(False))
     c = _Count(monkeypatch)
-    log, err, *_ = _trial("combined", 0.2, fused=True, shared_rng=True)
-    assert err is None and len(log.poses["time"]) > 200
-    assert c.pre_answers == [] and c.post_answers == []
+    got = _trial("combined", 0.4, fused=True, shared_rng=True, controller_wrap=reader(True), on_step=observer(True))
+    _assert_same_log(ref[0], got[0])
+    _assert_same_state(ref, got)
+    assert seen[True] == seen[False] and len(seen[True]) > 300
+    assert stepped[True] == stepped[False] and len(stepped[True]) > 1000
+    assert c.pre_answers.count(K.PRE_DONE) > 300
 
 
 def _env_episode(fused, steps=30, lateral=False):

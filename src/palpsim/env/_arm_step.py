@@ -10,12 +10,14 @@ Python bindings, so a MuJoCo fatal error stays a ``mujoco.FatalError``):
 - :func:`pre`: the servo (``ik_rates``, ``mj_mulM``, ``ctrl_feedforward``), the probe pose
   (``probe_pose``), the phantom step (``step_reference``) and its wrench on MuJoCo
   (``apply_wrench``);
-- :func:`post`: the state check (``state_ok``), the F/T sensor (``ati_wrench``, the
-  sample grid of ``FTSensor._sample_checked``, ``emit``) and the sense record of
-  ``_Recorder.sense``.
+- :func:`post_check`: the state check (``state_ok``) and the F/T read (``ati_wrench``) with
+  the number of samples due; the caller then draws their noise from the sensor's generator,
+  where ``FTSensor._emit`` draws it;
+- :func:`post_sample`: the samples (the grid of ``FTSensor._sample_checked``, ``emit``) and
+  the sense record of ``_Recorder.sense``.
 
-They call the same kernels on the same arrays in the same order as the Python path, so
-results are bit-identical (``tests/test_fused_loop.py`` compares whole trials). Each
+They call the same kernels on the same arrays in the same order as the Python path (and
+the noise is drawn at the same point of the step), so results are bit-identical (``tests/test_fused_loop.py`` compares whole trials). Each
 returns how far it got; the caller finishes the step on the Python path from there
 (anything not covered: an IK that needs ``ArmKinematics.ik``, a working set to rebuild, a
 non-finite wrench, a TCP with a zero coordinate).
@@ -45,8 +47,8 @@ from ..tissue._kernel import lowest_z, step_reference
 # the cache of pre / post holds the machine code of these modules' kernels: recompile on their edits
 depend_on(__file__, *(m.__file__ for m in (_coupling, _ik_kernel, _servo_kernel, _ft_kernel, _kernel)))
 
-__all__ = ["pre", "post", "LOAD_ERROR", "PRE_NOTHING", "PRE_SERVO", "PRE_DONE", "POST_STATE", "POST_FT", "POST_SENSE",
-           "POST_ZBUF", "POST_DONE", "NF", "NI"]
+__all__ = ["pre", "post_check", "post_sample", "LOAD_ERROR", "PRE_NOTHING", "PRE_SERVO", "PRE_DONE", "CHECK_STATE",
+           "CHECK_FT", "POST_SENSE", "POST_DONE", "NF", "NI"]
 
 
 
@@ -74,20 +76,19 @@ _mj_mulM = types.ExternalFunction("mj_mulM", types.void(types.voidptr, types.voi
 PRE_NOTHING = 0  # nothing changed: the servo needs ArmKinematics.ik, or a joint is too fast (Python says which)
 PRE_SERVO = 1  # servo commanded (q_out, qd_out, ctrl); the phantom step runs on the Python path
 PRE_DONE = 2  # servo, phantom and the wrench on MuJoCo done
-# post's answers
-POST_STATE = 0  # a non-finite MuJoCo state or a warning: nothing done (Simulation raises)
-POST_FT = 1  # the F/T read takes the Python path (a non-finite wrench, time going back): nothing done
-POST_SENSE = 2  # the F/T sample done; the sense record takes the Python path (TCP with a zero or non-finite entry)
-POST_ZBUF = 3  # the noise block is short of draws: nothing done (refill, then call again)
+# post_check's answers besides the number of samples due (nothing done: the Python path takes over)
+CHECK_STATE = -1  # a non-finite MuJoCo state or a warning (Simulation raises)
+CHECK_FT = -2  # the F/T read takes the Python path (a non-finite wrench, time going back)
+# post_sample's answers
+POST_SENSE = 2  # the samples done; the sense record takes the Python path (TCP with a zero or non-finite entry)
 POST_DONE = 4
 
 # slots of the float state ``sf`` and the int state ``si`` (kept across steps, synced by FusedArm)
 F_PH_TIME, F_T_LAST, F_FN, F_RES, F_DEPTH = 0, 1, 2, 3, 4
-F_WRENCH = 5  # (12,): F, T, base force, base torque of the last phantom step
-NF = 17
-(I_NEXT_K, I_HAS_HELD, I_RING_N, I_NSAT, I_ZPOS, I_NFT, I_NPOSE, I_STEPS, I_NMISS, I_RIM, I_IT, I_ROUNDS,
- I_NACT, I_NEW) = range(14)
-NI = 14
+NF = 5
+(I_NEXT_K, I_HAS_HELD, I_RING_N, I_NSAT, I_NFT, I_NPOSE, I_STEPS, I_NMISS, I_RIM, I_IT, I_ROUNDS,
+ I_NACT, I_NEW) = range(13)
+NI = 13
 
 
 @njit(cache=True)
@@ -96,13 +97,14 @@ def pre(place_R, place_p, axis, tip_R, tip_p, lower, upper, rot_cmd, pos, q_prev
         xmat, xpos, xipos, sxmat, sxpos, xfrc, phb, prb, prs, p, R,
         kind, radius, half, parts, Xxy, work_margin, work_mask, widx, Xw, Cw, Czw, Rbw, rim, active, xi, f, touched,
         h, f_el, ge, ggam, e, gam, alpha, memY, memZ, mu, tol, max_pen, max_it, friction_passes, force_tol,
-        lz_parts, uw, u0w_out, sf, si):
+        lz_parts, uw, u0w_out, wr, sf, si):
     """``ArmServo.command`` (the compiled-IK fast path), then ``Simulation.step``'s part before
     ``mj_step``: probe pose, ``Phantom._step_fast``, the wrench on ``xfrc_applied``.
 
     The servo's new joint targets go to ``q_out``, ``qd_out`` (and ``acc``, ``ctrl``); the
-    phantom's scalars to ``sf`` / ``si`` and its displacement to ``uw``, ``u0w_out`` (the
-    caller's copies of what ``Phantom._step_fast`` keeps). ``lz_parts``: the capsule parts
+    phantom's scalars to ``sf`` / ``si``, its displacement to ``uw``, ``u0w_out`` and its
+    wrench (force, torque on the probe; base force, torque) to ``wr`` (12,): what
+    ``Phantom._step_fast`` keeps and returns. ``lz_parts``: the capsule parts
     for the probe's lowest point, or an empty (0, 7) array for a bare sphere (p_z - r).
     Returns :data:`PRE_NOTHING`, :data:`PRE_SERVO` or :data:`PRE_DONE`."""
     bad = ik_rates(place_R, place_p, axis, tip_R, tip_p, lower, upper, rot_cmd, pos, q_prev, qd_prev,
@@ -134,10 +136,10 @@ def pre(place_R, place_p, axis, tip_R, tip_p, lower, upper, rot_cmd, pos, q_prev
     lz = p[2] - radius if lz_parts.shape[0] == 0 else lowest_z(lz_parts, p, R)
     sf[F_DEPTH] = max(0.0, -lz)
     for c in range(3):
-        sf[F_WRENCH + c] = F[c]
-        sf[F_WRENCH + 3 + c] = T[c]
+        wr[c] = F[c]
+        wr[3 + c] = T[c]
     for c in range(6):
-        sf[F_WRENCH + 6 + c] = base[c]
+        wr[6 + c] = base[c]
     for a in range(uw.shape[0]):
         for c in range(3):
             uw[a, c] = u[a, c]
@@ -147,39 +149,46 @@ def pre(place_R, place_p, axis, tip_R, tip_p, lower, upper, rot_cmd, pos, q_prev
 
 
 @njit(cache=True)
-def post(qpos, qvel, warn, sd, fa, t, rate, time_tol, lim, res, sigma, bias, tare, ring, ring_sum, span, held, w,
-         zbuf, ft_t, ft_k, ft_y, ft_raw, ft_sat, sxpos, sxmat, prs, sp, p_out, rot_out, pose_t, pose_tcp, pose_sp,
-         gt_f, gt_d, sf, si):
-    """After ``mj_step`` / ``mj_kinematics``: ``Simulation.step``'s state check, then
-    ``ArmRig.sample_ft`` of one tool-side sensor (its samples due by ``t`` [s] into the
-    ``ft_*`` rows from ``si[I_NFT]``, noise from ``zbuf`` at ``si[I_ZPOS]``), then
-    ``_Recorder.sense`` (TCP into ``p_out`` / ``rot_out`` and the ``pose_*`` / ``gt_*`` rows
-    at ``si[I_NPOSE]``). Returns how far it got (:data:`POST_DONE` when all)."""
+def post_check(qpos, qvel, warn, sd, fa, w, t, rate, time_tol, sf, si):
+    """After ``mj_step`` / ``mj_kinematics``: ``Simulation.step``'s state check, then the
+    checks of ``ArmRig.sample_ft`` / ``FTSensor._sample_checked`` on the sensor's wrench (into
+    ``w``) at time ``t`` [s]. Returns the number of samples due (>= 0; the caller draws their
+    noise, 6 per sample, as ``FTSensor._emit`` does at this point of the step), or
+    :data:`CHECK_STATE` / :data:`CHECK_FT` (nothing done: the Python path raises or samples)."""
     if state_ok(qpos, qvel, warn) != 0:
-        return POST_STATE
+        return CHECK_STATE
     if not ati_wrench(sd, fa, w):
-        return POST_FT
+        return CHECK_FT
     if not t >= sf[F_T_LAST]:
-        return POST_FT
-    # the grid points due by t (FTSensor._sample_checked): count first, so a short noise block changes nothing
-    t_hi, t_lo = t + time_tol, t - time_tol
+        return CHECK_FT
+    t_hi = t + time_tol
     k0 = si[I_NEXT_K]
-    n_new = 0
-    while (k0 + n_new) / rate <= t_hi:
-        n_new += 1
-    if si[I_ZPOS] + 6 * n_new > zbuf.shape[0] or si[I_NFT] + n_new > ft_t.shape[0]:
-        return POST_ZBUF
-    si[I_NEW] = n_new
+    n = 0
+    while (k0 + n) / rate <= t_hi:
+        n += 1
+    return n
+
+
+@njit(cache=True)
+def post_sample(w, t, z, n_new, rate, time_tol, lim, res, sigma, bias, tare, ring, ring_sum, span, held,
+                ft_t, ft_k, ft_y, ft_raw, ft_sat, sxpos, sxmat, prs, sp, p_out, rot_out, pose_t, pose_tcp, pose_sp,
+                wr, gt_f, gt_d, sf, si):
+    """After :func:`post_check`: the ``n_new`` samples due (``FTSensor._sample_checked``,
+    noise ``z`` (6 n_new,)) into the ``ft_*`` rows from ``si[I_NFT]`` (the caller made
+    room), then ``_Recorder.sense``: the TCP into ``p_out`` / ``rot_out`` and the ``pose_*`` /
+    ``gt_*`` rows at ``si[I_NPOSE]`` (ground truth: the wrench ``wr`` of :func:`pre`).
+    Returns :data:`POST_DONE`, or :data:`POST_SENSE` (samples done, the sense record takes
+    the Python path: a TCP with a zero or non-finite entry)."""
+    t_lo = t - time_tol
+    k0 = si[I_NEXT_K]
     for j in range(n_new):
         k = k0 + j
         tk = k / rate
         r = si[I_NFT]
-        z = zbuf[si[I_ZPOS]:si[I_ZPOS] + 6]
-        si[I_ZPOS] += 6
         src = w if (tk >= t_lo or si[I_HAS_HELD] == 0) else held
         y = ft_y[r]
-        si[I_NSAT] += emit(src, z, lim, res, sigma, bias, tare, ring, ring_sum, si[I_RING_N], span, ft_raw[r], y,
-                           ft_sat[r])
+        si[I_NSAT] += emit(src, z[6 * j:6 * j + 6], lim, res, sigma, bias, tare, ring, ring_sum, si[I_RING_N], span,
+                           ft_raw[r], y, ft_sat[r])
         if span:
             si[I_RING_N] += 1
         ft_t[r] = tk
@@ -187,6 +196,7 @@ def post(qpos, qvel, warn, sd, fa, t, rate, time_tol, lim, res, sigma, bias, tar
         si[I_NFT] = r + 1
         sf[F_FN] = -y[2]  # normal_force of the latest sample
     si[I_NEXT_K] = k0 + n_new
+    si[I_NEW] = n_new
     for c in range(6):
         held[c] = w[c]
     si[I_HAS_HELD] = 1
@@ -211,7 +221,7 @@ def post(qpos, qvel, warn, sd, fa, t, rate, time_tol, lim, res, sigma, bias, tar
     for i in range(3):
         pose_tcp[n, i] = p_out[i]
         pose_sp[n, i] = sp[i]
-        gt_f[n, i] = sf[F_WRENCH + i]
+        gt_f[n, i] = wr[i]
     gt_d[n] = sf[F_DEPTH]
     si[I_NPOSE] = n + 1
     return POST_DONE

@@ -203,7 +203,7 @@ class PalpationCore:
         from ._fused import fused_for
 
         # one write-back per step(): blocks of one control period (and a step to spare)
-        self._fused = fused_for(arm, None, None, None, block=self.n_sub + 1)
+        self._fused = fused_for(arm, None, block=self.n_sub + 1)
         return self._result(False, False, "")
 
     def step(self, delta) -> StepResult:
@@ -222,6 +222,8 @@ class PalpationCore:
             target[:2] = self.surface_point[:2] + lat * (c.workspace_radius / r)
         reason = arm.target_stop(target)  # safety, before commanding
         fused = self._fused
+        if fused is not None:
+            fused.reload()  # what the agent may have changed between steps (a tare)
         try:
             try:
                 fn, ind = arm.normal_force(), arm.indentation(arm.tcp())

@@ -135,7 +135,7 @@ def control(core: ArmCore, rec: _Recorder, controller: Controller, duration_s: f
     sim = core.sim
     t_end_ctrl = sim.time + duration_s
     controller.reset(rng)
-    fused = fused_for(core, rec, rng, force_source)  # the same step in two compiled calls, or None
+    fused = fused_for(core, rec)  # the same step in compiled calls (palpsim.env._fused), or None
     try:
         return _control(core, rec, controller, t_end_ctrl, force_source, fused)
     finally:
@@ -163,6 +163,8 @@ def _control(core: ArmCore, rec: _Recorder, controller: Controller, t_end_ctrl: 
             return reason, max_kin
         if t >= next_tick - tol:
             next_tick += period
+            if fused is not None:
+                fused.sync_objects()  # the controller and force_source may read the simulation
             ft_now = {n: s.latest for n, s in core.ft.items()}
             fn_obs = fn
             if force_source is not None:
@@ -173,6 +175,8 @@ def _control(core: ArmCore, rec: _Recorder, controller: Controller, t_end_ctrl: 
             obs = _new_observation(t, ft_now, p, core.tcp_rotation, core.setpoint.copy(),
                                    core.contact_height, ind, fn_obs)
             cmd = controller.tick(obs)
+            if fused is not None:
+                fused.reload()  # ... or tare a sensor
             pos = cmd.position
             if pos is not None and cmd.delta is not None:
                 raise ConfigError("command", cmd, "position or delta, not both")
