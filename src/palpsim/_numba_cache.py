@@ -8,7 +8,7 @@ the old callee from its cache (numba's documented limitation: "changes in other 
 are not detected"). :func:`depend_on` adds the callees' files to the source stamp of every
 cached function of the calling module: an edit of any of them recompiles the caller.
 
-It works through numba's cache-locator list (``numba.core.caching._CacheImpl``): one locator
+It works through numba's cache-locator list (``numba.core.caching.CacheImpl``): one locator
 class, put first, that answers only for the registered modules, takes the locator numba
 would have chosen and extends its stamp. Where numba's internals differ (another version),
 nothing is registered and the caching is numba's own.
@@ -37,14 +37,15 @@ def _install() -> bool:
         from numba.core import caching
     except ImportError:  # pragma: no cover - numba is a dependency
         return False
-    impl = getattr(caching, "_CacheImpl", None)
+    impl = getattr(caching, "CacheImpl", None) or getattr(caching, "_CacheImpl", None)
     classes = getattr(impl, "_locator_classes", None)
-    if not isinstance(classes, list):  # pragma: no cover - another numba
+    base = getattr(caching, "_CacheLocator", None)
+    if not isinstance(classes, list) or base is None:  # pragma: no cover - another numba
         return False
     if any(getattr(c, "_palpsim_deps", False) for c in classes):
         return True
 
-    class _DependencyLocator(caching._CacheLocator):
+    class _DependencyLocator(base):
         _palpsim_deps = True
 
         @classmethod

@@ -33,13 +33,14 @@ PALPATION_TARGETS = (
     "palpsim.scenes.arm_rig:ArmRig.sample_ft",
     "palpsim.control.ar_palpation:ARPalpationController.tick",
     "mujoco:mj_step",
-    # the fused control loop (palpsim.env._fused): its two compiled halves and their Python
+    # the fused control loop (palpsim.env._fused): its compiled calls and their Python
     # callers; the phantom, servo and F/T parts above then time only the steps outside it
     # (settle, approach, retract, and any step that goes back to the Python path)
     "palpsim.env._fused:FusedArm.move",
     "palpsim.env._fused:FusedArm.advance_sense",
     "palpsim.env._arm_step:pre",
-    "palpsim.env._arm_step:post",
+    "palpsim.env._arm_step:post_check",
+    "palpsim.env._arm_step:post_sample",
 )
 
 
