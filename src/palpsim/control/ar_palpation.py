@@ -225,6 +225,8 @@ class ARPalpationController:
     (list of :class:`Iteration`), ``depth_steps`` (every commanded depth change [m]).
     """
 
+    observation_only = True  # tick reads its Observation only (palpsim.control.base.Controller)
+
     def __init__(self, config: ARPalpationConfig | None = None) -> None:
         self.cfg = config or ARPalpationConfig()
         self.rate_hz = self.cfg.rate_hz

@@ -123,6 +123,11 @@ class Controller(Protocol):
     ``rate_hz`` is how often :meth:`tick` is called (simulated time); ``reset`` gets the
     trial's generator (all of the controller's randomness) and is called once at touch;
     ``done`` / ``reason`` end the trial on the controller's terms.
+
+    Optional: a class attribute ``observation_only = True`` declares that :meth:`tick` reads
+    nothing but its :class:`Observation` (no simulation, sensor or phantom it closes over).
+    The runner's fused loop (``palpsim.env._fused``) then skips writing the simulation's
+    state back before each tick; a tick replaced on the instance loses the declaration.
     """
 
     rate_hz: float

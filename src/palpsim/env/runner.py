@@ -151,6 +151,10 @@ def _control(core: ArmCore, rec: _Recorder, controller: Controller, t_end_ctrl: 
     next_tick = sim.time
     tol = 1e-9
     max_kin = 0.0
+    # user code at the ticks (a controller that may read the simulation, a force_source) sees
+    # the objects as the Python path leaves them: the fused loop writes them back first
+    user_reads = fused is not None and not (getattr(type(controller), "observation_only", False)
+                                            and "tick" not in vars(controller) and force_source is None)
     p, fn = rec.sense()
     while True:
         t = sim.time  # one read per step: nothing below changes it until the physics step
@@ -163,7 +167,7 @@ def _control(core: ArmCore, rec: _Recorder, controller: Controller, t_end_ctrl: 
             return reason, max_kin
         if t >= next_tick - tol:
             next_tick += period
-            if fused is not None:
+            if user_reads:
                 fused.sync_objects()  # the controller and force_source may read the simulation
             ft_now = {n: s.latest for n, s in core.ft.items()}
             fn_obs = fn
@@ -175,7 +179,7 @@ def _control(core: ArmCore, rec: _Recorder, controller: Controller, t_end_ctrl: 
             obs = _new_observation(t, ft_now, p, core.tcp_rotation, core.setpoint.copy(),
                                    core.contact_height, ind, fn_obs)
             cmd = controller.tick(obs)
-            if fused is not None:
+            if user_reads:
                 fused.reload()  # ... or tare a sensor
             pos = cmd.position
             if pos is not None and cmd.delta is not None:
