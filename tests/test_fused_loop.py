@@ -292,3 +292,13 @@ def test_gymnasium_core_steps_the_fused_loop_bit_for_bit(monkeypatch):
     assert [r.tobytes() for r in ra._raw_hist] == [r.tobytes() for r in rb._raw_hist]
     assert ref_core.sim.phantom.f.tobytes() == got_core.sim.phantom.f.tobytes()
     assert ref_core.sim.data.qpos.tobytes() == got_core.sim.data.qpos.tobytes()
+
+
+def test_a_bad_palpsim_fused_loop_value_names_the_variable():
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, PALPSIM_FUSED_LOOP="yes")
+    r = subprocess.run([sys.executable, "-c", "import palpsim.env._fused"], capture_output=True, text=True, env=env)
+    assert r.returncode != 0 and "PALPSIM_FUSED_LOOP" in r.stderr and "0 (the Python step path) or 1" in r.stderr

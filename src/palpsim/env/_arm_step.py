@@ -86,9 +86,9 @@ POST_DONE = 4
 # slots of the float state ``sf`` and the int state ``si`` (kept across steps, synced by FusedArm)
 F_PH_TIME, F_T_LAST, F_FN, F_RES, F_DEPTH = 0, 1, 2, 3, 4
 NF = 5
-(I_NEXT_K, I_HAS_HELD, I_RING_N, I_NSAT, I_NFT, I_NPOSE, I_STEPS, I_NMISS, I_RIM, I_IT, I_ROUNDS,
- I_NACT, I_NEW) = range(13)
-NI = 13
+(I_NEXT_K, I_HAS_HELD, I_RING_N, I_NSAT, I_NFT, I_NPOSE, I_NMISS, I_RIM, I_IT, I_ROUNDS, I_NACT,
+ I_NEW) = range(12)
+NI = 12
 
 
 @njit(cache=True)
@@ -130,7 +130,6 @@ def pre(place_R, place_p, axis, tip_R, tip_p, lower, upper, rot_cmd, pos, q_prev
     si[I_IT] = it
     si[I_ROUNDS] = rounds
     si[I_NACT] = n_active
-    si[I_STEPS] += 1
     sf[F_PH_TIME] += dt
     sf[F_RES] = res
     lz = p[2] - radius if lz_parts.shape[0] == 0 else lowest_z(lz_parts, p, R)

@@ -39,15 +39,26 @@ import numpy as np
 
 from .._coupling import state_ok
 from ..control.base import normal_force
+from ..errors import ConfigError
 from ..sensors.ft import FTSensor, _new_sample
 from ..tissue.types import ContactResult
 from . import _arm_step as K
 
 __all__ = ["ENABLED", "FusedArm", "fused_for", "why_not_fused"]
 
-ENABLED = os.environ.get("PALPSIM_FUSED_LOOP", "1") != "0"
+
+
+def _enabled_from_env() -> bool:
+    v = os.environ.get("PALPSIM_FUSED_LOOP", "1").strip()
+    if v not in ("0", "1"):
+        raise ConfigError("PALPSIM_FUSED_LOOP", v, "0 (the Python step path) or 1 (the fused loop, default)")
+    return v == "1"
+
+
+ENABLED = _enabled_from_env()
 """Whether the runner and the Gymnasium core may take the fused loop (default True; the
-environment variable ``PALPSIM_FUSED_LOOP=0`` sets False at import)."""
+environment variable ``PALPSIM_FUSED_LOOP=0`` sets False at import, any value but 0 or 1 is a
+ConfigError)."""
 
 _BLOCK = 4096  # steps of recorder rows kept before they are written back
 _FT_SAMPLE, _FT_CHECKED, _FT_EMIT = FTSensor.sample, FTSensor._sample_checked, FTSensor._emit
