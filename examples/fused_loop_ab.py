@@ -17,22 +17,15 @@ import time
 import numpy as np
 
 import palpsim.env._fused as fused_loop
-from palpsim.control.base import run_controller
-from palpsim.experiments.konstantinova2017.trial import (RNG_STREAMS, KonstantinovaParams, build_location,
-                                                          make_controller, rig_sensors)
-from palpsim.rngs import spawn_streams
-from palpsim.scenes.robotic_palpation import arm_kinematics
+from palpsim.experiments.konstantinova2017.trial import KonstantinovaParams, prepare_trial
 
 
 def step_ms(p: KonstantinovaParams, fused: bool) -> float:
     """Wall time per physics step [ms] of one trial on the chosen path."""
     fused_loop.ENABLED = fused
-    sim, site = build_location(p)
-    streams = spawn_streams(np.random.default_rng(0), RNG_STREAMS)
-    ft, cfg = rig_sensors(p, streams["nano17"])
+    t = prepare_trial(p, np.random.default_rng(0))
     t0 = time.perf_counter()
-    log = run_controller(sim, make_controller(p), p.duration_s, ft, arm_kinematics(), site_xy=site,
-                         rng=streams["controller"], config=cfg)
+    log = t.run(p.duration_s)
     return (time.perf_counter() - t0) / len(log.poses["time"]) * 1e3
 
 

@@ -45,10 +45,7 @@ def _median_mm(ctrl) -> float | None:
 
 
 def run(args) -> int:
-    from ...env.runner import run_controller
-    from ...scenes.robotic_palpation import arm_kinematics
-    from ...rngs import spawn_streams
-    from .trial import RNG_STREAMS, KonstantinovaParams, build_location, make_controller, rig_sensors
+    from .trial import KonstantinovaParams, prepare_trial
 
     from ...control.ar_palpation import AR_MEANS, INITS
     from ...errors import ConfigError
@@ -72,17 +69,13 @@ def run(args) -> int:
 
     def trial(q, timers=None):
         t0 = time.perf_counter()
-        sim, site = build_location(q)
+        t = prepare_trial(q, np.random.default_rng(args.seed))  # the trial's streams
         build_s = time.perf_counter() - t0
-        streams = spawn_streams(np.random.default_rng(args.seed), RNG_STREAMS)  # the trial's streams
-        ft, cfg = rig_sensors(q, streams["nano17"])
-        ctrl = make_controller(q)
         with timers if timers is not None else contextlib.nullcontext():
             t0, c0 = time.perf_counter(), time.process_time()
-            log = run_controller(sim, ctrl, q.duration_s, ft, arm_kinematics(), site_xy=site,
-                                 rng=streams["controller"], config=cfg)
+            log = t.run(q.duration_s)
             wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-        return sim, ctrl, log, wall, cpu, build_s
+        return t.sim, t.ctrl, log, wall, cpu, build_s
 
     for _ in range(getattr(args, "warmup", 1)):
         trial(p.model_copy(update={"duration_s": 0.2}))

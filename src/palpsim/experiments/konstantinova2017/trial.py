@@ -13,7 +13,7 @@ C = 15 and 18 mm, all tops at 5 mm depth (paper); ``none`` = the centre of phant
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
 from pydantic import Field, model_validator
@@ -26,7 +26,7 @@ from ...scenes.robotic_palpation import LOCATIONS  # the sites live with the sce
 
 __all__ = ["PalpationRigParams", "KonstantinovaParams", "run_konstantinova2017", "LOCATIONS", "STRATEGIES", "build_location",
            "add_palpation_outputs", "rerun_observer", "resolved_depth", "contact_model_name", "CONTACT_MODEL",
-           "RNG_STREAMS", "rig_sensors"]
+           "RNG_STREAMS", "rig_sensors", "PreparedTrial", "prepare_trial"]
 
 RNG_STREAMS = ("nano17", "controller")
 """The trial's random streams, spawned in this order from its generator
@@ -133,19 +133,44 @@ def rig_sensors(p, rng: np.random.Generator):
     return ft, RunnerConfig(max_indentation=p.max_indentation_mm * 1e-3, force_limit=p.force_limit_N)
 
 
-def run_konstantinova2017(p: KonstantinovaParams, rng: np.random.Generator, ctx: TrialContext) -> TrialResult:
-    from ...env.runner import run_controller
-    from ...scenes.robotic_palpation import arm_kinematics
+class PreparedTrial(NamedTuple):
+    """A seed 001 trial ready to run (:func:`prepare_trial`): the simulation, the site (x, y)
+    [m], the controller, the F/T sensors ({"nano17": FTSensor}), the runner's limits and the
+    controller's generator."""
 
+    sim: object
+    site: tuple
+    ctrl: object
+    ft: dict
+    config: object
+    rng: np.random.Generator
+
+    def run(self, duration_s: float, on_step=None):
+        """``run_controller`` on the arm for ``duration_s`` [s] of palpation: the RunLog."""
+        from ...env.runner import run_controller
+        from ...scenes.robotic_palpation import arm_kinematics
+
+        return run_controller(self.sim, self.ctrl, duration_s, self.ft, arm_kinematics(), site_xy=self.site,
+                              rng=self.rng, config=self.config, on_step=on_step)
+
+
+def prepare_trial(p: KonstantinovaParams, rng: np.random.Generator) -> PreparedTrial:
+    """The trial's simulation (:func:`build_location`), controller, Nano17 and limits
+    (:func:`rig_sensors`) on the streams ``spawn_streams(rng, RNG_STREAMS)``: one place for
+    the trial kind, ``palpsim bench palpation`` and the A/B example."""
     sim, site = build_location(p)
     ctrl = make_controller(p)
     streams = spawn_streams(rng, RNG_STREAMS)  # one stream per component (issue 15)
     ft, cfg = rig_sensors(p, streams["nano17"])
+    return PreparedTrial(sim, site, ctrl, ft, cfg, streams["controller"])
+
+
+def run_konstantinova2017(p: KonstantinovaParams, rng: np.random.Generator, ctx: TrialContext) -> TrialResult:
+    t = prepare_trial(p, rng)
+    sim, ctrl, ft = t.sim, t.ctrl, t.ft
     duration = 60.0 if p.strategy == "static" else p.duration_s
     try:
-        log = run_controller(sim, ctrl, duration, ft, arm_kinematics(), site_xy=site, rng=streams["controller"],
-                             config=cfg,
-                             on_step=rerun_observer(ctx, ft["nano17"]))
+        log = t.run(duration, on_step=rerun_observer(ctx, ft["nano17"]))
     except SimulationDiverged as exc:  # say where: the depth and phase the controller was at
         depth = getattr(ctrl, "_depth", getattr(ctrl, "indentation", math.nan))
         phase = getattr(ctrl, "_phase", "static")
