@@ -101,26 +101,11 @@ def _mesh_with_gmsh(ph: PhantomSpec, ms: MeshSpec) -> TetMesh:
         # size field: distance to the sites on the top surface
         pts = [occ.addPoint(x, y, 0.0) for (x, y) in ms.sites]
         occ.synchronize()
-        f_dist = gmsh.model.mesh.field.add("Distance")
-        gmsh.model.mesh.field.setNumbers(f_dist, "PointsList", pts)
-        f_thr = gmsh.model.mesh.field.add("Threshold")
-        gmsh.model.mesh.field.setNumber(f_thr, "InField", f_dist)
-        gmsh.model.mesh.field.setNumber(f_thr, "SizeMin", ms.size_local)
-        gmsh.model.mesh.field.setNumber(f_thr, "SizeMax", ms.size_far)
-        gmsh.model.mesh.field.setNumber(f_thr, "DistMin", ms.local_radius)
-        gmsh.model.mesh.field.setNumber(f_thr, "DistMax", ms.local_radius + ms.grade_distance)
-        fields = [f_thr]
+        fields = [_site_field(gmsh, pts, ms)]
         # nodules get at least a size resolving their curvature (10 elements per circumference)
         for n in ph.nodules:
-            fb = gmsh.model.mesh.field.add("Ball")
-            gmsh.model.mesh.field.setNumber(fb, "Radius", 0.5 * n.diameter * 1.05)
-            gmsh.model.mesh.field.setNumber(fb, "Thickness", 0.5 * n.diameter)
-            gmsh.model.mesh.field.setNumber(fb, "VIn", min(ms.size_far, max(ms.size_local, np.pi * n.diameter / 10)))
-            gmsh.model.mesh.field.setNumber(fb, "VOut", ms.size_far)
-            gmsh.model.mesh.field.setNumber(fb, "XCenter", n.centre[0])
-            gmsh.model.mesh.field.setNumber(fb, "YCenter", n.centre[1])
-            gmsh.model.mesh.field.setNumber(fb, "ZCenter", n.centre[2])
-            fields.append(fb)
+            fields.append(_ball_field(gmsh, 0.5 * n.diameter * 1.05, 0.5 * n.diameter,
+                                      min(ms.size_far, max(ms.size_local, np.pi * n.diameter / 10)), ms, n.centre))
         return _generate_tets(gmsh, fields, vols, region_of_vol, H)
 
 
@@ -188,26 +173,38 @@ def _mesh_surfaces_with_gmsh(ph: PhantomSpec, ms: MeshSpec) -> TetMesh:
         site_pts, _ = mesh_sites(ph, ms)
         pts = [gmsh.model.geo.addPoint(*p) for p in site_pts]
         gmsh.model.geo.synchronize()
-        f_dist = gmsh.model.mesh.field.add("Distance")
-        gmsh.model.mesh.field.setNumbers(f_dist, "PointsList", pts)
-        f_thr = gmsh.model.mesh.field.add("Threshold")
-        gmsh.model.mesh.field.setNumber(f_thr, "InField", f_dist)
-        gmsh.model.mesh.field.setNumber(f_thr, "SizeMin", ms.size_local)
-        gmsh.model.mesh.field.setNumber(f_thr, "SizeMax", ms.size_far)
-        gmsh.model.mesh.field.setNumber(f_thr, "DistMin", ms.local_radius)
-        gmsh.model.mesh.field.setNumber(f_thr, "DistMax", ms.local_radius + ms.grade_distance)
-        fields = [f_thr]
+        fields = [_site_field(gmsh, pts, ms)]
         for s, c in zip(g.nodule_surfaces, g.nodule_centres):
             r = float(np.linalg.norm(s.vertices - c, axis=1).max())
-            fb = gmsh.model.mesh.field.add("Ball")
-            gmsh.model.mesh.field.setNumber(fb, "Radius", r * 1.05)
-            gmsh.model.mesh.field.setNumber(fb, "Thickness", r)
-            gmsh.model.mesh.field.setNumber(fb, "VIn", min(ms.size_far, max(ms.size_local, np.pi * 2 * r / 10)))
-            gmsh.model.mesh.field.setNumber(fb, "VOut", ms.size_far)
-            for ax, v in zip("XYZ", c):
-                gmsh.model.mesh.field.setNumber(fb, f"{ax}Center", float(v))
-            fields.append(fb)
+            fields.append(_ball_field(gmsh, r * 1.05, r, min(ms.size_far, max(ms.size_local, np.pi * 2 * r / 10)), ms, c))
         return _generate_tets(gmsh, fields, vols, region_of_vol, ph.thickness)
+
+
+def _site_field(gmsh, pts: list, ms: MeshSpec) -> int:
+    """gmsh size field: ``ms.size_local`` within ``ms.local_radius`` of the site points
+    ``pts`` (gmsh point tags), graded to ``ms.size_far`` over ``ms.grade_distance`` [m]."""
+    f_dist = gmsh.model.mesh.field.add("Distance")
+    gmsh.model.mesh.field.setNumbers(f_dist, "PointsList", pts)
+    f_thr = gmsh.model.mesh.field.add("Threshold")
+    gmsh.model.mesh.field.setNumber(f_thr, "InField", f_dist)
+    gmsh.model.mesh.field.setNumber(f_thr, "SizeMin", ms.size_local)
+    gmsh.model.mesh.field.setNumber(f_thr, "SizeMax", ms.size_far)
+    gmsh.model.mesh.field.setNumber(f_thr, "DistMin", ms.local_radius)
+    gmsh.model.mesh.field.setNumber(f_thr, "DistMax", ms.local_radius + ms.grade_distance)
+    return f_thr
+
+
+def _ball_field(gmsh, radius: float, thickness: float, size_in: float, ms: MeshSpec, centre) -> int:
+    """gmsh size field around a nodule: ``size_in`` [m] inside the ball (``radius``,
+    ``thickness`` [m], ``centre`` (3,) [m]), ``ms.size_far`` outside."""
+    fb = gmsh.model.mesh.field.add("Ball")
+    gmsh.model.mesh.field.setNumber(fb, "Radius", radius)
+    gmsh.model.mesh.field.setNumber(fb, "Thickness", thickness)
+    gmsh.model.mesh.field.setNumber(fb, "VIn", size_in)
+    gmsh.model.mesh.field.setNumber(fb, "VOut", ms.size_far)
+    for ax, v in zip("XYZ", centre):
+        gmsh.model.mesh.field.setNumber(fb, f"{ax}Center", float(v))
+    return fb
 
 
 def _generate_tets(gmsh, fields: list, vols: list, region_of_vol: dict, H: float) -> TetMesh:

@@ -580,6 +580,20 @@ class Phantom:
         self._u0w = u0w
         return self._store(widx, active, xi, f, u, rounds), it, res
 
+    def _checked_residual(self, gap: np.ndarray, active: np.ndarray, f: np.ndarray, it: int) -> float:
+        """The contact residual [m] of a converged solve (the active nodes' |gap|, the others'
+        penetration); SimulationDiverged when it exceeds ``max_penetration`` or a force is
+        not finite (both numpy solves)."""
+        inact = ~active
+        pen = max(0.0, -gap[inact].min()) if inact.any() else 0.0
+        res = float(max(pen, np.abs(gap[active]).max() if active.any() else 0.0))
+        if res > self.options.max_penetration or not np.all(np.isfinite(f)):
+            raise SimulationDiverged(
+                f"contact residual {res:.3g} m at t = {self.time:.6f} s (penetration {pen:.3g} m, "
+                f"{int(active.sum())} active, {it} passes)"
+            )
+        return res
+
     def _solve_numpy(self, p: np.ndarray, Rm: np.ndarray, widx: np.ndarray, Ce: np.ndarray, u0w: np.ndarray):
         """Quasi-static contact on the working set, in the deformed configuration.
 
@@ -763,14 +777,7 @@ class Phantom:
             raise SimulationDiverged(
                 f"contact did not converge in {opt.max_iterations} outer passes at t = {self.time:.6f} s"
             )
-        inact = ~active
-        pen = max(0.0, -g[inact].min()) if inact.any() else 0.0
-        res = float(max(pen, np.abs(g[active]).max() if active.any() else 0.0))
-        if res > opt.max_penetration or not np.all(np.isfinite(f)):
-            raise SimulationDiverged(
-                f"contact residual {res:.3g} m at t = {self.time:.6f} s (penetration {pen:.3g} m, "
-                f"{int(active.sum())} active, {it} passes)"
-            )
+        res = self._checked_residual(g, active, f, it)
         if mu > 0:
             # sliding nodes (on the cone) re-attach where they now touch the probe
             lam = np.einsum("ij,ij->i", f, nrm)
@@ -893,14 +900,7 @@ class Phantom:
             raise SimulationDiverged(
                 f"contact did not converge in {opt.max_iterations} outer passes at t = {self.time:.6f} s"
             )
-        inact = ~active
-        pen = max(0.0, -phi[inact].min()) if inact.any() else 0.0
-        res = float(max(pen, np.abs(phi[active]).max() if active.any() else 0.0))
-        if res > opt.max_penetration or not np.all(np.isfinite(f)):
-            raise SimulationDiverged(
-                f"contact residual {res:.3g} m at t = {self.time:.6f} s (penetration {pen:.3g} m, "
-                f"{int(active.sum())} active, {it} passes)"
-            )
+        res = self._checked_residual(phi, active, f, it)
         if mu > 0:
             # sliding nodes (on the cone) re-attach where they now are
             ftn = np.linalg.norm(f[:, :2], axis=1)

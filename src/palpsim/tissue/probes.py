@@ -22,6 +22,18 @@ def probe_lowest_z(probe: ProbeShape, position: np.ndarray, rotation: np.ndarray
     return float(ends_z.min() - probe.radius)
 
 
+def _paraboloid_gap(probe: ParaboloidProbe, position: np.ndarray, x: np.ndarray):
+    """The upright paraboloid's vertical gap at the points' (x, y): h(x, y) = p_z - R +
+    rho^2 / (2 R) for rho <= R (else the ray misses: inf), normal -z, contact point (x, y, h)
+    (the point itself where the ray misses)."""
+    rho2 = (x[:, 0] - position[0]) ** 2 + (x[:, 1] - position[1]) ** 2
+    r = probe.radius
+    hz = np.where(rho2 <= r * r, position[2] - r + rho2 / (2.0 * r), np.inf)
+    normal = np.tile(np.array([0.0, 0.0, -1.0]), (len(x), 1))
+    cp = np.column_stack([x[:, 0], x[:, 1], np.where(np.isfinite(hz), hz, x[:, 2])])
+    return hz - x[:, 2], normal, cp
+
+
 def probe_vertical_gap(probe: ProbeShape, position: np.ndarray, rotation: np.ndarray, x: np.ndarray):
     """Vertical (Signorini) gap of points ``x`` (n, 3) below the probe, phantom frame.
 
@@ -36,13 +48,7 @@ def probe_vertical_gap(probe: ProbeShape, position: np.ndarray, rotation: np.nda
     """
     n = len(x)
     if isinstance(probe, ParaboloidProbe):
-        # upright: h(x, y) = p_z - R + rho^2 / (2 R) for rho <= R (else the ray misses)
-        rho2 = (x[:, 0] - position[0]) ** 2 + (x[:, 1] - position[1]) ** 2
-        r = probe.radius
-        hz = np.where(rho2 <= r * r, position[2] - r + rho2 / (2.0 * r), np.inf)
-        normal = np.tile(np.array([0.0, 0.0, -1.0]), (n, 1))
-        cp = np.column_stack([x[:, 0], x[:, 1], np.where(np.isfinite(hz), hz, x[:, 2])])
-        return hz - x[:, 2], normal, cp
+        return _paraboloid_gap(probe, position, x)
     o_world = np.column_stack([x[:, 0], x[:, 1], np.full(n, position[2] - 1.0)])
     o = (o_world - position) @ rotation  # probe frame
     d = rotation[2, :]  # world +z in the probe frame
@@ -121,12 +127,7 @@ def probe_signed_distance(probe: ProbeShape, position: np.ndarray, rotation: np.
     x = np.asarray(x, dtype=float)
     n = len(x)
     if isinstance(probe, ParaboloidProbe):
-        rho2 = (x[:, 0] - position[0]) ** 2 + (x[:, 1] - position[1]) ** 2
-        r = probe.radius
-        hz = np.where(rho2 <= r * r, position[2] - r + rho2 / (2.0 * r), np.inf)
-        normal = np.tile(np.array([0.0, 0.0, -1.0]), (n, 1))
-        cp = np.column_stack([x[:, 0], x[:, 1], np.where(np.isfinite(hz), hz, x[:, 2])])
-        return hz - x[:, 2], normal, cp
+        return _paraboloid_gap(probe, position, x)
     q = (x - position) @ rotation  # probe frame
     g = np.full(n, np.inf)
     nl = np.zeros((n, 3))
