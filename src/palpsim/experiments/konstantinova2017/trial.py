@@ -298,20 +298,24 @@ def add_palpation_outputs(res: TrialResult, p: KonstantinovaParams, log, ctrl, f
 
 
 
-# wall seconds per simulated second, measured on the 2-core dev machine with 2 workers busy
-# (session 5, commit f4fe970, other jobs niced beside them), 1.5 mm mesh, init "paper":
-# combined literal 81 s / 60 s, combined operating-force 94-103 s, normal-only literal 32 s,
-# normal-only operating-force 108 s, lateral-only (fixed 5 mm) 124 s; static trials 4.4 s
-_WALL_PER_SIM_S = {("combined", "zero"): 1.35, ("combined", "initial"): 1.65, ("combined", "running"): 1.65,
-                   ("normal_only", "zero"): 0.55, ("normal_only", "initial"): 1.8, ("normal_only", "running"): 1.8,
-                   ("lateral_only", "zero"): 2.1, ("lateral_only", "initial"): 2.1, ("lateral_only", "running"): 2.1}
+# wall seconds per (simulated second + 5 s of initialisation), measured: the full
+# scenes/konstantinova2017.toml on the 2-core dev machine, 2 workers busy, nothing else running
+# (session 11, commit f068d40, 130 trials in 19.3 min; the mean of each case's trials from its
+# index.csv), 1.5 mm mesh, init "paper": combined literal 0.246, combined operating-force 0.494,
+# normal-only literal 0.110, normal-only operating-force 0.378, lateral-only (fixed 5 mm)
+# 0.509; static trials 2.0 s (0.6-0.8 s, 20 s for the first at a location: it builds the FE
+# phantom). The "running" mean was not in the campaign: taken as "initial"'s.
+_WALL_PER_SIM_S = {("combined", "zero"): 0.25, ("combined", "initial"): 0.49, ("combined", "running"): 0.49,
+                   ("normal_only", "zero"): 0.11, ("normal_only", "initial"): 0.38, ("normal_only", "running"): 0.38,
+                   ("lateral_only", "zero"): 0.51, ("lateral_only", "initial"): 0.51, ("lateral_only", "running"): 0.51}
+_STATIC_S = 2.0  # [s] per static trial (above)
 
 
 def _estimate_s(p: KonstantinovaParams) -> float:
     scale = (1.5 / p.mesh_size_mm) ** 2
     if p.strategy == "static":
-        return 4.5 * scale
-    return _WALL_PER_SIM_S.get((p.strategy, p.ar_mean), 1.65) * (p.duration_s + 5.0) * scale
+        return _STATIC_S * scale
+    return _WALL_PER_SIM_S.get((p.strategy, p.ar_mean), 0.49) * (p.duration_s + 5.0) * scale
 
 
 register_trial_kind(

@@ -108,9 +108,19 @@ def run_mesh_palpation(p: MeshPalpationParams, rng: np.random.Generator, ctx: Tr
     return res
 
 
+# measured: examples/campaigns/mesh_palpation.toml on the 2-core dev machine, 2 workers, nothing
+# else running (session 11): combined 20 s trials 15.2-15.4 s with the site's FE cached (0.70 s
+# per simulated second), static trials 6.1-10.1 s with the site's FE built in them (~6 s for
+# the build); the build is charged to every trial (a trial cannot know what is cached); both
+# scale as (1.5 mm / mesh size)^2 (mesh_palpation_small.toml, 2 mm: 7.0 s planned, 7.0 s measured
+# from a cold FE cache, 2.7 s warm)
+_FE_BUILD_S = 6.0  # [s] per site at 1.5 mm
+_WALL_PER_SIM_S = 0.70
+
+
 def _estimate_s(p: MeshPalpationParams) -> float:
     sim_s = 3.0 if p.strategy == "static" else p.duration_s + 2.0
-    return 20.0 + 3.4 * sim_s * (1.5 / p.mesh_size_mm) ** 2  # + the FE build of the site (~17 s at 1.5 mm)
+    return (_FE_BUILD_S + _WALL_PER_SIM_S * sim_s) * (1.5 / p.mesh_size_mm) ** 2
 
 
 register_trial_kind(
