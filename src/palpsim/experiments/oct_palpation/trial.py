@@ -315,9 +315,22 @@ def run_arm_oct_training(p: ArmOCTTrainingParams, rng: np.random.Generator, ctx:
     return res
 
 
+# Campaign-plan estimates of the two trial kinds, measured on the 2-core dev machine, 2 workers,
+# nothing else running, FE cached (session 11): examples/campaigns/oct_palpation.toml (6 trials,
+# 1.5 mm, 20 ms period): combined 6 s trials 8.9-10.2 s with 299 OCT estimates, static trials
+# 4.3-4.4 s with 106; examples/campaigns/oct_palpation_training.toml (4 trials, 30 poses, 60
+# volumes each): 2.7-3.7 s. With the arm's 1 kHz physics at 0.25 s per simulated second
+# (the seed 001 combined trials of the full campaign, same mesh) both fit ~0.022 s per OCT
+# volume (scan, features, GRNN) and ~1.2 s per trial (set-up).
+_ARM_WALL_PER_SIM_S = 0.25
+_OCT_VOLUME_S = 0.022
+_TRIAL_SETUP_S = 1.2
+
+
 def _training_estimate_s(p: ArmOCTTrainingParams) -> float:
     n = len(_depth_schedule(p))
-    return 3.0 * (n * (p.move_ms + p.hold_ms) * 1e-3 + 1.0) + 0.06 * n * p.scans_per_pose + 3.0
+    sim_s = n * (p.move_ms + p.hold_ms) * 1e-3 + 1.0
+    return _ARM_WALL_PER_SIM_S * sim_s + _OCT_VOLUME_S * n * p.scans_per_pose + _TRIAL_SETUP_S
 
 
 register_trial_kind(
@@ -528,7 +541,8 @@ def run_oct_ar_palpation(p: OCTPalpationParams, rng: np.random.Generator, ctx: T
 
 def _palpation_estimate_s(p: OCTPalpationParams) -> float:
     sim_s = 3.0 if p.strategy == "static" else p.duration_s + 2.0
-    return 3.4 * sim_s * (1.5 / p.mesh_size_mm) ** 2 + 0.06 * sim_s / (p.period_ms * 1e-3) + 5.0
+    return (_ARM_WALL_PER_SIM_S * sim_s * (1.5 / p.mesh_size_mm) ** 2 + _OCT_VOLUME_S * sim_s / (p.period_ms * 1e-3)
+            + _TRIAL_SETUP_S)
 
 
 register_trial_kind(
