@@ -25,7 +25,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 
 from palpsim.contact_theory import dimitriadis_factor, hertz_force
 from palpsim.tissue.hyperelastic import AxisymIndentation, build_axisym_mesh
