@@ -148,3 +148,22 @@ def test_bench_palpation_repeats_report_median_best_spread_and_load(capsys):
     assert d["simulated_s"] > 0.05 and d["stop_reason"] == "duration"
     with pytest.raises(Exception, match="--repeats"):
         palpation.run(argparse.Namespace(**{**vars(args), "repeats": 0}))
+
+
+def test_campaign_estimate_has_a_measured_rate_for_every_strategy_and_reading():
+    """`campaign plan` rates every seed 001 case from the measured table: a strategy or AR
+    reading without a rate is a KeyError here, not a silent guess; lateral-only (no AR) has one
+    rate for all readings, and the finer mesh costs more."""
+    from palpsim.control.ar_palpation import AR_MEANS
+    from palpsim.experiments.konstantinova2017 import trial as k17
+
+    for strategy in k17.STRATEGIES:
+        for ar_mean in AR_MEANS:
+            p = k17.KonstantinovaParams(location="d9", strategy=strategy, ar_mean=ar_mean)
+            est = k17._estimate_s(p)
+            assert est > 0.0
+            fine = k17._estimate_s(p.model_copy(update={"mesh_size_mm": 1.0}))
+            assert fine > est
+    rates = {k17._wall_per_sim_s("lateral_only", a) for a in AR_MEANS}
+    assert len(rates) == 1
+    assert k17._wall_per_sim_s("combined", "running") == k17._wall_per_sim_s("combined", "initial")

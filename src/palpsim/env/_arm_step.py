@@ -17,7 +17,8 @@ Python bindings, so a MuJoCo fatal error stays a ``mujoco.FatalError``):
   the sense record of ``_Recorder.sense``.
 
 They call the same kernels on the same arrays in the same order as the Python path (and
-the noise is drawn at the same point of the step), so results are bit-identical (``tests/test_fused_loop.py`` compares whole trials). Each
+the noise is drawn at the same point of the step), so results are bit-identical
+(``tests/test_fused_loop.py`` compares whole trials). Each
 returns how far it got; the caller finishes the step on the Python path from there
 (anything not covered: an IK that needs ``ArmKinematics.ik``, a working set to rebuild, a
 non-finite wrench, a TCP with a zero coordinate).

@@ -298,25 +298,35 @@ def add_palpation_outputs(res: TrialResult, p: KonstantinovaParams, log, ctrl, f
 
 
 
-# wall seconds per (simulated second + 5 s of initialisation), measured: the full
+# wall seconds per (simulated second + 5 s of initialisation) [s/s], measured: the full
 # scenes/konstantinova2017.toml on the 2-core dev machine, 2 workers busy, nothing else running
-# (session 11, commit f068d40, 130 trials in 19.3 min; the mean of each case's trials from its
-# index.csv), 1.5 mm mesh, init "paper": combined literal 0.246, combined operating-force 0.494,
-# normal-only literal 0.110, normal-only operating-force 0.378, lateral-only (fixed 5 mm)
-# 0.509; static trials 2.0 s (0.6-0.8 s, 20 s for the first at a location: it builds the FE
-# phantom). The "running" mean was not in the campaign: taken as "initial"'s.
-_WALL_PER_SIM_S = {("combined", "zero"): 0.25, ("combined", "initial"): 0.49, ("combined", "running"): 0.49,
-                   ("normal_only", "zero"): 0.11, ("normal_only", "initial"): 0.38, ("normal_only", "running"): 0.38,
-                   ("lateral_only", "zero"): 0.51, ("lateral_only", "initial"): 0.51, ("lateral_only", "running"): 0.51}
+# (session 11, commit f068d40, 130 trials in 19.3 min; the mean of each case's trials in
+# `palpsim campaign summary`), 1.5 mm mesh, init "paper": combined literal 0.246, combined
+# operating-force 0.494, normal-only literal 0.110, normal-only operating-force 0.378,
+# lateral-only (fixed 5 mm, no AR) 0.509; static trials 2.0 s (0.6-0.8 s, 20 s for the first
+# at a location: it builds the FE phantom). The "running" mean was not in the campaign: it
+# takes "initial"'s rate.
+_WALL_PER_SIM_S = {("combined", "zero"): 0.25, ("combined", "initial"): 0.49,
+                   ("normal_only", "zero"): 0.11, ("normal_only", "initial"): 0.38,
+                   ("lateral_only", "zero"): 0.51}
 _STATIC_S = 2.0  # [s] per static trial (above)
+
+
+def _wall_per_sim_s(strategy: str, ar_mean: str) -> float:
+    """The measured rate [s/s] above for a non-static case: lateral-only runs no AR (one rate
+    for every reading), "running" takes "initial"'s."""
+    if strategy == "lateral_only":
+        ar_mean = "zero"
+    elif ar_mean == "running":
+        ar_mean = "initial"
+    return _WALL_PER_SIM_S[(strategy, ar_mean)]
 
 
 def _estimate_s(p: KonstantinovaParams) -> float:
     scale = (1.5 / p.mesh_size_mm) ** 2
     if p.strategy == "static":
         return _STATIC_S * scale
-    return _WALL_PER_SIM_S.get((p.strategy, p.ar_mean), 0.49) * (p.duration_s + 5.0) * scale
-
+    return _wall_per_sim_s(p.strategy, p.ar_mean) * (p.duration_s + 5.0) * scale
 
 register_trial_kind(
     "konstantinova2017_palpation", KonstantinovaParams, run_konstantinova2017,

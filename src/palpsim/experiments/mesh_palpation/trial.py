@@ -115,7 +115,7 @@ def run_mesh_palpation(p: MeshPalpationParams, rng: np.random.Generator, ctx: Tr
 # scale as (1.5 mm / mesh size)^2 (mesh_palpation_small.toml, 2 mm: 7.0 s planned, 7.0 s measured
 # from a cold FE cache, 2.7 s warm)
 _FE_BUILD_S = 6.0  # [s] per site at 1.5 mm
-_WALL_PER_SIM_S = 0.70
+_WALL_PER_SIM_S = 0.70  # [s/s] at 1.5 mm
 
 
 def _estimate_s(p: MeshPalpationParams) -> float:

@@ -54,7 +54,7 @@ from ...rngs import spawn_streams
 from ..common import estimator_streams, spread_field
 from ..konstantinova2017.trial import (LOCATIONS, KonstantinovaParams, PalpationRigParams, build_location, make_controller,
                                        rig_sensors)
-from ..konstantinova2017.trial import _WALL_PER_SIM_S as K17_WALL_PER_SIM_S
+from ..konstantinova2017.trial import _wall_per_sim_s as k17_wall_per_sim_s
 
 __all__ = [
     "PATTERNS", "ProbeOCT", "ArmOCTTrainingParams", "OCTPalpationParams", "OCTForceSource",
@@ -321,11 +321,11 @@ def run_arm_oct_training(p: ArmOCTTrainingParams, rng: np.random.Generator, ctx:
 # 1.5 mm, 20 ms period): combined 6 s trials 8.9-10.2 s with 299 OCT estimates, static trials
 # 4.3-4.4 s with 106; examples/campaigns/oct_palpation_training.toml (4 trials, 30 poses, 60
 # volumes each): 2.7-3.7 s. With the arm's 1 kHz physics at the seed 001 combined literal rate
-# (konstantinova2017.trial, 0.25 s per simulated second, same mesh) both fit ~0.022 s per OCT
+# (konstantinova2017.trial, same mesh) both fit ~0.022 s per OCT
 # volume (scan, features, GRNN) and ~1.2 s per trial (set-up).
-_ARM_WALL_PER_SIM_S = K17_WALL_PER_SIM_S[("combined", "zero")]  # the arm's physics, one source
-_OCT_VOLUME_S = 0.022
-_TRIAL_SETUP_S = 1.2
+_ARM_WALL_PER_SIM_S = k17_wall_per_sim_s("combined", "zero")  # [s/s] the arm's physics, one source
+_OCT_VOLUME_S = 0.022  # [s] per volume (above)
+_TRIAL_SETUP_S = 1.2  # [s] per trial (above)
 
 
 def _training_estimate_s(p: ArmOCTTrainingParams) -> float:
